@@ -54,6 +54,7 @@ __all__ = [
     "Packing",
     "generate_packing",
     "simulate_repose",
+    "remeasure_repose",
     "run_repose_campaign",
     "find_unstable",
     "time_step",
@@ -383,6 +384,61 @@ class _Bar:
             self.bar.close()
 
 
+_ANGLE_NAMES = ["repose_angle", "repose_angle_left", "repose_angle_right", "repose_angle_spread", "repose_fit_r2",
+                "pile_height", "repose_angle_image", "repose_angle_image_left", "repose_angle_image_right",
+                "repose_angle_image_spread", "repose_image_fit_r2"]
+
+
+def _measure_piles(xs, rad, cfg: ReposeConfig, n_runs: int, R: int, measure_image: bool = True) -> dict:
+    """Geometric and image repose angles of the final piles ``xs`` (B, S, 3), ``rad`` (B, S) (m);
+    copy b = run * R + replicate.  Returns name -> (n_runs, R) arrays (NaN where a pile is too flat)."""
+    from .measure import image_repose_angle, repose_angle
+
+    plate_r = cfg.plate_extent
+    res = {k: np.full((n_runs, R), np.nan) for k in _ANGLE_NAMES}
+    for b in range(n_runs * R):
+        i, r = divmod(b, R)
+        try:
+            g = repose_angle(xs[b], rad[b], center=(0.0, 0.0), n_slices=cfg.n_slices, slice_width=cfg.slice_width,
+                             plate_radius=plate_r)
+            res["repose_angle"][i, r], res["repose_angle_left"][i, r], res["repose_angle_right"][i, r] = g.mean, g.left, g.right
+            res["repose_angle_spread"][i, r], res["repose_fit_r2"][i, r], res["pile_height"][i, r] = g.spread, g.fit_r2, g.height
+        except ValueError:
+            pass  # too flat to fit: NaN
+        if measure_image:
+            try:
+                im = image_repose_angle(xs[b], rad[b], n_views=cfg.n_views, center=(0.0, 0.0), plate_radius=plate_r)
+                res["repose_angle_image"][i, r], res["repose_angle_image_left"][i, r] = im.mean, im.left
+                res["repose_angle_image_right"][i, r], res["repose_angle_image_spread"][i, r] = im.right, im.spread
+                res["repose_image_fit_r2"][i, r] = im.fit_r2
+            except ValueError:
+                pass
+    return res
+
+
+def remeasure_repose(ds: xr.Dataset, *, measure_image: bool = True, **config_changes) -> xr.Dataset:
+    """Measure the stored final piles of a :func:`simulate_repose` Dataset again (e.g. after a change of
+    the measurement or with other ``n_slices``/``slice_width``/``n_views``); returns a copy with the
+    angle variables replaced.  Needs ``final_sphere_position`` (``store_positions=True``)."""
+    if "final_sphere_position" not in ds:
+        raise ValueError("the dataset has no final_sphere_position: it was simulated with store_positions=False")
+    cfg = ReposeConfig(**{k: (tuple(v) if isinstance(v, list) else v) for k, v in json.loads(ds.attrs["config"]).items()})
+    if config_changes:
+        cfg = cfg.replace(**config_changes)
+    n_runs, R = ds.sizes["run"], ds.sizes["replicate"]
+    xs = ds["final_sphere_position"].values.astype(float).reshape(n_runs * R, -1, 3)
+    rad = ds["sphere_radius"].values.astype(float).reshape(n_runs * R, -1)
+    res = _measure_piles(xs, rad, cfg, n_runs, R, measure_image)
+    out = ds.copy()
+    for k, v in res.items():
+        if k in out:
+            out[k] = (("run", "replicate"), v, out[k].attrs)
+    out.attrs["measurement"] = json.dumps({"n_slices": cfg.n_slices, "slice_width": cfg.slice_width,
+                                           "n_views": cfg.n_views, "remeasured": True})
+    return out
+
+
+
 def simulate_repose(
     params: dict | None = None,
     *,
@@ -394,21 +450,29 @@ def simulate_repose(
     progress=True,
     measure_image: bool = True,
     return_state: bool = False,
+    packing: str = "shared",
+    store_positions: bool = True,
     **config_changes,
 ):
     """Run the lifted-cylinder test for a batch of parameter sets and replicates; return a Dataset.
 
     ``params``: name -> scalar or (n_runs,) array (missing names take :data:`DEFAULTS`); ``preset`` a
     preset name or :class:`~jaxdem.presets.ReposeConfig` (``config_changes`` override its fields);
-    ``replicates`` random packings per parameter set (replicate r uses seed ``seed + r``, the same for
-    every run); ``dt`` (s) fixes the time step (default: ``dt_fraction`` of the Rayleigh step for the
+    ``replicates`` random packings per parameter set; ``packing="shared"``: replicate r uses seed
+    ``seed + r`` for every run (common random numbers: differences between runs are parameter effects
+    plus chaos, identical runs give identical piles); ``packing="per_run"``: every run and replicate has
+    its own packing, seed ``seed + 1000 * run_id + r`` (independent replicates, as a design's centre
+    points need; the same seeds whatever the batching); ``dt`` (s) fixes the time step (default: ``dt_fraction`` of the Rayleigh step for the
     most critical run of this batch; fix it to reuse the compiled program across batches).
     ``progress``: True for a tqdm bar of simulated time, a callable for status text, False for quiet.
 
     Returns an ``xarray.Dataset`` with dims ``run`` and ``replicate``: the parameters (per run), the
     repose angle (geometric: ``repose_angle``, ``_left``, ``_right``, ``_spread``, ``_fit_r2``; image:
     ``repose_angle_image``, ...), ``pile_height``, ``final_kinetic_energy``, ``seeds_on_plate``,
-    ``at_rest``, ``simulated_time``, ``wall_seconds``, and provenance attrs.
+    ``at_rest``, ``simulated_time``, ``wall_seconds``, ``packing_seed``, and provenance attrs; with
+    ``store_positions`` also the final sub-sphere centres ``final_sphere_position`` (run, replicate,
+    sphere, xyz; m, float32) and ``sphere_radius`` (m), so the piles can be measured again
+    (:func:`remeasure_repose`).
     Raises :class:`jaxdem.campaign.SimulationUnstable` naming the run and step on NaN, seeds leaving
     the domain or an energy blow-up.
     """
@@ -416,7 +480,6 @@ def simulate_repose(
 
     from .campaign import SimulationUnstable
     from .materials import Material
-    from .measure import image_repose_angle, repose_angle
     from .simulate import Params, Simulation
     from .state import Bodies
     from .walls import make_walls
@@ -434,22 +497,31 @@ def simulate_repose(
         raise ValueError(f"run_ids has shape {run_ids.shape}; expected ({n_runs},)")
     B = n_runs * R
     copy_run = np.repeat(np.arange(n_runs), R)  # copy b = run * R + replicate
-    seeds = [int(seed) + r for r in range(R)]
-    packs = [_packing(cfg, s) for s in seeds]
+    if packing == "shared":
+        copy_seeds = [int(seed) + r for _ in range(n_runs) for r in range(R)]
+    elif packing == "per_run":
+        if R > 1000:
+            raise ValueError(f"replicates={R} is out of range for packing='per_run': allowed <= 1000")
+        copy_seeds = [int(seed) + 1000 * int(run_ids[i]) + r for i in range(n_runs) for r in range(R)]
+    else:
+        raise ValueError(f"packing={packing!r} is not known: allowed 'shared' or 'per_run'")
+    seeds = sorted(set(copy_seeds))
+    pack_of = {s: _packing(cfg, s) for s in seeds}
+    packs = [pack_of[s] for s in copy_seeds]  # one per copy
     t = _template(cfg)
-    scales = np.stack([pk.scales for pk in packs])  # (R, n)
     if dt is None:
         dt = time_step(cfg, p)  # smallest allowed seed size: the same dt for every packing
     dt = float(dt)
 
-    # per-copy bodies (replicates differ in their size scales)
-    bods = [Bodies.from_templates(t, pk.scales) for pk in packs]
+    # per-copy bodies (packings differ in their size scales)
+    body_of = {s: Bodies.from_templates(t, pack_of[s].scales) for s in seeds}
+    bods = [body_of[s] for s in copy_seeds]
     bodies = Bodies(
         sphere_body=bods[0].sphere_body,
-        sphere_offset=np.stack([bods[r].sphere_offset for r in range(R)] * n_runs),
-        sphere_radius=np.stack([bods[r].sphere_radius for r in range(R)] * n_runs),
-        volume=np.stack([bods[r].volume for r in range(R)] * n_runs),
-        inertia=np.stack([bods[r].inertia for r in range(R)] * n_runs),
+        sphere_offset=np.stack([b.sphere_offset for b in bods]),
+        sphere_radius=np.stack([b.sphere_radius for b in bods]),
+        volume=np.stack([b.volume for b in bods]),
+        inertia=np.stack([b.inertia for b in bods]),
     )
     D = cfg.cylinder_diameter
     top = max(pk.height for pk in packs) + 2 * t.bounding_radius * cfg.size_range[1]
@@ -468,13 +540,13 @@ def simulate_repose(
         friction_pw=p["friction_pw"][copy_run], rolling_friction_pw=p["rolling_friction_pw"][copy_run],
         walls=walls, wall_material=Material.steel())
     # the compiled program depends on shapes, dt and the grid only (not on the phase times)
-    key = ("sim", cfg.n_seeds, D, cfg.template, cfg.size_sd, tuple(cfg.size_range), cfg.dtype, B, tuple(seeds),
-           round(dt, 15), domain)
+    key = ("sim", cfg.n_seeds, D, cfg.template, cfg.size_sd, tuple(cfg.size_range), cfg.dtype, B,
+           tuple(copy_seeds), round(dt, 15), domain)
     sim, config0 = _cached(key, lambda: _new_sim(Simulation, bodies, dt, domain, cfg.dtype))
     # start from the initial capacities (a run may have regrown them): same program, same trajectory
     sim.config = config0
-    pos0 = np.stack([packs[r].positions for r in range(R)] * n_runs)
-    q0 = np.stack([packs[r].quaternions for r in range(R)] * n_runs)
+    pos0 = np.stack([pk.positions for pk in packs])
+    q0 = np.stack([pk.quaternions for pk in packs])
     state = sim.init_state(params_b, pos0, quaternions=q0, batch=B)
 
     mass = p["density"][copy_run][:, None] * np.asarray(bodies.volume)  # (B, n) kg
@@ -536,27 +608,7 @@ def simulate_repose(
     plate_r = cfg.plate_extent
     on_plate = ((pos[..., 2] > -1e-3) & (np.hypot(pos[..., 0], pos[..., 1]) <= plate_r)).sum(1)
 
-    names = ["repose_angle", "repose_angle_left", "repose_angle_right", "repose_angle_spread", "repose_fit_r2",
-             "pile_height", "repose_angle_image", "repose_angle_image_left", "repose_angle_image_right",
-             "repose_angle_image_spread", "repose_image_fit_r2"]
-    res = {k: np.full((n_runs, R), np.nan) for k in names}
-    for b in range(B):
-        i, r = divmod(b, R)
-        try:
-            g = repose_angle(xs[b], rad[b], center=(0.0, 0.0), n_slices=cfg.n_slices, slice_width=cfg.slice_width,
-                             plate_radius=plate_r)
-            res["repose_angle"][i, r], res["repose_angle_left"][i, r], res["repose_angle_right"][i, r] = g.mean, g.left, g.right
-            res["repose_angle_spread"][i, r], res["repose_fit_r2"][i, r], res["pile_height"][i, r] = g.spread, g.fit_r2, g.height
-        except ValueError:
-            pass  # too flat to fit: NaN
-        if measure_image:
-            try:
-                im = image_repose_angle(xs[b], rad[b], n_views=cfg.n_views, center=(0.0, 0.0), plate_radius=plate_r)
-                res["repose_angle_image"][i, r], res["repose_angle_image_left"][i, r] = im.mean, im.left
-                res["repose_angle_image_right"][i, r], res["repose_angle_image_spread"][i, r] = im.right, im.spread
-                res["repose_image_fit_r2"][i, r] = im.fit_r2
-            except ValueError:
-                pass
+    res = _measure_piles(xs, rad, cfg, n_runs, R, measure_image)
     wall = time.perf_counter() - t_wall0
     deg = {"units": "degree"}
     data = {
@@ -579,16 +631,28 @@ def simulate_repose(
         "settle_end_time": (("run",), np.full(n_runs, t_settle), {"units": "s"}),
         "lift_end_time": (("run",), np.full(n_runs, t_lift), {"units": "s"}),
         "wall_seconds": (("run",), np.full(n_runs, wall / n_runs), {"units": "s", "long_name": "batch wall time / runs in batch"}),
+        "packing_seed": (("run", "replicate"), np.asarray(copy_seeds, np.int64).reshape(n_runs, R),
+                         {"long_name": "random seed of the initial packing (jaxdem.repose.generate_packing)"}),
     }
+    if store_positions:
+        data["final_sphere_position"] = (
+            ("run", "replicate", "sphere", "xyz"), np.asarray(xs, np.float32).reshape(n_runs, R, -1, 3),
+            {"units": "m", "long_name": "final sub-sphere centres (z up, plate at z = 0, cylinder axis at x = y = 0)"})
+        data["sphere_radius"] = (("run", "replicate", "sphere"), np.asarray(rad, np.float32).reshape(n_runs, R, -1),
+                                 {"units": "m", "long_name": "sub-sphere radius"})
     for name, par in PARAMETERS.items():
         data[name] = (("run",), p[name], {"units": par.units, "paper_symbol": par.symbol, "long_name": par.description})
-    ds = xr.Dataset(data, coords={"run": run_ids, "replicate": np.arange(R)})
+    coords = {"run": run_ids, "replicate": np.arange(R)}
+    if store_positions:
+        coords["xyz"] = ["x", "y", "z"]
+    ds = xr.Dataset(data, coords=coords)
     ds.attrs.update({
         "title": "lifted-cylinder repose angle (jaxdem)",
         "preset": cfg.name,
         "config": json.dumps(cfg.as_dict(), sort_keys=True),
         "dt": dt,
         "random_seeds": json.dumps(seeds),
+        "packing": packing,
         "seed_template": f"{t.name}: {t.n_spheres} spheres, volume {t.volume:.4g} m^3",
         "youngs_modulus_scale": cfg.stiffness_scale,
         "batch_wall_seconds": wall,
@@ -612,6 +676,8 @@ def run_repose_campaign(
     defaults: dict | None = None,
     quiet: bool = False,
     measure_image: bool = True,
+    packing: str = "shared",
+    store_positions: bool = True,
     **config_changes,
 ) -> xr.Dataset:
     """Run a design (CSV/netCDF path, DataFrame, dict or Dataset; see :func:`jaxdem.campaign.load_design`)
@@ -620,6 +686,8 @@ def run_repose_campaign(
 
     ``defaults`` sets parameters the design does not (else :data:`DEFAULTS`).  One time step for the
     whole design (the most critical parameter set) keeps the compiled program the same across batches.
+    ``packing``: ``"shared"`` (common random numbers) or ``"per_run"`` (independent packings, seeded by
+    run id and replicate, so resuming or rebatching gives the same packings); see :func:`simulate_repose`.
     """
     from .campaign import load_design, run_campaign
 
@@ -633,9 +701,10 @@ def run_repose_campaign(
     def simulate(batch, progress):
         return simulate_repose(
             {k: batch[k].values for k in PARAMETERS}, preset=cfg, replicates=replicates, seed=seed, dt=dt,
-            run_ids=batch["run"].values, progress=False if quiet else progress, measure_image=measure_image)
+            run_ids=batch["run"].values, progress=False if quiet else progress, measure_image=measure_image,
+            packing=packing, store_positions=store_positions)
 
     config = {"repose_config": cfg.as_dict(), "replicates": int(replicates), "seed": int(seed), "dt": dt,
-              "measure_image": bool(measure_image)}
+              "measure_image": bool(measure_image), "packing": packing}
     return run_campaign(ds_design, simulate, store, batch_size=batch_size, config=config, quiet=quiet,
                         allowed=list(PARAMETERS))

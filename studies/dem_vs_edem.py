@@ -56,6 +56,9 @@ def main(argv=None):
     ap.add_argument("--replicates", type=int, default=2)
     ap.add_argument("--batch-size", type=int, default=8)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--packing", default="per_run", choices=["per_run", "shared"],
+                    help="per_run (default): independent packings for every run and replicate, so centre points "
+                         "replicate; shared: common random numbers")
     ap.add_argument("--design", nargs="+", default=["pb", "bbd"], choices=["pb", "bbd"])
     ap.add_argument("--limit", type=int, default=None, help="only the first N rows of each design (a partial study)")
     ap.add_argument("--out-dir", default=str(ROOT / "studies" / "out" / "dem_vs_edem"))
@@ -75,7 +78,7 @@ def main(argv=None):
         design = df[["run", *params]]
         ds = run_repose_campaign(design, out / f"{name}_runs.nc", preset=a.preset, replicates=a.replicates,
                                  seed=a.seed, batch_size=a.batch_size, quiet=a.quiet,
-                                 measure_image=not a.no_image)
+                                 measure_image=not a.no_image, packing=a.packing)
         results[name] = ds
         ours = ds["repose_angle"].mean("replicate").values
         ours_img = ds["repose_angle_image"].mean("replicate").values
@@ -87,7 +90,8 @@ def main(argv=None):
         summary[name] = {"geometric": stats(ours, paper), "image": stats(ours_img, paper)}
     table = pd.DataFrame(rows)
     table.to_csv(out / "comparison.csv", index=False)
-    lines = [f"# jaxdem vs EDEM (Tao et al. 2023), preset `{a.preset}`, {a.replicates} replicates", ""]
+    lines = [f"# jaxdem vs EDEM (Tao et al. 2023), preset `{a.preset}`, {a.replicates} replicates "
+             f"({a.packing} packings)", ""]
     for name, s in summary.items():
         g, im = s["geometric"], s["image"]
         lines.append(f"- {name.upper()}: n = {g['n']}, RMSE {g['rmse']:.2f} deg, bias {g['bias']:+.2f} deg, "

@@ -31,6 +31,9 @@ def register(subparsers):
     p.add_argument("--design", default=None, metavar="CSV", help="design CSV: one run per row, parameter columns")
     p.add_argument("--replicates", type=int, default=1, metavar="N", help="random packings per run (default 1)")
     p.add_argument("--seed", type=int, default=0, help="random seed of replicate 0 (default 0)")
+    p.add_argument("--packing", default="shared", choices=["shared", "per_run"],
+                   help="shared: replicate r uses one packing for every run (common random numbers); "
+                        "per_run: every run and replicate gets its own packing (default shared)")
     p.add_argument("--batch-size", type=int, default=8, metavar="K", help="runs simulated together (default 8)")
     p.add_argument("--no-image", action="store_true", help="skip the image-based angle (rendered silhouettes)")
     p.add_argument("--out", default=None, metavar="FILE.nc", help="netCDF store (resumable campaign)")
@@ -101,10 +104,11 @@ def run(args) -> int:
         design = args.design if args.design is not None else {k: [v] for k, v in sets.items()} or {"friction_pp": [PARAMETERS["friction_pp"].default]}
         ds = run_repose_campaign(design, args.out or _tmp_store(), preset=args.preset, replicates=args.replicates,
                                  seed=args.seed, batch_size=args.batch_size, defaults=sets, quiet=args.quiet,
-                                 measure_image=not args.no_image, **configs)
+                                 measure_image=not args.no_image, packing=args.packing, **configs)
     else:
         ds = simulate_repose(sets, preset=args.preset, replicates=args.replicates, seed=args.seed,
-                             progress=not args.quiet, measure_image=not args.no_image, **configs)
+                             progress=not args.quiet, measure_image=not args.no_image, packing=args.packing,
+                             **configs)
     wall = time.perf_counter() - t0
 
     def listify(name):

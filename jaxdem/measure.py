@@ -8,8 +8,8 @@ centres and radii of the sub-spheres (all lengths in metres, angles in degrees):
   EDEM); the surface height at a horizontal position ``s`` along the slice is the highest point of any
   sphere part inside the slab.  Each slice gives two flanks (``left``: ``s < 0``, ``right``: ``s > 0``).
   A straight line is fitted to the straight part of every flank: the part of the profile between
-  ``fit_range[0]`` and ``fit_range[1]`` of the pile height, so the rounded apex and the toe (and the
-  monolayer of seeds that spreads over the plate) are excluded.  The default uses ``n_slices = 12`` slabs
+  ``fit_range[0]`` and ``fit_range[1]`` of the pile height (default 15-85 %, as the photo routine), so
+  the rounded apex and the toe (and the monolayer of seeds that spreads over the plate) are excluded.  The default uses ``n_slices = 12`` slabs
   evenly spread over 180 degrees (24 flanks all around the pile); ``n_slices=1`` is the paper's single
   slice.
 * :func:`render_silhouette`: an orthographic side projection of the spheres onto a vertical image plane
@@ -175,14 +175,18 @@ def surface_profile(
     return s, h
 
 
-def fit_flank(rho, h, *, fit_range=(0.2, 0.8), min_points: int = 4, min_height: float = 0.0) -> FlankFit:
+def fit_flank(rho, h, *, fit_range=(0.15, 0.85), min_points: int = 4, min_height: float = 0.0) -> FlankFit:
     """Fit a straight line to the straight part of one flank.
 
     ``rho`` (m, >= 0, increasing) and ``h`` (m) are the surface profile from the axis outwards.  The
-    apex height ``H`` is the maximum of ``h``; the flank runs from the apex outwards until the profile
-    first drops below ``fit_range[0] * H`` (so loose seeds further out are ignored), and the fit uses the
-    points of that run with ``fit_range[0] * H <= h <= fit_range[1] * H``.  A flank lower than
-    ``min_height`` (m) or with fewer than ``min_points`` points in the fit gives NaN.
+    apex height ``H`` is the maximum of ``h``.  Going outwards from the apex, the fitted part starts
+    where the profile first drops below ``fit_range[1] * H`` and ends before it first drops below
+    ``fit_range[0] * H`` (so the rounded apex, the toe and loose seeds further out are excluded); a
+    least-squares line is fitted to that contiguous run.  This is the rule of the photo routine
+    (:func:`jaxdem.imaging.measure_repose_image`, same default band), so the two measurements differ in
+    their data (sphere profile vs rendered pixels) and fit (least squares vs Huber), not in what
+    they call the flank.  A flank lower than ``min_height`` (m) or with fewer than ``min_points``
+    points gives NaN.
     """
     rho = np.asarray(rho, dtype=float)
     h = np.asarray(h, dtype=float)
@@ -196,19 +200,20 @@ def fit_flank(rho, h, *, fit_range=(0.2, 0.8), min_points: int = 4, min_height: 
     H = h[i_apex]
     if H < min_height:
         return nan
-    below = np.nonzero(h[i_apex:] < lo * H)[0]
-    i_toe = i_apex + (int(below[0]) if below.size else h.size - i_apex)
-    seg = slice(i_apex, i_toe)
-    r, y = rho[seg], h[seg]
-    sel = (y >= lo * H) & (y <= hi * H)
-    if sel.sum() < min_points:
+    below_hi = np.nonzero(h[i_apex:] < hi * H)[0]
+    if not below_hi.size:
         return nan
-    r, y = r[sel], y[sel]
+    i0 = i_apex + int(below_hi[0])
+    below_lo = np.nonzero(h[i0:] < lo * H)[0]
+    i1 = i0 + (int(below_lo[0]) if below_lo.size else h.size - i0)
+    r, y = rho[i0:i1], h[i0:i1]
+    if r.size < min_points:
+        return nan
     slope, intercept = np.polyfit(r, y, 1)
     resid = y - (intercept + slope * r)
     ss_tot = float(np.sum((y - y.mean()) ** 2))
     r2 = 1.0 - float(np.sum(resid**2)) / ss_tot if ss_tot > 0 else float("nan")
-    return FlankFit(float(np.degrees(np.arctan(-slope))), float(slope), float(intercept), r2, int(sel.sum()))
+    return FlankFit(float(np.degrees(np.arctan(-slope))), float(slope), float(intercept), r2, int(r.size))
 
 
 def repose_angle(
@@ -220,7 +225,7 @@ def repose_angle(
     azimuth0: float = 0.0,
     slice_width: float = 3e-3,
     bin_width: float | None = None,
-    fit_range: tuple[float, float] = (0.2, 0.8),
+    fit_range: tuple[float, float] = (0.15, 0.85),
     plate_z: float = 0.0,
     plate_radius: float | None = None,
     min_height: float | None = None,
@@ -305,6 +310,7 @@ def render_silhouette(
     gray: bool = False,
     background: int = 255,
     foreground: int = 20,
+    slab_width: float | None = None,
 ) -> Silhouette:
     """Orthographic side projection of spheres into an image: dark pile on a light background.
 
@@ -314,6 +320,9 @@ def render_silhouette(
     radius; ``margin`` (m) of background is left around the pile (default 10 % of its width) so it never
     touches the border.  Below the plate surface the image is background (no plate is drawn).  With
     ``gray=True`` nearer spheres are drawn darker (a depth cue for people; measurement is unchanged).
+    ``slab_width`` (m): render only the slab of that thickness through ``center`` parallel to the image
+    plane (EDEM's clip before a screenshot; the parts of spheres inside it, as in :func:`surface_profile`);
+    None: the whole pile, as a camera sees it.
     """
     import cv2
 
@@ -324,6 +333,15 @@ def render_silhouette(
     if pixel_size <= 0:
         raise ValueError(f"pixel_size must be > 0 m, got {pixel_size}")
     u, depth = _view_coordinates(pos, center, azimuth)
+    if slab_width is not None:
+        if not slab_width > 0:
+            raise ValueError(f"slab_width must be > 0 m (or None for the whole pile), got {slab_width}")
+        gap = np.maximum(np.abs(depth) - 0.5 * slab_width, 0.0)
+        inside = gap < rad
+        if not inside.any():
+            raise ValueError("no sphere inside the slab: nothing to render")
+        u, depth, pos = u[inside], depth[inside], pos[inside]
+        rad = np.sqrt(rad[inside] ** 2 - gap[inside] ** 2)
     z = pos[:, 2]
     umin, umax = float((u - rad).min()), float((u + rad).max())
     ztop = float((z + rad).max())
@@ -386,6 +404,7 @@ def image_repose_angle(
     pixel_size: float | None = None,
     plate_z: float = 0.0,
     plate_radius: float | None = None,
+    slab_width: float | None = None,
     measure=None,
     **measure_kwargs,
 ) -> ImageAngles:
@@ -394,7 +413,8 @@ def image_repose_angle(
     ``n_views`` silhouettes at azimuths ``azimuth0 + k * 180 / n_views`` are rendered with
     :func:`render_silhouette` and measured by ``measure`` (default
     :func:`jaxdem.imaging.measure_repose_image`), which must return an object with ``left``, ``right``
-    (degrees) and optionally ``fit_r2``.  Extra keyword arguments go to ``measure``.
+    (degrees) and optionally ``fit_r2``.  ``slab_width`` (m) renders only a slab through the axis
+    (see :func:`render_silhouette`; None: the whole pile).  Extra keyword arguments go to ``measure``.
     """
     if measure is None:
         from jaxdem.imaging import measure_repose_image as measure
@@ -405,7 +425,8 @@ def image_repose_angle(
     for k in range(int(n_views)):
         az = azimuth0 + k * 180.0 / int(n_views)
         sil = render_silhouette(
-            pos, rad, azimuth=az, center=center, pixel_size=pixel_size, plate_z=plate_z, plate_radius=plate_radius
+            pos, rad, azimuth=az, center=center, pixel_size=pixel_size, plate_z=plate_z, plate_radius=plate_radius,
+            slab_width=slab_width,
         )
         views.append(measure(sil.image, **measure_kwargs))
     left = np.array([float(v.left) for v in views])

@@ -67,6 +67,9 @@ class ReposeConfig:
     until the cylinder's bottom edge is ``lift_clearance`` m above the highest seed, then run to rest
     (at most ``rest_time`` s).  At rest: the seeds' RMS speed is below ``rest_speed`` m/s (a kinetic
     energy criterion: KE < n m v^2 / 2).  Checks (rest, instability) every ``chunk_steps`` steps.
+    Measurement (:mod:`jaxdem.measure`): ``n_slices`` slabs of ``slice_width`` m through the pile axis
+    (geometric angle); ``n_views`` rendered views, of the same slabs (image angle) and of the whole pile
+    (silhouette angle).
     """
 
     name: str
@@ -88,7 +91,7 @@ class ReposeConfig:
     dtype: str = "float32"
     n_slices: int = 12
     slice_width: float = 3e-3
-    n_views: int = 4
+    n_views: int = 12
 
     def __post_init__(self):
         checks = [
@@ -141,7 +144,7 @@ PRESETS = {
         name="tiny", n_seeds=24, cylinder_diameter=0.0044,  # machinery only; kept fixed dt_fraction=0.2,
         stiffness_scale=0.01, settle_time=0.04, rest_time=0.06, rest_speed=1e-2, chunk_steps=500,
         lift_speed=0.2, lift_clearance=1e-3,
-        n_slices=4, n_views=2,
+        n_slices=4, n_views=4,
     ),
 }
 

@@ -386,12 +386,17 @@ class _Bar:
 
 _ANGLE_NAMES = ["repose_angle", "repose_angle_left", "repose_angle_right", "repose_angle_spread", "repose_fit_r2",
                 "pile_height", "repose_angle_image", "repose_angle_image_left", "repose_angle_image_right",
-                "repose_angle_image_spread", "repose_image_fit_r2"]
+                "repose_angle_image_spread", "repose_image_fit_r2", "repose_angle_silhouette",
+                "repose_angle_silhouette_spread"]
 
 
 def _measure_piles(xs, rad, cfg: ReposeConfig, n_runs: int, R: int, measure_image: bool = True) -> dict:
     """Geometric and image repose angles of the final piles ``xs`` (B, S, 3), ``rad`` (B, S) (m);
-    copy b = run * R + replicate.  Returns name -> (n_runs, R) arrays (NaN where a pile is too flat)."""
+    copy b = run * R + replicate.  Returns name -> (n_runs, R) arrays (NaN where a pile is too flat).
+
+    Geometric: ``cfg.n_slices`` slabs of ``cfg.slice_width`` through the axis.  Image: the same slabs
+    rendered (EDEM's clip + screenshot) at ``cfg.n_views`` azimuths and measured by the photo routine.
+    Silhouette: the whole pile rendered (what a camera sees, as in the lab photos), same routine."""
     from .measure import image_repose_angle, repose_angle
 
     plate_r = cfg.plate_extent
@@ -407,10 +412,17 @@ def _measure_piles(xs, rad, cfg: ReposeConfig, n_runs: int, R: int, measure_imag
             pass  # too flat to fit: NaN
         if measure_image:
             try:
-                im = image_repose_angle(xs[b], rad[b], n_views=cfg.n_views, center=(0.0, 0.0), plate_radius=plate_r)
+                im = image_repose_angle(xs[b], rad[b], n_views=cfg.n_views, center=(0.0, 0.0), plate_radius=plate_r,
+                                        slab_width=cfg.slice_width)
                 res["repose_angle_image"][i, r], res["repose_angle_image_left"][i, r] = im.mean, im.left
                 res["repose_angle_image_right"][i, r], res["repose_angle_image_spread"][i, r] = im.right, im.spread
                 res["repose_image_fit_r2"][i, r] = im.fit_r2
+            except ValueError:
+                pass
+            try:
+                sil = image_repose_angle(xs[b], rad[b], n_views=cfg.n_views, center=(0.0, 0.0), plate_radius=plate_r)
+                res["repose_angle_silhouette"][i, r] = sil.mean
+                res["repose_angle_silhouette_spread"][i, r] = sil.spread
             except ValueError:
                 pass
     return res
@@ -431,8 +443,7 @@ def remeasure_repose(ds: xr.Dataset, *, measure_image: bool = True, **config_cha
     res = _measure_piles(xs, rad, cfg, n_runs, R, measure_image)
     out = ds.copy()
     for k, v in res.items():
-        if k in out:
-            out[k] = (("run", "replicate"), v, out[k].attrs)
+        out[k] = (("run", "replicate"), v, out[k].attrs if k in out else {"units": "degree"})
     out.attrs["measurement"] = json.dumps({"n_slices": cfg.n_slices, "slice_width": cfg.slice_width,
                                            "n_views": cfg.n_views, "remeasured": True})
     return out
@@ -617,11 +628,14 @@ def simulate_repose(
         "repose_angle_right": (("run", "replicate"), res["repose_angle_right"], deg),
         "repose_angle_spread": (("run", "replicate"), res["repose_angle_spread"], {**deg, "long_name": "s.d. over slice flanks"}),
         "repose_fit_r2": (("run", "replicate"), res["repose_fit_r2"], {"units": "1"}),
-        "repose_angle_image": (("run", "replicate"), res["repose_angle_image"], {**deg, "long_name": "repose angle from rendered silhouettes"}),
+        "repose_angle_image": (("run", "replicate"), res["repose_angle_image"], {**deg, "long_name": "repose angle from rendered slab silhouettes (photo routine)"}),
         "repose_angle_image_left": (("run", "replicate"), res["repose_angle_image_left"], deg),
         "repose_angle_image_right": (("run", "replicate"), res["repose_angle_image_right"], deg),
         "repose_angle_image_spread": (("run", "replicate"), res["repose_angle_image_spread"], deg),
         "repose_image_fit_r2": (("run", "replicate"), res["repose_image_fit_r2"], {"units": "1"}),
+        "repose_angle_silhouette": (("run", "replicate"), res["repose_angle_silhouette"],
+                                    {**deg, "long_name": "repose angle from whole-pile silhouettes (camera view)"}),
+        "repose_angle_silhouette_spread": (("run", "replicate"), res["repose_angle_silhouette_spread"], deg),
         "pile_height": (("run", "replicate"), res["pile_height"], {"units": "m"}),
         "final_kinetic_energy": (("run", "replicate"), np.asarray(ke, float).reshape(n_runs, R), {"units": "J"}),
         "at_rest": (("run", "replicate"), (np.asarray(ke) < ke_rest).reshape(n_runs, R)),

@@ -55,6 +55,7 @@ __all__ = [
     "generate_packing",
     "simulate_repose",
     "remeasure_repose",
+    "packing_seeds",
     "run_repose_campaign",
     "find_unstable",
     "time_step",
@@ -384,6 +385,25 @@ class _Bar:
             self.bar.close()
 
 
+def packing_seeds(run_ids, replicates: int, *, seed: int = 0, packing: str = "shared") -> list:
+    """Random seed of the initial packing of every copy (run i, replicate r) -> index ``i * R + r``.
+
+    ``"shared"``: ``seed + r`` (every run uses the same R packings: common random numbers);
+    ``"per_run"``: ``seed + 1000 * run_id + r`` (independent packings that do not depend on batching).
+    """
+    R = int(replicates)
+    run_ids = np.atleast_1d(np.asarray(run_ids))
+    if packing == "shared":
+        return [int(seed) + r for _ in range(run_ids.size) for r in range(R)]
+    if packing == "per_run":
+        if R > 1000:
+            raise ValueError(f"replicates={R} is out of range for packing='per_run': allowed <= 1000")
+        if not np.issubdtype(run_ids.dtype, np.integer) or (run_ids < 0).any():
+            raise ValueError(f"packing='per_run' needs non-negative integer run ids, got {run_ids.tolist()[:5]}")
+        return [int(seed) + 1000 * int(i) + r for i in run_ids for r in range(R)]
+    raise ValueError(f"packing={packing!r} is not known: allowed 'shared' or 'per_run'")
+
+
 _ANGLE_NAMES = ["repose_angle", "repose_angle_left", "repose_angle_right", "repose_angle_spread", "repose_fit_r2",
                 "pile_height", "repose_angle_image", "repose_angle_image_left", "repose_angle_image_right",
                 "repose_angle_image_spread", "repose_image_fit_r2", "repose_angle_silhouette",
@@ -508,14 +528,7 @@ def simulate_repose(
         raise ValueError(f"run_ids has shape {run_ids.shape}; expected ({n_runs},)")
     B = n_runs * R
     copy_run = np.repeat(np.arange(n_runs), R)  # copy b = run * R + replicate
-    if packing == "shared":
-        copy_seeds = [int(seed) + r for _ in range(n_runs) for r in range(R)]
-    elif packing == "per_run":
-        if R > 1000:
-            raise ValueError(f"replicates={R} is out of range for packing='per_run': allowed <= 1000")
-        copy_seeds = [int(seed) + 1000 * int(run_ids[i]) + r for i in range(n_runs) for r in range(R)]
-    else:
-        raise ValueError(f"packing={packing!r} is not known: allowed 'shared' or 'per_run'")
+    copy_seeds = packing_seeds(run_ids, R, seed=seed, packing=packing)
     seeds = sorted(set(copy_seeds))
     pack_of = {s: _packing(cfg, s) for s in seeds}
     packs = [pack_of[s] for s in copy_seeds]  # one per copy

@@ -28,7 +28,7 @@ import pandas as pd
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from jaxdem.repose import DEFAULTS, PARAMETERS, run_repose_campaign  # noqa: E402
+from jaxdem.repose import DEFAULTS, PARAMETERS, remeasure_repose, run_repose_campaign  # noqa: E402
 
 PAPER_SIGNIFICANCE = {"friction_pp": "**", "rolling_friction_pp": "**", "friction_pw": "*"}  # Table 3
 
@@ -79,6 +79,11 @@ def main(argv=None):
         ds = run_repose_campaign(design, out / f"{name}_runs.nc", preset=a.preset, replicates=a.replicates,
                                  seed=a.seed, batch_size=a.batch_size, quiet=a.quiet,
                                  measure_image=not a.no_image, packing=a.packing)
+        if "final_sphere_position" in ds:
+            # measure the stored piles with the current measurement code (cheap; the store keeps what the
+            # code of its day measured)
+            ds = remeasure_repose(ds, measure_image=not a.no_image)
+            ds.drop_vars(["final_sphere_position", "sphere_radius"]).to_netcdf(out / f"{name}_measured.nc")
         results[name] = ds
         ours = ds["repose_angle"].mean("replicate").values
         ours_img = ds["repose_angle_image"].mean("replicate").values
@@ -88,6 +93,23 @@ def main(argv=None):
             rows.append({"design": name, "run": int(run), "edem": paper[k], "jaxdem": ours[k], "jaxdem_sd": sd[k],
                          "jaxdem_image": ours_img[k], **{p: float(ds[p].values[k]) for p in params}})
         summary[name] = {"geometric": stats(ours, paper), "image": stats(ours_img, paper)}
+        if "repose_angle_silhouette" in ds:
+            summary[name]["silhouette"] = stats(ds["repose_angle_silhouette"].mean("replicate").values, paper)
+        # the two measurements of every single pile
+        g = ds["repose_angle"].values.ravel()
+        im = ds["repose_angle_image"].values.ravel()
+        d = (g - im)[np.isfinite(g - im)]
+        agree = {"piles": int(d.size), "mean_diff": float(d.mean()) if d.size else float("nan"),
+                 "max_abs_diff": float(np.abs(d).max()) if d.size else float("nan"),
+                 "within_1.5_deg": int((np.abs(d) <= 1.5).sum())}
+        if "repose_angle_silhouette" in ds:
+            ds_ = (ds["repose_angle_silhouette"].values.ravel() - g)
+            ds_ = ds_[np.isfinite(ds_)]
+            agree["silhouette_minus_geometric_mean"] = float(ds_.mean()) if ds_.size else float("nan")
+            agree["silhouette_minus_geometric_sd"] = float(ds_.std(ddof=1)) if ds_.size > 1 else float("nan")
+        if ds.sizes["replicate"] > 1:
+            agree["replicate_sd_pooled"] = float(np.sqrt(np.nanmean(ds["repose_angle"].var("replicate", ddof=1).values)))
+        summary[name]["measurement"] = agree
     table = pd.DataFrame(rows)
     table.to_csv(out / "comparison.csv", index=False)
     lines = [f"# jaxdem vs EDEM (Tao et al. 2023), preset `{a.preset}`, {a.replicates} replicates "
@@ -96,6 +118,17 @@ def main(argv=None):
         g, im = s["geometric"], s["image"]
         lines.append(f"- {name.upper()}: n = {g['n']}, RMSE {g['rmse']:.2f} deg, bias {g['bias']:+.2f} deg, "
                      f"r = {g['pearson_r']:.2f} (image: RMSE {im['rmse']:.2f}, bias {im['bias']:+.2f}, r = {im['pearson_r']:.2f})")
+    lines += ["", "## The two measurements of each pile", "",
+              "| design | piles | geometric - image: mean | max abs | within 1.5 deg | silhouette - geometric "
+              "(mean, sd) | replicate sd (pooled) |", "|---|---|---|---|---|---|---|"]
+    for name, s_ in summary.items():
+        m = s_["measurement"]
+        lines.append(f"| {name.upper()} | {m['piles']} | {m['mean_diff']:+.2f} | {m['max_abs_diff']:.2f} | "
+                     f"{m['within_1.5_deg']}/{m['piles']} | {m.get('silhouette_minus_geometric_mean', float('nan')):+.2f}, "
+                     f"{m.get('silhouette_minus_geometric_sd', float('nan')):.2f} | "
+                     f"{m.get('replicate_sd_pooled', float('nan')):.2f} |")
+    lines += ["", "Geometric: 12 slices of 3 mm; image: the same slabs rendered and measured by the photo routine; "
+              "silhouette: the whole pile rendered (a camera's view, as the lab photo of the measured 25.34 deg)."]
     if "pb" in results and results["pb"].sizes["run"] == 15:
         from surrogate.paper_data import factors_from_levels, load_table2_pb, pb_levels_used
         from surrogate.screening import analyze_pb_table

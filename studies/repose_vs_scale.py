@@ -42,6 +42,11 @@ def summarize(ds, **labels):
             "angle_sd": float(np.nanstd(g, ddof=1)) if np.isfinite(g).sum() > 1 else float("nan"),
             "image_mean": float(np.nanmean(im)) if np.isfinite(im).any() else float("nan"),
             "image_sd": float(np.nanstd(im, ddof=1)) if np.isfinite(im).sum() > 1 else float("nan"),
+            "silhouette_mean": float(np.nanmean(ds["repose_angle_silhouette"].values))
+            if "repose_angle_silhouette" in ds else float("nan"),
+            "pile_height_mm": float(np.nanmean(ds["pile_height"].values) * 1e3),
+            "fill_height_D": float(np.nanmean(ds["fill_height"].values) / float(ds.attrs.get("cylinder_diameter", "nan")))
+            if "cylinder_diameter" in ds.attrs else float("nan"),
             "seeds_on_plate": float(ds["seeds_on_plate"].mean()), "at_rest": float(ds["at_rest"].mean()),
             "wall_seconds": float(ds["wall_seconds"].sum())}
 

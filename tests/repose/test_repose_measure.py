@@ -118,3 +118,40 @@ def test_image_and_geometric_agree_with_photo_routine(cone_factory):
         assert abs(img.mean - angle) < 1.5
         assert abs(img.mean - geo.mean) < 1.5
         assert len(img.views) == 4
+
+
+def test_slab_silhouette_of_a_cone(cone_factory):
+    from jaxdem.measure import image_repose_angle
+
+    pos, rad = cone_factory(28.0, ragged=1.0, seed=11)
+    img = image_repose_angle(pos, rad, n_views=6, slab_width=3e-3)
+    assert abs(img.mean - 28.0) < 1.5
+    sil = render_silhouette(pos, rad, slab_width=3e-3)
+    full = render_silhouette(pos, rad)
+    assert (sil.image < 128).sum() <= (full.image < 128).sum()  # a slab hides nothing that is not there
+    with pytest.raises(ValueError, match="slab_width"):
+        render_silhouette(pos, rad, slab_width=0.0)
+    with pytest.raises(ValueError, match="slab"):
+        render_silhouette(pos, rad, slab_width=1e-4, center=(0.5, 0.5), plate_radius=None)
+
+
+def _reduced_piles():
+    from pathlib import Path
+
+    d = np.load(Path(__file__).parent / "data" / "reduced_piles.npz")
+    return d["positions"].astype(float), d["radii"].astype(float)
+
+
+def test_geometric_and_image_agree_on_real_jaxdem_piles():
+    """Two final piles of the `reduced` preset (shipped data): the geometric slices and the same slabs
+    rendered and measured by the photo routine agree within 1.5 deg (the old flank rule differed by 4.5 deg
+    on the second pile)."""
+    from jaxdem.measure import image_repose_angle
+
+    xs, rad = _reduced_piles()
+    for x, r in zip(xs, rad):
+        geo = repose_angle(x, r, center=(0.0, 0.0), plate_radius=0.07)
+        img = image_repose_angle(x, r, n_views=12, center=(0.0, 0.0), plate_radius=0.07, slab_width=3e-3)
+        assert 12.0 < geo.mean < 35.0
+        assert abs(geo.mean - img.mean) < 1.5, (geo.mean, img.mean)
+        assert np.isfinite(geo.slice_angles).sum() >= 18  # most of the 24 flanks fitted

@@ -14,6 +14,8 @@ from jaxdem.repose import (
     PAPER_SYMBOLS,
     PARAMETERS,
     find_unstable,
+    packing_seeds,
+    remeasure_repose,
     generate_packing,
     simulate_repose,
     sphere_positions,
@@ -100,7 +102,7 @@ def tiny_ds():
 def test_tiny_end_to_end_dataset(tiny_ds):
     ds = tiny_ds
     cfg = get_preset("tiny")
-    assert ds.sizes == {"run": 1, "replicate": 1}
+    assert ds.sizes["run"] == 1 and ds.sizes["replicate"] == 1
     for name in PARAMETERS:
         assert float(ds[name][0]) == DEFAULTS[name]
         assert "units" in ds[name].attrs
@@ -178,3 +180,31 @@ def test_tiny_campaign_via_cli_resumes(tiny_ds, capsys, tmp_path):
         assert ds["run"].values.tolist() == [0, 1]
         assert ds["friction_pp"].values.tolist() == [DEFAULTS["friction_pp"], 0.6]
         assert ds.attrs["preset"] == "tiny" and "campaign_config" in ds.attrs
+
+
+def test_tiny_stores_final_piles_and_remeasures_them(tiny_ds):
+    ds = tiny_ds
+    cfg = get_preset("tiny")
+    n_spheres = ds.sizes["sphere"]
+    assert ds["final_sphere_position"].shape == (1, 1, n_spheres, 3) and ds["final_sphere_position"].attrs["units"] == "m"
+    assert n_spheres == 9 * cfg.n_seeds and float(ds["sphere_radius"].min()) > 0
+    again = remeasure_repose(ds)
+    for name in ("repose_angle", "repose_angle_image", "repose_angle_silhouette"):
+        assert float(again[name][0, 0]) == pytest.approx(float(ds[name][0, 0]), abs=1e-3)
+    one_slice = remeasure_repose(ds, n_slices=1, measure_image=False)
+    assert one_slice["repose_angle"].shape == (1, 1) and np.isnan(float(one_slice["repose_angle_image"][0, 0]))
+    assert json.loads(one_slice.attrs["measurement"])["n_slices"] == 1
+    with pytest.raises(ValueError, match="final_sphere_position"):
+        remeasure_repose(ds.drop_vars("final_sphere_position"))
+
+
+def test_packing_seeds_shared_and_per_run():
+    assert packing_seeds([0, 1, 2], 2, seed=5) == [5, 6, 5, 6, 5, 6]
+    per = packing_seeds([3, 7], 2, seed=5, packing="per_run")
+    assert per == [3005, 3006, 7005, 7006]
+    # independent of batching: run 7 gets the same seeds alone
+    assert packing_seeds([7], 2, seed=5, packing="per_run") == per[2:]
+    with pytest.raises(ValueError, match="packing"):
+        packing_seeds([0], 1, packing="fresh")
+    with pytest.raises(ValueError, match="replicates"):
+        packing_seeds([0], 1001, packing="per_run")

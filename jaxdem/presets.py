@@ -67,7 +67,8 @@ class ReposeConfig:
     until the cylinder's bottom edge is ``lift_clearance`` m above the highest seed, then run to rest
     (at most ``rest_time`` s).  At rest: the seeds' RMS speed is below ``rest_speed`` m/s (a kinetic
     energy criterion: KE < n m v^2 / 2).  Checks (rest, instability) every ``chunk_steps`` steps.
-    Measurement (:mod:`jaxdem.measure`): ``n_slices`` slabs of ``slice_width`` m through the pile axis
+    Neighbour list: Verlet skin ``skin_fraction`` x the largest sphere radius (smaller: fewer listed
+    pairs per force evaluation, more frequent rebuilds).  Measurement (:mod:`jaxdem.measure`): ``n_slices`` slabs of ``slice_width`` m through the pile axis
     (geometric angle); ``n_views`` rendered views, of the same slabs (image angle) and of the whole pile
     (silhouette angle).
     """
@@ -89,6 +90,7 @@ class ReposeConfig:
     chunk_steps: int = 2000
     plate_radius: float = 0.0  # 0 = 4 cylinder diameters + 20 mm (for counting seeds on the plate)
     dtype: str = "float32"
+    skin_fraction: float = 0.4
     n_slices: int = 12
     slice_width: float = 3e-3
     n_views: int = 12
@@ -106,6 +108,7 @@ class ReposeConfig:
             ("chunk_steps", self.chunk_steps >= 1, ">= 1"),
             ("size_sd", self.size_sd >= 0, ">= 0"),
             ("dtype", self.dtype in ("float32", "float64"), "float32 or float64"),
+            ("skin_fraction", 0 < self.skin_fraction <= 2, "(0, 2]"),
         ]
         for name, ok, allowed in checks:
             if not ok:

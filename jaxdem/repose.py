@@ -310,8 +310,8 @@ def _cached(key, make, keep: int = 6):
     return _SIM_CACHE[key]
 
 
-def _new_sim(Simulation, bodies, dt, domain, dtype):
-    kw = {}
+def _new_sim(Simulation, bodies, dt, domain, dtype, skin_fraction=0.4):
+    kw = {"skin": skin_fraction * float(np.max(np.asarray(bodies.sphere_radius)))}
     import dataclasses
 
     from .simulate import Config
@@ -565,8 +565,8 @@ def simulate_repose(
         walls=walls, wall_material=Material.steel())
     # the compiled program depends on shapes, dt and the grid only (not on the phase times)
     key = ("sim", cfg.n_seeds, D, cfg.template, cfg.size_sd, tuple(cfg.size_range), cfg.dtype, B,
-           tuple(copy_seeds), round(dt, 15), domain)
-    sim, config0 = _cached(key, lambda: _new_sim(Simulation, bodies, dt, domain, cfg.dtype))
+           tuple(copy_seeds), round(dt, 15), domain, cfg.skin_fraction)
+    sim, config0 = _cached(key, lambda: _new_sim(Simulation, bodies, dt, domain, cfg.dtype, cfg.skin_fraction))
     # start from the initial capacities (a run may have regrown them): same program, same trajectory
     sim.config = config0
     pos0 = np.stack([pk.positions for pk in packs])

@@ -19,6 +19,7 @@ Each configuration is a resumable campaign (``<out-dir>/*.nc``); re-run the comm
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from pathlib import Path
 
@@ -45,8 +46,8 @@ def summarize(ds, **labels):
             "silhouette_mean": float(np.nanmean(ds["repose_angle_silhouette"].values))
             if "repose_angle_silhouette" in ds else float("nan"),
             "pile_height_mm": float(np.nanmean(ds["pile_height"].values) * 1e3),
-            "fill_height_D": float(np.nanmean(ds["fill_height"].values) / float(ds.attrs.get("cylinder_diameter", "nan")))
-            if "cylinder_diameter" in ds.attrs else float("nan"),
+            "fill_height_D": float(np.nanmean(ds["fill_height"].values)
+                                   / json.loads(ds.attrs["config"])["cylinder_diameter"]),
             "seeds_on_plate": float(ds["seeds_on_plate"].mean()), "at_rest": float(ds["at_rest"].mean()),
             "wall_seconds": float(ds["wall_seconds"].sum())}
 
@@ -58,6 +59,12 @@ def main(argv=None):
     ap.add_argument("--diameters", type=float, nargs="*", default=[0.8, 1.0, 1.25])
     ap.add_argument("--fixed-count", type=int, default=None, help="seed count of the diameter series (preset's)")
     ap.add_argument("--replicates", type=int, default=3)
+    ap.add_argument("--big-replicates", type=int, default=2,
+                    help="replicates of configurations with more than 500 seeds (default 2)")
+    ap.add_argument("--stiffness", type=float, nargs="*", default=[],
+                    help="stiffness_scale values for the preset's seed count, with dt_fraction 0.2 (as `paper`); "
+                         "with a count of 2000 this splits reduced -> paper into its two changes")
+    ap.add_argument("--stiffness-replicates", type=int, default=2)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--compare-presets", action="store_true")
     ap.add_argument("--out-dir", default=str(ROOT / "studies" / "out" / "repose_vs_scale"))
@@ -69,9 +76,11 @@ def main(argv=None):
     design = {k: [v] for k, v in OPTIMUM.items()}
     rows = []
 
-    def one(cfg, tag, **labels):
+    def one(cfg, tag, replicates=None, **labels):
         # all replicates of one configuration run as one batch
-        ds = run_repose_campaign(design, out / f"{tag}.nc", preset=cfg, replicates=a.replicates, seed=a.seed,
+        if replicates is None:
+            replicates = a.replicates if cfg.n_seeds <= 500 else a.big_replicates
+        ds = run_repose_campaign(design, out / f"{tag}.nc", preset=cfg, replicates=replicates, seed=a.seed,
                                  batch_size=1, quiet=a.quiet)
         r = summarize(ds, series=labels.pop("series"), n_seeds=cfg.n_seeds, cylinder_diameter=cfg.cylinder_diameter,
                       **labels)
@@ -86,10 +95,41 @@ def main(argv=None):
         D = round(f * fill_diameter(n_fix), 4)
         cfg = base.replace(name=f"{base.name}_n{n_fix}_D{D * 1e3:.1f}mm", n_seeds=n_fix, cylinder_diameter=D)
         one(cfg, f"diameter_{n_fix}_{f:g}", series="diameter", fill_ratio=1.5 / f**3)
+    for k in a.stiffness:
+        cfg = base.replace(name=f"{base.name}_E{k:g}", stiffness_scale=k, dt_fraction=0.2)
+        one(cfg, f"stiffness_{base.n_seeds}_{k:g}", replicates=a.stiffness_replicates, series="stiffness",
+            fill_ratio=1.5, stiffness_scale=k)
     table = pd.DataFrame(rows)
+    if "stiffness_scale" not in table:
+        table["stiffness_scale"] = np.nan
+    table["stiffness_scale"] = table["stiffness_scale"].fillna(base.stiffness_scale)
     table.to_csv(out / "scale.csv", index=False)
     lines = [f"# Repose angle vs scale at the paper optimum ({a.replicates} replicates, base preset {a.preset})", "",
              table.to_string(index=False)]
+    # reduced -> paper split into its two changes (an indirect estimate; the direct run is --compare-presets)
+    ref = table[(table.series == "count") & (table.n_seeds == base.n_seeds)]
+    big = table[(table.series == "count") & (table.n_seeds == 2000)]
+    stiff = table[(table.series == "stiffness") & (table.stiffness_scale == 1.0)]
+    if len(ref) and (len(big) or len(stiff)):
+        r0 = ref.iloc[0]
+        se = lambda row: row.angle_sd / np.sqrt(row.replicates)  # noqa: E731
+        lines += ["", f"## reduced -> paper, one change at a time (reference: {base.name}, "
+                      f"{r0.angle_mean:.2f} +- {se(r0):.2f} deg, mean +- s.e.)", ""]
+        total, var, n_changes = 0.0, 0.0, 0
+        for lab, t in (("2000 seeds in the 1.5 D cylinder (same stiffness and dt fraction)", big),
+                       ("full stiffness, dt 20 % Rayleigh (same seeds)", stiff)):
+            if len(t):
+                row = t.iloc[0]
+                d = row.angle_mean - r0.angle_mean
+                total += d
+                var += se(row) ** 2
+                n_changes += 1
+                lines.append(f"- {lab}: {row.angle_mean:.2f} +- {se(row):.2f} deg, change {d:+.2f} +- "
+                             f"{np.hypot(se(row), se(r0)):.2f} deg ({int(row.replicates)} replicates)")
+        var += (n_changes * se(r0)) ** 2  # the reference enters each change
+        if len(big) and len(stiff):
+            lines.append(f"- both (additive estimate of paper - reduced): {total:+.2f} +- {np.sqrt(var):.2f} deg "
+                         "(the claim: within 2 deg); not a run of the `paper` preset")
     if a.compare_presets:
         prow = []
         for label, p in (("optimum", OPTIMUM), ("second", SECOND)):

@@ -6,7 +6,8 @@ with ``--design CSV`` every row is a run (``--set`` fills columns the CSV lacks)
 runs go through a resumable campaign: each finished batch is appended to the netCDF file atomically and
 a re-run of the same command skips the finished runs.  ``--json`` prints one object:
 ``{"repose_angle": [...], "repose_angle_image": [...], "runs": N, "replicates": R, "wall_seconds": S}``
-(angles per run, mean over replicates, degrees; plus ``repose_angle_sd``, ``run``, ``preset``, ``out``).
+(angles per run, mean over replicates, degrees; plus ``repose_angle_silhouette`` (whole-pile view),
+``repose_angle_sd``, ``run``, ``preset``, ``out``).
 """
 from __future__ import annotations
 
@@ -119,6 +120,7 @@ def run(args) -> int:
     out = {
         "repose_angle": listify("repose_angle"),
         "repose_angle_image": listify("repose_angle_image"),
+        "repose_angle_silhouette": listify("repose_angle_silhouette"),
         "runs": int(ds.sizes["run"]),
         "replicates": int(ds.sizes["replicate"]),
         "wall_seconds": round(wall, 3),
@@ -131,9 +133,11 @@ def run(args) -> int:
         print(json.dumps(out))
     else:
         print(f"preset {args.preset}: {out['runs']} run(s) x {out['replicates']} replicate(s), {wall:.1f} s wall")
-        print(f"{'run':>5} {'angle (geom)':>13} {'angle (image)':>14}")
-        for r, a, b in zip(out["run"], out["repose_angle"], out["repose_angle_image"]):
-            print(f"{r:>5} {a if a is not None else float('nan'):>13.2f} {b if b is not None else float('nan'):>14.2f}")
+        print(f"{'run':>5} {'angle (geom)':>13} {'angle (image)':>14} {'silhouette':>11}  (deg)")
+        nan = float("nan")
+        for r, a, b, c in zip(out["run"], out["repose_angle"], out["repose_angle_image"],
+                              out["repose_angle_silhouette"]):
+            print(f"{r:>5} {nan if a is None else a:>13.2f} {nan if b is None else b:>14.2f} {nan if c is None else c:>11.2f}")
         if args.out:
             print(f"stored: {args.out}")
     return 0

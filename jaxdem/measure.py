@@ -392,6 +392,7 @@ class ImageAngles:
     spread: float
     fit_r2: float
     views: tuple = field(repr=False, default=())
+    failed_views: tuple = field(repr=False, default=())
 
 
 def image_repose_angle(
@@ -413,7 +414,8 @@ def image_repose_angle(
     ``n_views`` silhouettes at azimuths ``azimuth0 + k * 180 / n_views`` are rendered with
     :func:`render_silhouette` and measured by ``measure`` (default
     :func:`jaxdem.imaging.measure_repose_image`), which must return an object with ``left``, ``right``
-    (degrees) and optionally ``fit_r2``.  ``slab_width`` (m) renders only a slab through the axis
+    (degrees) and optionally ``fit_r2``.  A view that cannot be measured (``ValueError``) is skipped and
+    named in ``failed_views``; more than half failing raises ``ValueError``.  ``slab_width`` (m) renders only a slab through the axis
     (see :func:`render_silhouette`; None: the whole pile).  Extra keyword arguments go to ``measure``.
     """
     if measure is None:
@@ -421,14 +423,19 @@ def image_repose_angle(
     pos, rad = _check_spheres(positions, radii)
     if center is None:
         center = _default_center(pos, rad, plate_z)
-    views = []
+    views, failed = [], []
     for k in range(int(n_views)):
         az = azimuth0 + k * 180.0 / int(n_views)
-        sil = render_silhouette(
-            pos, rad, azimuth=az, center=center, pixel_size=pixel_size, plate_z=plate_z, plate_radius=plate_radius,
-            slab_width=slab_width,
-        )
-        views.append(measure(sil.image, **measure_kwargs))
+        try:
+            sil = render_silhouette(
+                pos, rad, azimuth=az, center=center, pixel_size=pixel_size, plate_z=plate_z,
+                plate_radius=plate_radius, slab_width=slab_width,
+            )
+            views.append(measure(sil.image, **measure_kwargs))
+        except ValueError as exc:  # this view has no measurable pile (e.g. a flank too short in a slab)
+            failed.append(f"azimuth {az:g}: {exc}")
+    if 2 * len(failed) > int(n_views):
+        raise ValueError(f"{len(failed)} of {int(n_views)} views could not be measured; first: {failed[0]}")
     left = np.array([float(v.left) for v in views])
     right = np.array([float(v.right) for v in views])
     r2 = np.array([float(getattr(v, "fit_r2", np.nan)) for v in views])
@@ -440,4 +447,5 @@ def image_repose_angle(
         spread=float(np.std(both, ddof=1)) if both.size > 1 else 0.0,
         fit_r2=float(np.nanmean(r2)) if np.isfinite(r2).any() else float("nan"),
         views=tuple(views),
+        failed_views=tuple(failed),
     )

@@ -155,3 +155,27 @@ def test_geometric_and_image_agree_on_real_jaxdem_piles():
         assert 12.0 < geo.mean < 35.0
         assert abs(geo.mean - img.mean) < 1.5, (geo.mean, img.mean)
         assert np.isfinite(geo.slice_angles).sum() >= 18  # most of the 24 flanks fitted
+
+
+def test_image_angle_skips_unmeasurable_views(cone_factory):
+    from jaxdem.imaging import measure_repose_image
+    from jaxdem.measure import image_repose_angle
+
+    pos, rad = cone_factory(30.0, seed=9)
+    calls = []
+
+    def flaky(image, **kw):
+        calls.append(1)
+        if len(calls) == 1:
+            raise ValueError("left flank too short to fit")
+        return measure_repose_image(image, **kw)
+
+    img = image_repose_angle(pos, rad, n_views=4, measure=flaky)
+    assert len(img.views) == 3 and len(img.failed_views) == 1 and "azimuth 0" in img.failed_views[0]
+    assert abs(img.mean - 30.0) < 1.5
+
+    def broken(image, **kw):
+        raise ValueError("no pile found")
+
+    with pytest.raises(ValueError, match="3 of 4 views|4 of 4 views"):
+        image_repose_angle(pos, rad, n_views=4, measure=broken)

@@ -30,7 +30,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from jaxdem.presets import fill_diameter, get_preset  # noqa: E402
-from jaxdem.repose import run_repose_campaign  # noqa: E402
+from jaxdem.repose import remeasure_repose, run_repose_campaign  # noqa: E402
 
 OPTIMUM = {"friction_pw": 0.310, "friction_pp": 0.424, "rolling_friction_pp": 0.085}
 SECOND = {"friction_pw": 0.33, "friction_pp": 0.55, "rolling_friction_pp": 0.11}
@@ -82,6 +82,8 @@ def main(argv=None):
             replicates = a.replicates if cfg.n_seeds <= 500 else a.big_replicates
         ds = run_repose_campaign(design, out / f"{tag}.nc", preset=cfg, replicates=replicates, seed=a.seed,
                                  batch_size=1, quiet=a.quiet)
+        if "final_sphere_position" in ds:
+            ds = remeasure_repose(ds)  # the current measurement code on the stored piles
         r = summarize(ds, series=labels.pop("series"), n_seeds=cfg.n_seeds, cylinder_diameter=cfg.cylinder_diameter,
                       **labels)
         rows.append(r)

@@ -50,6 +50,47 @@ def stats(ours, paper):
             "bias": float(d.mean()) if d.size else float("nan"), "pearson_r": r}
 
 
+def bbd_section(ds, out):
+    """Quadratic response surface of our BBD piles (every replicate a run) next to the paper's fit of
+    Table 5: term p-values, R^2, lack of fit, and where our surface reaches the measured 25.34 deg."""
+    from surrogate.paper_data import bbd_factors, load_table5_bbd
+    from surrogate.rsm import fit_quadratic
+
+    factors = bbd_factors()
+    names = [f.name for f in factors]
+    R = ds.sizes["replicate"]
+    X = np.repeat(np.c_[[ds[n].values for n in names]].T, R, axis=0)
+    y = ds["repose_angle"].values.reshape(-1)
+    ok = np.isfinite(y)
+    ours = fit_quadratic(X[ok], y[ok], factors, response="repose_angle")
+    paper_ds = load_table5_bbd()
+    paper = fit_quadratic(np.c_[[paper_ds[n].values for n in names]].T, paper_ds["repose_angle"].values, factors,
+                          response="repose_angle")
+    tab = pd.DataFrame({"p (ours)": ours.anova["p"], "p (paper Table 5)": paper.anova["p"]})
+    tab.to_csv(out / "bbd_anova.csv")
+    lines = ["", "## Box-Behnken response surface: ours (every replicate pile a run) vs the paper's Table 5", "",
+             f"- ours: R^2 {ours.r2:.3f}, adj {ours.adj_r2:.3f}, lack of fit p {ours.lack_of_fit['p']:.3g}, "
+             f"residual sd {ours.std_dev:.2f} deg, n = {int(ok.sum())}",
+             f"- paper: R^2 {paper.r2:.3f}, adj {paper.adj_r2:.3f}, lack of fit p {paper.lack_of_fit['p']:.3g}, "
+             f"residual sd {paper.std_dev:.2f} deg, n = 17", "",
+             "| term | p (ours) | p (paper) |", "|---|---|---|"]
+    for t in ours.anova.index:
+        if t in ("Cor Total", "Residual", "Pure Error"):
+            continue
+        po, pp = ours.anova.loc[t, "p"], paper.anova.loc[t, "p"] if t in paper.anova.index else float("nan")
+        lines.append(f"| {t} | {po:.3g} | {pp:.3g} |")
+    try:
+        from surrogate.optimize import optimize_target
+
+        sol = optimize_target(ours, 25.34)
+        lines += ["", "- our surface and the measured 25.34 deg (paper's choice: 0.310, 0.424, 0.085):", "```",
+                  sol.summary(), "```"]
+    except Exception as exc:  # the target may lie outside our surface's range
+        lines += ["", f"- our surface and the target 25.34 deg: {exc}"]
+    return lines
+
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--preset", default="reduced")
@@ -152,6 +193,8 @@ def main(argv=None):
                   "ranking by F (paper): S6, S7, S5, S3, S9, S4, S8, S1, S2"]
     else:
         lines += ["", "PB significance ranking: needs all 15 PB runs (not run here)."]
+    if "bbd" in results and results["bbd"].sizes["run"] == 17:
+        lines += bbd_section(results["bbd"], out)
     (out / "report.md").write_text("\n".join(lines) + "\n")
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
     try:

@@ -21,8 +21,9 @@ The method, step by step:
    pile row);
 5. the left and right flanks fitted separately with a robust (Huber) straight
    line on their straight part: the columns where the smoothed height lies in
-   ``fit_band`` (by default 15 % to 85 % of the pile height), which excludes
-   the rounded apex and the spread toe; selecting by column, not by height,
+   ``fit_band`` (by default 15 % to 85 % of the pile height): from the last
+   column above 85 % to the first column below 15 % going outwards from the
+   apex, which excludes the rounded (or flat, dented) top and the spread toe; selecting by column, not by height,
    keeps a ragged seed-sized edge from biasing the slope.
 
 Angles are in degrees from the horizontal (the base line), positive for a pile.
@@ -465,14 +466,18 @@ def measure_repose_image(
     lo_h, hi_h = lo_frac * h_s, hi_frac * h_s
 
     def flank_range(direction: int) -> tuple[int, int]:
+        # from the apex outwards to the toe (the first column below lo_h); the flank starts after the
+        # LAST column at or above hi_h before the toe, so a dip in a flat or ragged top is not taken
+        # for the flank
         i = apex_i
         n = smooth.size
-        while 0 <= i < n and smooth[i] >= hi_h:
-            i += direction
-        start = i
+        last_hi = apex_i
         while 0 <= i < n and smooth[i] >= lo_h:
+            if smooth[i] >= hi_h:
+                last_hi = i
             i += direction
         end = i - direction
+        start = last_hi + direction
         return (end, start) if direction < 0 else (start, end)
 
     results = {}

@@ -179,10 +179,10 @@ def fit_flank(rho, h, *, fit_range=(0.15, 0.85), min_points: int = 4, min_height
     """Fit a straight line to the straight part of one flank.
 
     ``rho`` (m, >= 0, increasing) and ``h`` (m) are the surface profile from the axis outwards.  The
-    apex height ``H`` is the maximum of ``h``.  Going outwards from the apex, the fitted part starts
-    where the profile first drops below ``fit_range[1] * H`` and ends before it first drops below
-    ``fit_range[0] * H`` (so the rounded apex, the toe and loose seeds further out are excluded); a
-    least-squares line is fitted to that contiguous run.  This is the rule of the photo routine
+    apex height ``H`` is the maximum of ``h``.  Going outwards from the apex, the fitted part ends before
+    the profile first drops below ``fit_range[0] * H`` (the toe; loose seeds further out are excluded)
+    and starts after the last point at or above ``fit_range[1] * H`` before that (so a rounded, flat or
+    dented top is excluded); a least-squares line is fitted to that contiguous run.  This is the rule of the photo routine
     (:func:`jaxdem.imaging.measure_repose_image`, same default band), so the two measurements differ in
     their data (sphere profile vs rendered pixels) and fit (least squares vs Huber), not in what
     they call the flank.  A flank lower than ``min_height`` (m) or with fewer than ``min_points``
@@ -200,12 +200,10 @@ def fit_flank(rho, h, *, fit_range=(0.15, 0.85), min_points: int = 4, min_height
     H = h[i_apex]
     if H < min_height:
         return nan
-    below_hi = np.nonzero(h[i_apex:] < hi * H)[0]
-    if not below_hi.size:
-        return nan
-    i0 = i_apex + int(below_hi[0])
-    below_lo = np.nonzero(h[i0:] < lo * H)[0]
-    i1 = i0 + (int(below_lo[0]) if below_lo.size else h.size - i0)
+    below_lo = np.nonzero(h[i_apex:] < lo * H)[0]
+    i1 = i_apex + (int(below_lo[0]) if below_lo.size else h.size - i_apex)  # the toe
+    high = np.nonzero(h[i_apex:i1] >= hi * H)[0]
+    i0 = i_apex + int(high[-1]) + 1  # after the last point of the top
     r, y = rho[i0:i1], h[i0:i1]
     if r.size < min_points:
         return nan

@@ -91,9 +91,9 @@ class ReposeConfig:
     plate_radius: float = 0.0  # 0 = 4 cylinder diameters + 20 mm (for counting seeds on the plate)
     dtype: str = "float32"
     skin_fraction: float = 0.4
-    n_slices: int = 12
+    n_slices: int = 24
     slice_width: float = 3e-3
-    n_views: int = 12
+    n_views: int = 24
 
     def __post_init__(self):
         checks = [

@@ -105,10 +105,15 @@ def main(argv=None):
     ap.add_argument("--out-dir", default=str(ROOT / "studies" / "out" / "dem_vs_edem"))
     ap.add_argument("--no-image", action="store_true")
     ap.add_argument("--quiet", action="store_true")
+    ap.add_argument("--report-only", action="store_true",
+                    help="simulate nothing: report on the runs already in the stores (e.g. while a campaign runs)")
     a = ap.parse_args(argv)
     out = Path(a.out_dir)
     out.mkdir(parents=True, exist_ok=True)
     designs = paper_designs()
+    from jaxdem.presets import get_preset
+
+    m_cfg = get_preset(a.preset)  # the measurement settings of the preset as the code has them now
     rows, summary = [], {}
     results = {}
     for name in a.design:
@@ -117,13 +122,26 @@ def main(argv=None):
             df = df.iloc[: a.limit]
         params = [c for c in df.columns if c in PARAMETERS]
         design = df[["run", *params]]
-        ds = run_repose_campaign(design, out / f"{name}_runs.nc", preset=a.preset, replicates=a.replicates,
-                                 seed=a.seed, batch_size=a.batch_size, quiet=a.quiet,
-                                 measure_image=not a.no_image, packing=a.packing)
+        if a.report_only:
+            import xarray as xr
+
+            store = out / f"{name}_runs.nc"
+            if not store.exists():
+                print(f"{store}: no runs yet")
+                continue
+            with xr.open_dataset(store) as f:
+                ds = f.load()
+            df = df[df["run"].isin(ds["run"].values)]
+            ds = ds.sel(run=df["run"].values)
+        else:
+            ds = run_repose_campaign(design, out / f"{name}_runs.nc", preset=a.preset, replicates=a.replicates,
+                                     seed=a.seed, batch_size=a.batch_size, quiet=a.quiet,
+                                     measure_image=not a.no_image, packing=a.packing)
         if "final_sphere_position" in ds:
             # measure the stored piles with the current measurement code (cheap; the store keeps what the
             # code of its day measured)
-            ds = remeasure_repose(ds, measure_image=not a.no_image)
+            ds = remeasure_repose(ds, measure_image=not a.no_image, n_slices=m_cfg.n_slices, n_views=m_cfg.n_views,
+                                  slice_width=m_cfg.slice_width)
             ds.drop_vars(["final_sphere_position", "sphere_radius"]).to_netcdf(out / f"{name}_measured.nc")
         results[name] = ds
         ours = ds["repose_angle"].mean("replicate").values
@@ -168,8 +186,9 @@ def main(argv=None):
                      f"{m['within_1.5_deg']}/{m['piles']} | {m.get('silhouette_minus_geometric_mean', float('nan')):+.2f}, "
                      f"{m.get('silhouette_minus_geometric_sd', float('nan')):.2f} | "
                      f"{m.get('replicate_sd_pooled', float('nan')):.2f} |")
-    lines += ["", "Geometric: 12 slices of 3 mm; image: the same slabs rendered and measured by the photo routine; "
-              "silhouette: the whole pile rendered (a camera's view, as the lab photo of the measured 25.34 deg)."]
+    lines += ["", f"Geometric: {m_cfg.n_slices} slices of {m_cfg.slice_width * 1e3:g} mm; image: the same slabs "
+              f"rendered at {m_cfg.n_views} azimuths and measured by the photo routine; silhouette: the whole pile "
+              "rendered (a camera's view, as the lab photo of the measured 25.34 deg)."]
     if "pb" in results and results["pb"].sizes["run"] == 15:
         from surrogate.paper_data import factors_from_levels, load_table2_pb, pb_levels_used
         from surrogate.screening import analyze_pb_table

@@ -83,7 +83,8 @@ def main(argv=None):
         ds = run_repose_campaign(design, out / f"{tag}.nc", preset=cfg, replicates=replicates, seed=a.seed,
                                  batch_size=1, quiet=a.quiet)
         if "final_sphere_position" in ds:
-            ds = remeasure_repose(ds)  # the current measurement code on the stored piles
+            # the current measurement code and settings on the stored piles
+            ds = remeasure_repose(ds, n_slices=base.n_slices, n_views=base.n_views, slice_width=base.slice_width)
         r = summarize(ds, series=labels.pop("series"), n_seeds=cfg.n_seeds, cylinder_diameter=cfg.cylinder_diameter,
                       **labels)
         rows.append(r)

@@ -69,6 +69,8 @@ def main(argv=None):
     ap.add_argument("--compare-presets", action="store_true")
     ap.add_argument("--out-dir", default=str(ROOT / "studies" / "out" / "repose_vs_scale"))
     ap.add_argument("--quiet", action="store_true")
+    ap.add_argument("--report-only", action="store_true",
+                    help="simulate nothing: report on the configurations already in the stores")
     a = ap.parse_args(argv)
     out = Path(a.out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -80,8 +82,17 @@ def main(argv=None):
         # all replicates of one configuration run as one batch
         if replicates is None:
             replicates = a.replicates if cfg.n_seeds <= 500 else a.big_replicates
-        ds = run_repose_campaign(design, out / f"{tag}.nc", preset=cfg, replicates=replicates, seed=a.seed,
-                                 batch_size=1, quiet=a.quiet)
+        if a.report_only:
+            import xarray as xr
+
+            if not (out / f"{tag}.nc").exists():
+                print(f"{tag}: not run yet")
+                return
+            with xr.open_dataset(out / f"{tag}.nc") as f:
+                ds = f.load()
+        else:
+            ds = run_repose_campaign(design, out / f"{tag}.nc", preset=cfg, replicates=replicates, seed=a.seed,
+                                     batch_size=1, quiet=a.quiet)
         if "final_sphere_position" in ds:
             # the current measurement code and settings on the stored piles
             ds = remeasure_repose(ds, n_slices=base.n_slices, n_views=base.n_views, slice_width=base.slice_width)

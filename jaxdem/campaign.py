@@ -162,6 +162,24 @@ def _read_store(store: Path) -> xr.Dataset | None:
         raise CampaignError(f"cannot read the campaign store {store}: {exc}") from exc
 
 
+def _same_config(a_json: str, b_json: str, ignore: Iterable[str] = ()) -> bool:
+    """Whether two campaign configurations (JSON) agree, leaving out the dotted keys ``ignore``."""
+    if a_json == b_json:
+        return True
+    try:
+        a, b = json.loads(a_json), json.loads(b_json)
+    except (TypeError, ValueError):
+        return False
+    for key in ignore:
+        *path, last = key.split(".")
+        for d in (a, b):
+            for k in path:
+                d = d.get(k, {}) if isinstance(d, dict) else {}
+            if isinstance(d, dict):
+                d.pop(last, None)
+    return a == b
+
+
 def run_campaign(
     design,
     simulate: Callable,
@@ -173,12 +191,15 @@ def run_campaign(
     allowed: Iterable[str] | None = None,
     defaults: dict | None = None,
     quiet: bool = False,
+    config_ignore: Iterable[str] = (),
 ) -> xr.Dataset:
     """Run every run of ``design`` that is not yet in ``store`` (netCDF), in batches, and return all.
 
     ``config`` (JSON-able) identifies the campaign: it is recorded in the store's attrs
     (``campaign_config``) and a re-run against a store written with another configuration is refused
-    (use another store).  Runs already in the store must have the same parameter values as the design
+    (use another store); ``config_ignore``: dotted keys (``"repose_config.n_slices"``) left out of that
+    comparison (settings that do not change the simulations, e.g. how the stored piles are measured).
+    Runs already in the store must have the same parameter values as the design
     (else the design changed: refused).  ``attrs`` are added to the store's attrs.  Progress (runs done,
     ETA, and the simulator's status text) is shown with tqdm unless ``quiet``.
     """
@@ -190,7 +211,8 @@ def run_campaign(
     existing = _read_store(store)
     done: set = set()
     if existing is not None:
-        if cfg_json is not None and existing.attrs.get("campaign_config", cfg_json) != cfg_json:
+        if cfg_json is not None and not _same_config(existing.attrs.get("campaign_config", cfg_json), cfg_json,
+                                                     config_ignore):
             raise CampaignError(
                 f"the store {store} was written with a different configuration "
                 f"({existing.attrs.get('campaign_config')[:120]}...); write to a new file"

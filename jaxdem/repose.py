@@ -733,5 +733,8 @@ def run_repose_campaign(
 
     config = {"repose_config": cfg.as_dict(), "replicates": int(replicates), "seed": int(seed), "dt": dt,
               "measure_image": bool(measure_image), "packing": packing}
+    # measurement settings and the neighbour-list skin do not change the simulated piles (stored, and
+    # measured again by the studies): a store may be resumed across changes of them
+    ignore = [f"repose_config.{k}" for k in ("n_slices", "slice_width", "n_views", "skin_fraction")]
     return run_campaign(ds_design, simulate, store, batch_size=batch_size, config=config, quiet=quiet,
-                        allowed=list(PARAMETERS))
+                        allowed=list(PARAMETERS), config_ignore=ignore)

@@ -98,3 +98,20 @@ def test_load_design_forms_and_errors(tmp_path):
     assert load_design(p)["run"].values.tolist() == [10, 12]
     with pytest.raises(FileNotFoundError):
         load_design(tmp_path / "missing.csv")
+
+
+def test_config_ignore_allows_resuming_across_measurement_settings(tmp_path, design_csv):
+    store = tmp_path / "runs.nc"
+    cfg = {"repose_config": {"n_seeds": 250, "n_slices": 12}, "seed": 0}
+    run_campaign(design_csv, FakeSim(), store, batch_size=3, allowed=NAMES, quiet=True, config=cfg)
+    changed = {"repose_config": {"n_seeds": 250, "n_slices": 24}, "seed": 0}
+    with pytest.raises(CampaignError, match="different configuration"):
+        run_campaign(design_csv, FakeSim(), store, batch_size=3, allowed=NAMES, quiet=True, config=changed)
+    sim = FakeSim()
+    run_campaign(design_csv, sim, store, batch_size=3, allowed=NAMES, quiet=True, config=changed,
+                 config_ignore=["repose_config.n_slices"])
+    assert sim.calls == []
+    other = {"repose_config": {"n_seeds": 500, "n_slices": 24}, "seed": 0}
+    with pytest.raises(CampaignError, match="different configuration"):
+        run_campaign(design_csv, FakeSim(), store, batch_size=3, allowed=NAMES, quiet=True, config=other,
+                     config_ignore=["repose_config.n_slices"])

@@ -105,3 +105,52 @@ def rolling_torque_epsd(m_old, n, omega_rel, kn, r_eff, mu_r, fn_el, dt):
     ln = _norm(m_new)
     m_new = m_new * jnp.where(ln > cap, cap / jnp.where(ln > 0, ln, 1.0), 1.0)[..., None]
     return m_new, m_new
+
+
+# ---------------------------------------------------------------------------------------------------
+# rolling-resistance models: ONE registry, name -> function with one signature
+# ---------------------------------------------------------------------------------------------------
+# Every model takes (mu_r, fn, fn_el, kn, r_eff, arm_i, arm_j, w_i, w_j, n, hist, dt, omega_reg):
+# rolling friction coefficient, total and elastic normal force (N), secant normal stiffness (N/m),
+# effective radius (m), contact point minus COM of i and of j (m; arm_j None for a wall), angular
+# velocities of i and j (rad/s; w_j None for a wall), unit normal i -> j, rolling history (torque),
+# time step (s), regularisation speed (rad/s); and returns (torque on i, torque on j, new history).
+# A new model is one function here and one line in ROLLING_REGISTRY.
+
+
+def rolling_none(mu_r, fn, fn_el, kn, r_eff, arm_i, arm_j, w_i, w_j, n, hist, dt, omega_reg):
+    """No rolling resistance: zero torques, history unchanged."""
+    zero = jnp.zeros_like(w_i)
+    return zero, zero, hist
+
+
+def rolling_edem(mu_r, fn, fn_el, kn, r_eff, arm_i, arm_j, w_i, w_j, n, hist, dt, omega_reg):
+    """EDEM constant directional torque on each body with its own w and arm (:func:`rolling_torque_edem`)."""
+    ti = rolling_torque_edem(mu_r, fn, _norm(arm_i), w_i, omega_reg)
+    tj = jnp.zeros_like(w_i) if arm_j is None else rolling_torque_edem(mu_r, fn, _norm(arm_j), w_j, omega_reg)
+    return ti, tj, hist
+
+
+def _omega_rel(w_i, w_j):
+    return w_i if w_j is None else w_i - w_j
+
+
+def rolling_cdt(mu_r, fn, fn_el, kn, r_eff, arm_i, arm_j, w_i, w_j, n, hist, dt, omega_reg):
+    """LIGGGHTS ``rolling_friction cdt`` on the relative angular velocity (:func:`rolling_torque_cdt`)."""
+    ti = rolling_torque_cdt(mu_r, fn_el, r_eff, _omega_rel(w_i, w_j), omega_reg)
+    return ti, -ti, hist
+
+
+def rolling_epsd(mu_r, fn, fn_el, kn, r_eff, arm_i, arm_j, w_i, w_j, n, hist, dt, omega_reg):
+    """LIGGGHTS ``rolling_friction epsd2`` spring with history (:func:`rolling_torque_epsd`)."""
+    ti, h = rolling_torque_epsd(hist, n, _omega_rel(w_i, w_j), kn, r_eff, mu_r, fn_el, dt)
+    return ti, -ti, h
+
+
+#: rolling-resistance models by name; ``jaxdem.simulate.ROLLING_MODELS`` and the CLI choices derive from it
+ROLLING_REGISTRY = {
+    "edem": rolling_edem,
+    "cdt": rolling_cdt,
+    "epsd": rolling_epsd,
+    "none": rolling_none,
+}

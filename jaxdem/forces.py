@@ -29,24 +29,10 @@ def _cross(a, b):
 
 
 def _rolling(cfg, mu_r, fn, fn_el, sn_sec, r_eff, arm_i, arm_j, w_i, w_j, n, hist_r, dt):
-    """Rolling torques (on i, on j) and the new rolling history for a set of contacts."""
-    model = cfg.rolling_model
-    zero = jnp.zeros_like(w_i)
-    if model == "none":
-        return zero, zero, hist_r
-    if model == "edem":
-        ti = contact.rolling_torque_edem(mu_r, fn, norm3(arm_i), w_i, cfg.rolling_omega_reg)
-        tj = zero if arm_j is None else contact.rolling_torque_edem(
-            mu_r, fn, norm3(arm_j), w_j, cfg.rolling_omega_reg)
-        return ti, tj, hist_r
-    w_rel = w_i - (0.0 if w_j is None else w_j)
-    if model == "cdt":
-        ti = contact.rolling_torque_cdt(mu_r, fn_el, r_eff, w_rel, cfg.rolling_omega_reg)
-        return ti, -ti, hist_r
-    if model == "epsd":
-        ti, h = contact.rolling_torque_epsd(hist_r, n, w_rel, sn_sec, r_eff, mu_r, fn_el, dt)
-        return ti, -ti, h
-    raise ValueError(f"rolling_model={model!r} is not one of 'edem', 'cdt', 'epsd', 'none'")
+    """Rolling torques (on i, on j) and the new rolling history for a set of contacts: the model
+    ``cfg.rolling_model`` of :data:`jaxdem.contact.ROLLING_REGISTRY` (``arm_j``/``w_j`` None for walls)."""
+    model = contact.ROLLING_REGISTRY[cfg.rolling_model]
+    return model(mu_r, fn, fn_el, sn_sec, r_eff, arm_i, arm_j, w_i, w_j, n, hist_r, dt, cfg.rolling_omega_reg)
 
 
 def compute_forces(cfg, state, xs, bodies, params, dt=None):

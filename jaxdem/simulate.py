@@ -28,7 +28,9 @@ from .neighbors import build_pairs, build_wall_lists, grid_for_box, pair_keys, r
 from .state import Bodies, NeighborList, State
 from .walls import Walls, make_walls
 
-ROLLING_MODELS = ("edem", "cdt", "epsd", "none")
+from .contact import ROLLING_REGISTRY as _ROLLING_REGISTRY  # noqa: E402
+
+ROLLING_MODELS = tuple(_ROLLING_REGISTRY)  # names of the rolling-resistance models
 
 
 @dataclasses.dataclass(frozen=True)

@@ -516,9 +516,9 @@ def _section(title: str, text) -> str:
 
 
 def _summary_json(res: ReproductionResult) -> dict:
-    from surrogate.rsm import _jsonable
+    from surrogate.jsonable import jsonable
 
-    return _jsonable({
+    return jsonable({
         "table3": {n: {"ss": r["ss"], "F": r["F"], "p": r["p"]} for n, r in res.pb.effects.iterrows()},
         "significant": res.pb.significant, "curvature": res.pb.curvature,
         "table4_relative_error_percent": list(res.ascent["relative_error_percent"]),

@@ -91,9 +91,9 @@ class TargetSolution:
     def to_dict(self) -> dict:
         """JSON-ready: ``optimum`` {natural: {name: v}, coded, predicted, desirability} and
         ``solution_ranges`` {name: [min, max]} (the keys of ``demcal rsm --target --json``)."""
-        from .rsm import _jsonable
+        from .jsonable import jsonable
 
-        return _jsonable({
+        return jsonable({
             "target": self.target, "reachable": self.reachable, "seed": self.seed, "n_starts": self.n_starts,
             "desirability_limits": list(self.limits),
             "optimum": {"natural": self.best, "coded": dict(zip(self.factor_names, self.best_coded)),

@@ -39,6 +39,7 @@ import statsmodels.api as sm
 from scipy import stats
 
 from .coding import Factor, to_coded, to_natural
+from .jsonable import jsonable
 
 __all__ = ["QuadraticRSM", "fit_quadratic", "canonical_analysis", "fit_quadratic_table", "term_names", "model_matrix", "table_to_arrays"]
 
@@ -84,7 +85,7 @@ def table_to_arrays(table, factors: Sequence[Factor], response: str):
         v = pd.to_numeric(pd.Series(np.ravel(cols[c])), errors="coerce").to_numpy(dtype=float)
         bad = np.flatnonzero(~np.isfinite(v))
         if bad.size:
-            raise ValueError(f"column {c!r} has missing or non-numeric value(s) in row(s) {list(bad[:5] + 1)}")
+            raise ValueError(f"column {c!r} has missing or non-numeric value(s) in row(s) {[int(i) for i in bad[:5] + 1]}")
         out.append(v)
     return np.column_stack(out[:-1]), out[-1]
 
@@ -300,7 +301,7 @@ class QuadraticRSM:
         """
         c = self.canonical
         names = self.factor_names
-        return _jsonable({
+        return jsonable({
             "response": self.response,
             "factors": {L: {"name": f.name, "low": f.low, "high": f.high, "units": f.units}
                         for L, f in zip(_letters(self.k), self.factors)},
@@ -321,24 +322,6 @@ class QuadraticRSM:
                                  "kind": c["kind"], "eigenvalues": list(c["eigenvalues"]),
                                  "predicted": c["predicted"]},
         })
-
-
-def _jsonable(obj):
-    """Recursively convert numpy scalars/arrays to Python types and NaN/inf to None."""
-    if isinstance(obj, dict):
-        return {str(k): _jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_jsonable(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return [_jsonable(v) for v in obj.tolist()]
-    if isinstance(obj, (bool, np.bool_)):
-        return bool(obj)
-    if isinstance(obj, (int, np.integer)):
-        return int(obj)
-    if isinstance(obj, (float, np.floating)):
-        v = float(obj)
-        return v if np.isfinite(v) else None
-    return obj
 
 
 def canonical_analysis(b0: float, b, B, factors: Sequence[Factor], threshold: float | str = "rsm") -> dict:

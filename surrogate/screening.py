@@ -22,7 +22,7 @@ Model and ANOVA (Design-Expert conventions):
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Sequence
 
 import numpy as np
@@ -30,7 +30,11 @@ import pandas as pd
 from scipy import stats
 
 from .coding import Factor, to_coded
-from .rsm import _jsonable, table_to_arrays
+from .jsonable import jsonable
+from .rsm import table_to_arrays
+
+#: fewer residual degrees of freedom than this and the F tests get a warning
+MIN_RESIDUAL_DF = 3
 
 __all__ = ["ScreeningResult", "analyze_pb", "analyze_pb_table"]
 
@@ -74,6 +78,7 @@ class ScreeningResult:
     mean: float = np.nan
     cv_percent: float = np.nan
     adeq_precision: float = np.nan
+    warnings: list = field(default_factory=list)
 
     @property
     def significant(self) -> list[str]:
@@ -106,7 +111,7 @@ class ScreeningResult:
         ``{source, ss, df, ms, F, p}``), ``curvature`` {ss, df, F, p, ...}, ``significant``."""
         eff = {n: {k: row[k] for k in ("coef", "coef_se", "effect", "ss", "percent", "F", "p", "rank")}
                for n, row in self.effects.iterrows()}
-        return _jsonable({
+        return jsonable({
             "response": self.response, "n_runs": int(len(self.y)), "curvature_mode": self.curvature_mode,
             "factors": {f.name: {"low": f.low, "high": f.high, "units": f.units} for f in self.factors},
             "effects": eff,
@@ -117,6 +122,7 @@ class ScreeningResult:
             **{k: getattr(self, k) for k in ("r2", "adj_r2", "pred_r2", "std_dev", "mean", "cv_percent",
                                              "adeq_precision")},
             "significant": self.significant,
+            "warnings": list(self.warnings),
         })
 
     def summary(self) -> str:
@@ -130,6 +136,7 @@ class ScreeningResult:
         c = self.curvature
         lines += ["", f"Curvature: SS {c['ss']:.4g} (1 df), F {c['F']:.4g}, p {c['p']:.4g}; "
                       f"mean factorial {c['mean_factorial']:.4g}, mean centre {c['mean_centre']:.4g}"]
+        lines += [f"WARNING: {w}" for w in self.warnings]
         if self.snapped > 1e-12:
             lines.append(f"(levels snapped to nominal -1/0/+1; largest adjustment {self.snapped:.3g} coded units)")
         return "\n".join(lines)
@@ -264,8 +271,12 @@ def analyze_pb(natural, y, factors: Sequence[Factor], *, response: str = "y", cu
     curv["coef"] = float(beta[-1]) if M.shape[1] > k + 1 else float(curv["mean_centre"] - curv["mean_factorial"])
     effects["significance"] = [_stars(p) if np.isfinite(p) else "" for p in effects["p"]]
     effects["rank"] = effects["effect"].abs().rank(ascending=False, method="min").astype(int)
+    warn = []
+    if df_res < MIN_RESIDUAL_DF:
+        warn.append(f"only {df_res} residual degree(s) of freedom ({n} runs, {M.shape[1] - 1} model terms): "
+                    f"F and p are unreliable; add runs or centre points (>= {MIN_RESIDUAL_DF} residual df)")
     return ScreeningResult(factors=factors, response=response, coded_runs=Cs, y=y, effects=effects, anova=anova,
-                           curvature=curv, curvature_mode=curvature, snapped=snapped,
+                           curvature=curv, curvature_mode=curvature, snapped=snapped, warnings=warn,
                            params=pd.Series(beta[:1 + k], index=["Intercept"] + names),
                            params_natural=pd.Series(b_nat, index=names_nat), **stats_)
 

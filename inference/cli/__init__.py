@@ -4,8 +4,9 @@ Each sub-command lives in its own module of this package and exposes
 ``register(subparsers)`` (adds its parser, sets ``func``).  Modules are
 discovered automatically, so adding a command never touches this file.
 
-Bad input raises :class:`CLIError` (or ``ValueError``); ``main`` turns it into a
-one-line message on stderr and exit code 2, never a traceback.
+Bad input raises :class:`CLIError` (or ``ValueError`` / ``FileNotFoundError``); ``main`` turns it
+into a one-line message on stderr and exit code 2.  Any other exception (a ``KeyError`` from a bug)
+keeps its traceback.  Shared helpers live in the private module ``_common``.
 """
 from __future__ import annotations
 
@@ -43,11 +44,27 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     try:
         rc = args.func(args)
-    except (CLIError, ValueError, FileNotFoundError, KeyError) as exc:
+        sys.stdout.flush()
+    except (CLIError, ValueError, FileNotFoundError) as exc:
+        # bad input only: a KeyError, IndexError, ... is a bug and keeps its traceback
         msg = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         print(f"demcal {args.command}: error: {msg}", file=sys.stderr)
         return 2
+    except BrokenPipeError:
+        # the reader went away (``demcal rsm ... | head``): not an error of ours
+        _silence_stdout()
+        return 0
     return int(rc or 0)
+
+
+def _silence_stdout():
+    import os
+
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    except (OSError, ValueError):  # pragma: no cover - no real stdout (pytest capture)
+        pass
 
 
 if __name__ == "__main__":  # pragma: no cover

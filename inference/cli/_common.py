@@ -1,0 +1,173 @@
+"""Helpers shared by the ``demcal`` sub-commands: reading runs (CSV or a netCDF runs store), parsing
+``--factor`` / ``NAME=VALUE`` options, checking output paths before long work, printing JSON."""
+from __future__ import annotations
+
+import json
+import math
+import os
+from pathlib import Path
+
+from inference.cli import CLIError
+
+NETCDF_SUFFIXES = (".nc", ".nc4", ".netcdf")
+
+
+def read_runs_csv(path: str):
+    """Read a CSV of design runs (``#`` comment lines allowed) into a DataFrame, or raise CLIError."""
+    import pandas as pd
+
+    p = Path(path)
+    if not p.is_file():
+        raise CLIError(f"CSV file not found: {path}")
+    try:
+        df = pd.read_csv(p, comment="#", skipinitialspace=True)
+    except Exception as exc:  # pandas parser/empty-file errors
+        raise CLIError(f"cannot read CSV {path}: {first_line(exc)}") from None
+    if df.empty:
+        raise CLIError(f"CSV {path} has no data rows")
+    df.columns = [str(c).strip() for c in df.columns]
+    return df
+
+
+def read_runs(path: str, replicates: str = "stack"):
+    """Runs as a DataFrame from a CSV or a netCDF runs store (``demcal simulate --out``): replicates
+    stacked as runs or averaged (:func:`surrogate.runs.runs_table`)."""
+    from surrogate.runs import runs_table
+
+    p = Path(path)
+    if p.suffix.lower() not in NETCDF_SUFFIXES:
+        return read_runs_csv(path)
+    if not p.is_file():
+        raise CLIError(f"runs file not found: {path}")
+    ds = open_netcdf(p, "runs store")
+    try:
+        return runs_table(ds, replicates)
+    except ValueError as exc:
+        raise CLIError(f"{path}: {exc}") from None
+
+
+def open_netcdf(path, what: str):
+    """Load a netCDF file into memory, or raise CLIError naming it."""
+    import xarray as xr
+
+    try:
+        with xr.open_dataset(path) as ds:
+            return ds.load()
+    except Exception as exc:  # netCDF4/h5netcdf raise many kinds
+        raise CLIError(f"cannot read the {what} {path}: {first_line(exc)}") from None
+
+
+def parse_factor_args(specs, table=None):
+    """``["NAME:LOW:HIGH" | "NAME", ...]`` -> list of Factor, or raise CLIError.
+
+    A bare ``NAME`` takes LOW/HIGH from ``table``: the smallest and largest value of that column (the
+    design's levels when every factor reaches them, as in PB, BBD and ascent designs).
+    """
+    from surrogate.coding import Factor, parse_factor
+
+    if not specs:
+        raise CLIError("at least one --factor NAME:LOW:HIGH is required")
+    factors = []
+    try:
+        for s in specs:
+            if ":" in s or table is None:
+                factors.append(parse_factor(s))
+                continue
+            name = s.strip()
+            if name not in table.columns:
+                raise CLIError(f"--factor {name!r}: no such column; columns: {sorted(map(str, table.columns))}")
+            col = table[name].astype(float)
+            lo, hi = float(col.min()), float(col.max())
+            if not lo < hi:
+                raise CLIError(f"--factor {name!r}: the column is constant ({lo:g}); give NAME:LOW:HIGH")
+            factors.append(Factor(name, lo, hi))
+    except ValueError as exc:
+        raise CLIError(str(exc)) from None
+    names = [f.name for f in factors]
+    dup = sorted({n for n in names if names.count(n) > 1})
+    if dup:
+        raise CLIError(f"factor(s) given twice: {dup}")
+    return factors
+
+
+def parse_assignments(items, what: str) -> dict:
+    """``["NAME=NUMBER", ...]`` -> {name: float}, or raise CLIError naming the bad item."""
+    out = {}
+    for item in items:
+        if "=" not in item:
+            raise CLIError(f"{what} {item!r} is not NAME=VALUE")
+        k, v = (s.strip() for s in item.split("=", 1))
+        try:
+            out[k] = float(v)
+        except ValueError:
+            raise CLIError(f"{what} {k}={v!r}: the value is not a number") from None
+    return out
+
+
+def check_writable_file(path, option: str = "--out"):
+    """Raise CLIError now (before any long work) if the file ``path`` could not be written."""
+    if path is None:
+        return
+    p = Path(path)
+    if p.exists() and p.is_dir():
+        raise CLIError(f"{option} {path}: is a directory, expected a file")
+    parent = p.parent if str(p.parent) else Path(".")
+    for a in [parent, *parent.parents]:
+        if a.exists():
+            if not a.is_dir():
+                raise CLIError(f"{option} {path}: {a} is a file, not a folder")
+            if not os.access(a, os.W_OK | os.X_OK):
+                raise CLIError(f"{option} {path}: no permission to write in {a}")
+            break
+    if p.exists() and not os.access(p, os.W_OK):
+        raise CLIError(f"{option} {path}: no permission to write the file")
+
+
+def check_writable_dir(path, option: str = "--out"):
+    """Raise CLIError now if the folder ``path`` could not be created or written."""
+    if path is None:
+        return
+    p = Path(path)
+    if p.exists() and not p.is_dir():
+        raise CLIError(f"{option} {path}: is a file, expected a folder")
+    for a in [p, *p.parents]:
+        if a.exists():
+            if not a.is_dir():
+                raise CLIError(f"{option} {path}: {a} is a file, not a folder")
+            if not os.access(a, os.W_OK | os.X_OK):
+                raise CLIError(f"{option} {path}: no permission to write in {a}")
+            break
+
+
+def print_json(obj, **kw):
+    """One JSON object on stdout (numpy types and NaN made JSON-safe by :func:`surrogate.jsonable.jsonable`)."""
+    from surrogate.jsonable import jsonable
+
+    print(json.dumps(jsonable(obj), **kw))
+
+
+def first_line(exc) -> str:
+    text = str(exc).strip()
+    return text.splitlines()[0] if text else type(exc).__name__
+
+
+def finite(name, v, positive=False):
+    if v is None or not math.isfinite(v) or (positive and v <= 0):
+        raise CLIError(f"{name} must be a finite number{' > 0' if positive else ''}, got {v}")
+
+
+def add_runs_arguments(p, what: str = "runs"):
+    """The runs file argument and ``--replicates stack|mean`` shared by screen, rsm, calibrate."""
+    from surrogate.runs import REPLICATE_MODES
+
+    p.add_argument("runs", metavar="RUNS",
+                   help=f"{what}: CSV (one row per run: factor columns in natural units and the response) or "
+                        "the .nc store of `demcal simulate --out`")
+    p.add_argument("--replicates", choices=REPLICATE_MODES, default="stack",
+                   help="for a .nc store: every replicate a run (stack, default) or the mean over replicates")
+
+
+def add_factor_argument(p, extra: str = ""):
+    p.add_argument("--factor", action="append", metavar="NAME:LOW:HIGH", required=True,
+                   help="factor column and its natural values at coded -1/+1 (repeat per factor); NAME alone "
+                        "takes LOW/HIGH from the smallest/largest value in the runs" + extra)

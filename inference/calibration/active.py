@@ -105,7 +105,7 @@ def sequential_calibration(simulate, names, lower, upper, observed, *, observati
                         seed=int(seed) + 1000 + it, **sampler)
         s = cal.samples
         w = np.array([np.diff(hdi(s[:, j]))[0] for j in range(k)])
-        pp = cal.idata.posterior_predictive[cal.likelihood.response].values.ravel()
+        pp = cal.predictive_samples
         pp_mean = float(pp.mean())
         shrink = np.nan if prev_w is None else float(np.max(np.abs(w - prev_w) / prev_w))
         ok_pp = abs(pp_mean - observed) <= tol

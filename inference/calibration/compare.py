@@ -102,14 +102,13 @@ def compare_with_optimum(cal: Calibration, optimum: dict, measured: dict | None 
     quant = np.mean(s < opt, axis=0)
     prior_mean, prior_var = cal.prior.mean_var()
     post_var = s.var(axis=0, ddof=1)
-    lp = cal.run.log_prob.reshape(-1)
+    lp = cal.log_prob_samples
     thr = float(np.quantile(lp, 1.0 - hdi_prob))
     lp_opt = float(cal.log_posterior(opt)[0])
     mu_o, sd_o = cal.predictive(opt)
     mu_m, sd_m = cal.predictive(cal.map)
-    pp = cal.idata.posterior_predictive[cal.likelihood.response].values.ravel()
+    pp = cal.predictive_samples
     corr = np.corrcoef(s.T) if len(names) > 1 else np.ones((1, 1))
-    lik = cal.likelihood
     ds = xr.Dataset(
         {
             "rsm_optimum": ("parameter", opt),
@@ -130,20 +129,20 @@ def compare_with_optimum(cal: Calibration, optimum: dict, measured: dict | None 
             "optimum_in_hdr": ((), int(lp_opt >= thr), {"long_name": f"optimum inside the joint {hdi_prob:.0%} HPD region"}),
             "optimum_log_posterior": ((), lp_opt),
             "hdr_log_posterior_threshold": ((), thr),
-            "predictive_mean_optimum": ((), float(mu_o[0]), {"units": lik.units}),
-            "predictive_sd_optimum": ((), float(sd_o[0]), {"units": lik.units}),
-            "predictive_mean_map": ((), float(mu_m[0]), {"units": lik.units}),
-            "predictive_sd_map": ((), float(sd_m[0]), {"units": lik.units}),
-            "predictive_mean_posterior": ((), float(pp.mean()), {"units": lik.units}),
-            "predictive_sd_posterior": ((), float(pp.std(ddof=1)), {"units": lik.units}),
-            "observed_quantile_in_predictive": ((), float(np.mean(pp < lik.observed))),
+            "predictive_mean_optimum": ((), float(mu_o[0]), {"units": cal.units}),
+            "predictive_sd_optimum": ((), float(sd_o[0]), {"units": cal.units}),
+            "predictive_mean_map": ((), float(mu_m[0]), {"units": cal.units}),
+            "predictive_sd_map": ((), float(sd_m[0]), {"units": cal.units}),
+            "predictive_mean_posterior": ((), float(pp.mean()), {"units": cal.units}),
+            "predictive_sd_posterior": ((), float(pp.std(ddof=1)), {"units": cal.units}),
+            "observed_quantile_in_predictive": ((), float(np.mean(pp < cal.observed))),
         },
         coords={"parameter": names, "parameter_2": names},
-        attrs={"hdi_prob": hdi_prob, "observed": lik.observed, "observation_variance": lik.observation_variance,
-               "simulation_variance": lik.simulation_variance, "units": lik.units, "response": lik.response,
-               "surrogate": getattr(lik.surrogate, "label", "?"), "seed": cal.seed,
+        attrs={"hdi_prob": hdi_prob, "observed": cal.observed, "observation_variance": cal.observation_variance,
+               "simulation_variance": cal.simulation_variance, "units": cal.units, "response": cal.response,
+               "surrogate": getattr(cal.surrogate, "label", "?"), "seed": cal.seed,
                "converged": int(cal.converged), "convergence_messages": "; ".join(cal.messages) or "none",
-               "rhat_max": float(np.nanmax(cal.run.rhat)), "ess_bulk_min": float(np.nanmin(cal.run.ess_bulk)),
+               "rhat_max": float(np.nanmax(cal.rhat)), "ess_bulk_min": float(np.nanmin(cal.ess_bulk)),
                "prior": "; ".join(f"{n}: {d}" for n, d in cal.prior.describe().items())},
     )
     return Comparison(ds)

@@ -61,7 +61,7 @@ class GaussianLikelihood:
         var = self.observation_variance + self.simulation_variance
         if self.include_surrogate_variance:
             var = var + sd**2
-        return mean, np.maximum(var, 1e-300)
+        return mean, np.maximum(np.broadcast_to(var, np.shape(mean)), 1e-300)
 
     def loglike(self, x):
         mean, var = self.mean_variance(x)

@@ -136,12 +136,12 @@ def paper_comparison(out_dir, *, seed: int = 0, photo_sd: float = ASSUMED_PHOTO_
                                 title="Posterior (GP surrogate, flat prior) with the RSM optimum"),
         "marginals": plots.marginals_plot(cal, out / "bayes_marginals.png", prob.optimum, prob.measured),
         "predictive": plots.predictive_plot(cal, out / "bayes_predictive.png", cmp_),
-        "surface": plots.gp_surface_plot(cal.likelihood.surrogate, out / "bayes_gp_surface.png", prob.optimum,
+        "surface": plots.gp_surface_plot(cal.surrogate, out / "bayes_gp_surface.png", prob.optimum,
                                          prob.observed),
     }
     ds = cmp_.dataset
     obs_note = ("the paper reports no sd of its ten photos; ASSUMED photo sd "
-                f"{prob.photo_sd:g} deg, so the observation's standard error is {np.sqrt(cal.likelihood.observation_variance):.3f} deg"
+                f"{prob.photo_sd:g} deg, so the observation's standard error is {np.sqrt(cal.observation_variance):.3f} deg"
                 if not np.isfinite(float(prob.observations["repose_angle_sd"])) else
                 f"photo sd {prob.photo_sd:g} deg from the observations")
     lines = [
@@ -166,7 +166,7 @@ def paper_comparison(out_dir, *, seed: int = 0, photo_sd: float = ASSUMED_PHOTO_
         "### Posterior (GP surrogate, uniform prior over the BBD box)",
         "",
         f"Likelihood: N(observed {prob.observed:g} deg | GP mean, variance = observation "
-        f"{cal.likelihood.observation_variance:.4f} + simulation scatter {cal.likelihood.simulation_variance:.4f} "
+        f"{cal.observation_variance:.4f} + simulation scatter {cal.simulation_variance:.4f} "
         f"(GP white noise) + GP predictive variance); {obs_note}.",
         f"Sampler: emcee, {cal.run.settings['n_ensembles']} independent ensembles x {cal.run.settings['n_walkers']} walkers, "
         f"steps {list(map(int, cal.run.n_steps))}, max tau {cal.run.tau.max():.1f}, R-hat max {np.nanmax(cal.run.rhat):.3f}, "

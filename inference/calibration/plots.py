@@ -130,7 +130,7 @@ def predictive_plot(cal, path, comparison=None):
     """Posterior predictive distribution of a new observed value against the observation."""
     plt = _plt()
     lik = cal.likelihood
-    pp = cal.idata.posterior_predictive[lik.response].values.ravel()
+    pp = cal.predictive_samples
     pr = cal.idata.prior_predictive[lik.response].values.ravel()
     with plt.rc_context(_RC):
         fig, ax = plt.subplots(figsize=(4.2, 2.8))

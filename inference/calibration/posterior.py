@@ -84,6 +84,50 @@ class Calibration:
         """All kept posterior draws ``(n, k)``, natural units."""
         return self.run.flat()
 
+    @property
+    def log_prob_samples(self) -> np.ndarray:
+        """Log posterior of every kept draw (same order as :attr:`samples`)."""
+        return np.asarray(self.run.log_prob).reshape(-1)
+
+    @property
+    def predictive_samples(self) -> np.ndarray:
+        """Posterior-predictive draws of a new observed value (the likelihood's response)."""
+        return np.asarray(self.idata.posterior_predictive[self.likelihood.response].values).ravel()
+
+    @property
+    def rhat(self) -> np.ndarray:
+        """Rank-normalised split R-hat per parameter, across the independent ensembles."""
+        return np.asarray(self.run.rhat)
+
+    @property
+    def ess_bulk(self) -> np.ndarray:
+        """Bulk effective sample size per parameter."""
+        return np.asarray(self.run.ess_bulk)
+
+    @property
+    def observed(self) -> float:
+        return float(self.likelihood.observed)
+
+    @property
+    def response(self) -> str:
+        return self.likelihood.response
+
+    @property
+    def units(self) -> str:
+        return self.likelihood.units
+
+    @property
+    def surrogate(self):
+        return self.likelihood.surrogate
+
+    @property
+    def observation_variance(self) -> float:
+        return float(self.likelihood.observation_variance)
+
+    @property
+    def simulation_variance(self) -> float:
+        return float(self.likelihood.simulation_variance)
+
     def full_point(self, x):
         """Insert the fixed parameters: ``(m, k_free)`` -> ``(m, k_surrogate)``."""
         return _Full(self.likelihood.surrogate.names, self.names, self.fixed)(x)

@@ -1,7 +1,9 @@
-"""``demcal calibrate CSV --factor NAME:LOW:HIGH ... --response COL --observed MEAN --observed-sd SD``.
+"""``demcal calibrate RUNS --factor NAME:LOW:HIGH ... --response COL (--observed MEAN --observed-sd SD | --observations OBS.nc)``.
 
 Bayesian calibration of the factors against one observed response: a surrogate (GP or the quadratic
-RSM) fitted to the CSV's design runs, a Gaussian likelihood (observation variance SD^2/N + surrogate
+RSM) fitted to the design runs (a CSV or the ``.nc`` store of ``demcal simulate``, ``--replicates
+stack|mean``; ``--factor NAME`` alone takes LOW/HIGH from the runs); the observation from the command
+line or from the Dataset of ``demcal observe --out`` (``<quantity>_mean``, ``_sd``, ``_n``); a Gaussian likelihood (observation variance SD^2/N + surrogate
 predictive variance + simulation scatter), uniform priors over the box (or ``--prior NAME=normal:MU:SD``
 truncated to it), emcee sampling until 50 autocorrelation times, and the comparison with the RSM
 target optimum.  ``--json`` prints one object with keys ``posterior`` {NAME: {median, hdi94, map}},
@@ -10,24 +12,30 @@ target optimum.  ``--json`` prints one object with keys ``posterior`` {NAME: {me
 """
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
 
 from inference.cli import CLIError
+from inference.cli._common import (add_factor_argument, add_runs_arguments, check_writable_dir, finite,
+                                   open_netcdf, parse_factor_args, print_json, read_runs)
 
 
 def register(subparsers):
     p = subparsers.add_parser("calibrate", help="Bayesian calibration (GP/RSM surrogate + emcee) vs the RSM optimum",
                               description=__doc__.split("\n\n")[0])
-    p.add_argument("csv", help="CSV with one row per design run: factor columns (natural units) and the response")
-    p.add_argument("--factor", action="append", metavar="NAME:LOW:HIGH", required=True,
-                   help="factor column and its natural values at coded -1/+1 (repeat per factor); the prior's box")
+    add_runs_arguments(p, "design runs")
+    add_factor_argument(p, "; the prior's box")
     p.add_argument("--response", required=True, metavar="COL", help="response column (e.g. repose_angle, degrees)")
-    p.add_argument("--observed", required=True, type=float, metavar="MEAN", help="observed response (mean of N photos)")
-    p.add_argument("--observed-sd", required=True, type=float, metavar="SD",
-                   help="sd of ONE observation (photo); with --observed-n N the likelihood uses SD^2/N")
-    p.add_argument("--observed-n", type=int, default=1, metavar="N", help="number of repeated observations (default 1)")
+    p.add_argument("--observations", metavar="OBS.nc",
+                   help="observation Dataset (demcal observe --out): mean, sd and n of --quantity")
+    p.add_argument("--quantity", default="repose_angle",
+                   help="quantity of --observations matched to the response (default repose_angle)")
+    p.add_argument("--observed", type=float, metavar="MEAN", help="observed response (mean of N photos)")
+    p.add_argument("--observed-sd", type=float, metavar="SD",
+                   help="sd of ONE observation (photo); with --observed-n N the likelihood uses SD^2/N "
+                        "(with --observations: used only where the Dataset has no sd)")
+    p.add_argument("--observed-n", type=int, default=None, metavar="N",
+                   help="number of repeated observations (default 1)")
     p.add_argument("--sim-sd", type=float, default=None, metavar="SD",
                    help="simulation run-to-run scatter sd (default: from the surrogate: GP white noise / RSM pure error)")
     p.add_argument("--no-surrogate-variance", action="store_true",
@@ -45,32 +53,56 @@ def register(subparsers):
     p.set_defaults(func=run)
 
 
-def _finite(name, v, positive=False):
-    if v is None or not math.isfinite(v) or (positive and v <= 0):
-        raise CLIError(f"{name} must be a finite number{' > 0' if positive else ''}, got {v}")
+def observation(args) -> tuple:
+    """(mean, sd of one observation, n, source) from --observations or --observed/--observed-sd/-n."""
+    from inference.calibration.likelihood import observation_from_dataset
+
+    if args.observations is None:
+        if args.observed is None or args.observed_sd is None:
+            raise CLIError("give --observed MEAN and --observed-sd SD, or --observations OBS.nc")
+        n = 1 if args.observed_n is None else args.observed_n
+        return args.observed, args.observed_sd, n, "command line"
+    if args.observed is not None or args.observed_n is not None:
+        raise CLIError("give either --observations or --observed/--observed-n, not both")
+    ds = open_netcdf(args.observations, "observation Dataset")
+    if f"{args.quantity}_mean" not in ds:
+        have = sorted(v[:-5] for v in ds.data_vars if v.endswith("_mean")) + sorted(
+            v for v in ds.data_vars if not v.endswith(("_mean", "_sd", "_se", "_n")))
+        raise CLIError(f"--observations {args.observations} has no {args.quantity!r}; it has {have}")
+    if args.observed_sd is not None:
+        finite("--observed-sd", args.observed_sd, positive=True)
+    try:
+        o = observation_from_dataset(ds, assumed_sd=args.observed_sd, quantity=args.quantity)
+    except ValueError as exc:
+        if "no sd" in str(exc):
+            raise CLIError(f"--observations {args.observations} gives no sd for {args.quantity}: "
+                           "give --observed-sd SD (the sd of one observation)") from None
+        raise CLIError(f"--observations {args.observations}: {exc}") from None
+    return o["observed"], o["observation_sd"], o["n_observations"], args.observations
 
 
 def run(args) -> int:
     import numpy as np
 
     from inference.calibration import calibrate, compare_with_optimum, parse_prior_spec, plots
-    from inference.cli.screen import parse_factor_args, read_runs_csv
     from surrogate.gp import fit_gp
     from surrogate.optimize import optimize_target
     from surrogate.rsm import fit_quadratic, table_to_arrays
 
-    _finite("--observed", args.observed)
-    _finite("--observed-sd", args.observed_sd, positive=True)
-    if args.observed_n < 1:
-        raise CLIError(f"--observed-n must be >= 1, got {args.observed_n}")
+    check_writable_dir(args.out)
+    observed, observed_sd, observed_n, obs_source = observation(args)
+    finite("--observed", observed)
+    finite("--observed-sd", observed_sd, positive=True)
+    if observed_n < 1:
+        raise CLIError(f"--observed-n must be >= 1, got {observed_n}")
     if args.sim_sd is not None and (not math.isfinite(args.sim_sd) or args.sim_sd < 0):
         raise CLIError(f"--sim-sd must be a finite number >= 0, got {args.sim_sd}")
     if args.ensembles < 2:
         raise CLIError(f"--ensembles must be >= 2 (R-hat compares independent ensembles), got {args.ensembles}")
     if args.max_steps < 200:
         raise CLIError(f"--max-steps must be >= 200, got {args.max_steps}")
-    df = read_runs_csv(args.csv)
-    factors = parse_factor_args(args.factor)
+    df = read_runs(args.runs, args.replicates)
+    factors = parse_factor_args(args.factor, df)
     names = [f.name for f in factors]
     try:
         X, y = table_to_arrays(df, factors, args.response)
@@ -101,11 +133,11 @@ def run(args) -> int:
             raise CLIError(f"GP cannot be fitted: {exc}") from None
     if rsm is not None:
         try:
-            optimum = optimize_target(rsm, args.observed, seed=args.seed).best
+            optimum = optimize_target(rsm, observed, seed=args.seed).best
         except ValueError as exc:
             opt_error = str(exc)
     try:
-        cal = calibrate(surrogate, args.observed, observation_sd=args.observed_sd, n_observations=args.observed_n,
+        cal = calibrate(surrogate, observed, observation_sd=observed_sd, n_observations=observed_n,
                         simulation_variance="surrogate" if args.sim_sd is None else args.sim_sd**2,
                         include_surrogate_variance=not args.no_surrogate_variance, priors=priors,
                         seed=args.seed, response=args.response, n_walkers=args.walkers,
@@ -124,14 +156,14 @@ def run(args) -> int:
         files.append(plots.predictive_plot(cal, out / "predictive.png", cmp_))
         if args.surrogate == "gp":
             at = optimum or {n: float(v) for n, v in zip(cal.names, np.median(cal.samples, 0))}
-            files.append(plots.gp_surface_plot(cal.likelihood.surrogate, out / "surface.png", at, args.observed))
+            files.append(plots.gp_surface_plot(cal.surrogate, out / "surface.png", at, observed))
         if cmp_ is not None:
             cmp_.dataset.to_netcdf(out / "comparison.nc")
             files.append(str(out / "comparison.nc"))
             (out / "comparison.md").write_text(cmp_.markdown() + "\n")
 
-    rhat_max = float(np.nanmax(cal.run.rhat))
-    ess_min = float(np.nanmin(cal.run.ess_bulk))
+    rhat_max = float(np.nanmax(cal.rhat))
+    ess_min = float(np.nanmin(cal.ess_bulk))
     if args.json:
         tab = cal.summary_table()
         res = {
@@ -144,12 +176,13 @@ def run(args) -> int:
             "messages": cal.messages,
             "optimum_in_hdr": bool(int(cmp_.dataset["optimum_in_hdr"])) if cmp_ else None,
             "seed": args.seed, "surrogate": args.surrogate, "files": files,
+            "observation": {"mean": observed, "sd": observed_sd, "n": observed_n, "source": obs_source},
         }
         if rsm_error or opt_error:
             res["rsm_error"] = rsm_error or opt_error
         if outside:
             res["warning"] = f"runs outside the --factor box for {outside}"
-        print(json.dumps(res))
+        print_json(res)
     else:
         print(cal.summary())
         print()

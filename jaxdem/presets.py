@@ -53,6 +53,12 @@ def fill_diameter(n_seeds: int, seed_volume: float = 2.295e-9, packing: float = 
     return (4.0 * bulk / (math.pi * fill_ratio)) ** (1.0 / 3.0)
 
 
+def _rolling_models() -> tuple:
+    from .contact import ROLLING_REGISTRY
+
+    return tuple(ROLLING_REGISTRY)
+
+
 @dataclass(frozen=True)
 class ReposeConfig:
     """Static configuration of a lifted-cylinder run (SI units).
@@ -70,7 +76,9 @@ class ReposeConfig:
     Neighbour list: Verlet skin ``skin_fraction`` x the largest sphere radius (smaller: fewer listed
     pairs per force evaluation, more frequent rebuilds).  Measurement (:mod:`jaxdem.measure`): ``n_slices`` slabs of ``slice_width`` m through the pile axis
     (geometric angle); ``n_views`` rendered views, of the same slabs (image angle) and of the whole pile
-    (silhouette angle).
+    (silhouette angle).  Contact model: ``rolling_model`` (``edem`` constant directional torque, LIGGGHTS
+    ``cdt`` or ``epsd`` (epsd2), ``none``; :data:`jaxdem.contact.ROLLING_REGISTRY`) and
+    ``limit_normal_force`` (clip the total normal force at 0; default False: restitution = e).
     """
 
     name: str
@@ -94,6 +102,8 @@ class ReposeConfig:
     n_slices: int = 24
     slice_width: float = 3e-3
     n_views: int = 24
+    rolling_model: str = "edem"
+    limit_normal_force: bool = False
 
     def __post_init__(self):
         checks = [
@@ -109,6 +119,9 @@ class ReposeConfig:
             ("size_sd", self.size_sd >= 0, ">= 0"),
             ("dtype", self.dtype in ("float32", "float64"), "float32 or float64"),
             ("skin_fraction", 0 < self.skin_fraction <= 2, "(0, 2]"),
+            ("rolling_model", self.rolling_model in _rolling_models(), f"one of {_rolling_models()}"),
+            ("limit_normal_force", isinstance(self.limit_normal_force, (bool, int)) and self.limit_normal_force in (0, 1),
+             "True or False"),
         ]
         for name, ok, allowed in checks:
             if not ok:

@@ -34,6 +34,7 @@ here it is in Pa.
 """
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import platform
@@ -54,6 +55,11 @@ __all__ = [
     "Packing",
     "generate_packing",
     "simulate_repose",
+    "Phase",
+    "phase_protocol",
+    "Scenario",
+    "build_scenario",
+    "run_protocol",
     "remeasure_repose",
     "packing_seeds",
     "run_repose_campaign",
@@ -310,8 +316,8 @@ def _cached(key, make, keep: int = 6):
     return _SIM_CACHE[key]
 
 
-def _new_sim(Simulation, bodies, dt, domain, dtype, skin_fraction=0.4):
-    kw = {"skin": skin_fraction * float(np.max(np.asarray(bodies.sphere_radius)))}
+def _new_sim(Simulation, bodies, dt, domain, cfg: ReposeConfig):
+    kw = {"skin": cfg.skin_fraction * float(np.max(np.asarray(bodies.sphere_radius)))}
     import dataclasses
 
     from .simulate import Config
@@ -320,7 +326,8 @@ def _new_sim(Simulation, bodies, dt, domain, dtype, skin_fraction=0.4):
         # every sphere may touch the plate: a wall candidate list of all spheres never overflows
         # (avoids regrowth/recompiles as the pile spreads over the plate)
         kw["wall_capacity"] = int(np.shape(bodies.sphere_radius)[-1])
-    sim = Simulation.create(bodies, dt=dt, domain=domain, rolling_model="edem", dtype=dtype, **kw)
+    sim = Simulation.create(bodies, dt=dt, domain=domain, rolling_model=cfg.rolling_model,
+                            limit_normal_force=bool(cfg.limit_normal_force), dtype=cfg.dtype, **kw)
     return sim, sim.config
 
 
@@ -470,6 +477,264 @@ def remeasure_repose(ds: xr.Dataset, *, measure_image: bool = True, **config_cha
 
 
 
+@dataclass(frozen=True)
+class Phase:
+    """One phase of the lifted-cylinder protocol.
+
+    ``name`` (settle, lift, rest); ``duration`` its maximum length (s), or None for the lift: until the
+    cylinder's bottom rim is ``lift_clearance`` above the top of the settled fill; ``cylinder_speed``
+    (m/s, upwards) of the cylinder during it; ``stop_at_rest``: end early when every copy is at rest.
+    """
+
+    name: str
+    duration: float | None
+    cylinder_speed: float
+    stop_at_rest: bool
+
+
+def phase_protocol(cfg: ReposeConfig) -> tuple:
+    """The lifted-cylinder test as data: settle in the cylinder, lift it clear of the fill, run to rest."""
+    return (Phase("settle", cfg.settle_time, 0.0, True),
+            Phase("lift", None, cfg.lift_speed, False),
+            Phase("rest", cfg.rest_time, 0.0, True))
+
+
+@dataclass
+class Scenario:
+    """A batch of lifted-cylinder runs ready to simulate: copy ``b = run * replicates + replicate``.
+
+    ``sim`` the (cached, compiled) :class:`~jaxdem.simulate.Simulation`, ``state`` its initial state,
+    ``params`` the per-copy contact parameters, ``bodies`` the per-copy seeds; ``copy_run`` the run
+    index of each copy, ``copy_seeds`` its packing seed; ``col_height`` the cylinder's wall height,
+    ``reach`` the half width of the cell grid (m); ``ke_rest``/``ke_max`` (J, per copy) the at-rest and
+    blow-up thresholds; ``params_by_name`` the validated parameters (name -> (n_runs,)).
+    """
+
+    cfg: ReposeConfig
+    template: object
+    sim: object
+    state: object
+    params: object
+    bodies: object
+    params_by_name: dict
+    run_ids: np.ndarray
+    replicates: int
+    copy_run: np.ndarray
+    copy_seeds: list
+    dt: float
+    top: float
+    col_height: float
+    reach: float
+    ke_rest: np.ndarray
+    ke_max: np.ndarray
+
+    @property
+    def n_runs(self) -> int:
+        return len(self.run_ids)
+
+
+def _batched_bodies(template, pack_of, copy_seeds):
+    """One :class:`~jaxdem.state.Bodies` with a leading copy axis (packings differ in their size scales)."""
+    from .state import Bodies
+
+    body_of = {s: Bodies.from_templates(template, pack_of[s].scales) for s in sorted(set(copy_seeds))}
+    bods = [body_of[s] for s in copy_seeds]
+    return Bodies(
+        sphere_body=bods[0].sphere_body,
+        sphere_offset=np.stack([b.sphere_offset for b in bods]),
+        sphere_radius=np.stack([b.sphere_radius for b in bods]),
+        volume=np.stack([b.volume for b in bods]),
+        inertia=np.stack([b.inertia for b in bods]),
+    )
+
+
+def _grid_domain(cfg, bodies, top):
+    """Wall height of the cylinder and the cell-grid box: the cylinder, or the base of a 15-degree cone
+    of the loose bulk volume, whichever is wider."""
+    col_height = max(top + 5e-3, cfg.generation_height)
+    bulk = float(np.sum(np.asarray(bodies.volume)[0])) / SETTLED_PACKING
+    reach = 1.3 * max(0.5 * cfg.cylinder_diameter,
+                      (3.0 * bulk / (math.pi * math.tan(math.radians(15.0)))) ** (1.0 / 3.0)) + 5e-3
+    return col_height, reach, ((-reach, -reach, -2e-3), (reach, reach, col_height + 5e-3))
+
+
+def build_scenario(cfg: ReposeConfig, params: dict | None = None, *, replicates: int = 1, seed: int = 0,
+                   dt: float | None = None, run_ids=None, packing: str = "shared") -> Scenario:
+    """Packings, seeds, walls, per-copy parameters and the compiled simulation of a batch (see
+    :func:`simulate_repose` for the arguments)."""
+    from .materials import Material
+    from .simulate import Params, Simulation
+    from .walls import make_walls
+
+    if int(replicates) < 1:
+        raise ValueError(f"replicates={replicates!r} is out of range: allowed >= 1")
+    R = int(replicates)
+    p = validate_parameters(params or {})
+    n_runs = len(next(iter(p.values())))
+    run_ids = np.arange(n_runs) if run_ids is None else np.asarray(run_ids)
+    if run_ids.shape != (n_runs,):
+        raise ValueError(f"run_ids has shape {run_ids.shape}; expected ({n_runs},)")
+    B = n_runs * R
+    copy_run = np.repeat(np.arange(n_runs), R)
+    copy_seeds = packing_seeds(run_ids, R, seed=seed, packing=packing)
+    pack_of = {s: _packing(cfg, s) for s in sorted(set(copy_seeds))}
+    packs = [pack_of[s] for s in copy_seeds]
+    t = _template(cfg)
+    dt = float(time_step(cfg, p) if dt is None else dt)  # smallest allowed seed size: one dt for every packing
+    bodies = _batched_bodies(t, pack_of, copy_seeds)
+    D = cfg.cylinder_diameter
+    top = max(pk.height for pk in packs) + 2 * t.bounding_radius * cfg.size_range[1]
+    col_height, reach, domain = _grid_domain(cfg, bodies, top)
+    walls = make_walls(planes=[dict(point=(0, 0, 0), normal=(0, 0, 1))],
+                       cylinders=[dict(center=(0, 0, 0), radius=0.5 * D, height=col_height + 0.05)])
+    pc = {k: v[copy_run] for k, v in p.items()}
+    params_b = Params.create(
+        density=pc["density"], youngs_modulus=pc["youngs_modulus"] * cfg.stiffness_scale,
+        poisson_ratio=pc["poisson_ratio"], restitution_pp=pc["restitution_pp"], friction_pp=pc["friction_pp"],
+        rolling_friction_pp=pc["rolling_friction_pp"], restitution_pw=pc["restitution_pw"],
+        friction_pw=pc["friction_pw"], rolling_friction_pw=pc["rolling_friction_pw"],
+        walls=walls, wall_material=Material.steel())
+    # the compiled program depends on shapes, dt, the grid and the contact model (not on the phase times)
+    key = ("sim", cfg.n_seeds, D, cfg.template, cfg.size_sd, tuple(cfg.size_range), cfg.dtype, B,
+           tuple(copy_seeds), round(dt, 15), domain, cfg.skin_fraction, cfg.rolling_model, cfg.limit_normal_force)
+    sim, config0 = _cached(key, lambda: _new_sim(Simulation, bodies, dt, domain, cfg))
+    # start from the initial capacities (a run may have regrown them): same program, same trajectory
+    sim.config = config0
+    state = sim.init_state(params_b, np.stack([pk.positions for pk in packs]),
+                           quaternions=np.stack([pk.quaternions for pk in packs]), batch=B)
+    m_tot = (pc["density"][:, None] * np.asarray(bodies.volume)).sum(1)  # (B,) kg
+    return Scenario(cfg=cfg, template=t, sim=sim, state=state, params=params_b, bodies=bodies, params_by_name=p,
+                    run_ids=run_ids, replicates=R, copy_run=copy_run, copy_seeds=copy_seeds, dt=dt, top=top,
+                    col_height=col_height, reach=reach, ke_rest=0.5 * m_tot * cfg.rest_speed**2,
+                    ke_max=10.0 * m_tot * 9.81 * col_height + 1e-12)  # more than all the potential energy
+
+
+def _fill_top(scn: Scenario, state) -> np.ndarray:
+    """(B,) top of the seeds (m): the settled fill inside the cylinder."""
+    xs = scn.sim.sphere_positions(state)
+    return np.max(xs[..., 2] + np.asarray(scn.bodies.sphere_radius), axis=1)
+
+
+def run_protocol(scn: Scenario, phases, progress=True):
+    """Run the ``phases`` (:func:`phase_protocol`) on the scenario; check stability every chunk.
+
+    Returns ``(state, ke, end_times, fill)``: final state, final kinetic energy (B,) J, the simulated
+    time at the end of each phase (name -> s) and the top of the fill before the first moving-cylinder
+    phase (B,) m.  Raises :class:`jaxdem.campaign.SimulationUnstable` naming the run, the step and the phase.
+    """
+    from .campaign import SimulationUnstable
+
+    cfg, sim = scn.cfg, scn.sim
+    lift_est = (scn.top + cfg.lift_clearance) / cfg.lift_speed
+    total = sum(ph.duration if ph.duration is not None else lift_est for ph in phases)
+    bar = _Bar(progress, total, len(scn.copy_run), f"{cfg.name} x{len(scn.copy_run)}")
+
+    def check(state, params_b, phase):
+        pos = np.asarray(state.pos)
+        step = int(np.asarray(state.step)[0])
+        tsim = float(np.asarray(state.time)[0])
+        ke = sim.kinetic_energy(state, params_b) if np.isfinite(pos).all() else None
+        b, reason = find_unstable(pos, ke, ke_max=scn.ke_max, z_range=(-2e-3, scn.col_height + 0.1),
+                                  reach=20 * scn.reach)
+        if b is not None:
+            raise SimulationUnstable(f"{reason} in the {phase} phase", run=int(scn.run_ids[scn.copy_run[b]]),
+                                     step=step, time=tsim)
+        bar.update(tsim, phase)
+        return ke
+
+    state, ke, ends, fill = scn.state, None, {}, None
+    try:
+        for ph in phases:
+            if fill is None and (ph.cylinder_speed != 0 or ph.duration is None):
+                fill = _fill_top(scn, state)
+            duration = ph.duration if ph.duration is not None else (float(np.max(fill)) + cfg.lift_clearance) / ph.cylinder_speed
+            params_b = scn.params.with_wall_velocity(cylinder=0, velocity=(0.0, 0.0, ph.cylinder_speed))
+            n_total, done = int(math.ceil(duration / scn.dt)), 0
+            while done < n_total:
+                k = min(cfg.chunk_steps, n_total - done)
+                state = sim.run(state, params_b, n_steps=k, chunk=k)
+                done += k
+                ke = check(state, params_b, ph.name)
+                if ph.stop_at_rest and np.all(ke < scn.ke_rest):
+                    break
+            ends[ph.name] = float(np.asarray(state.time)[0])
+    finally:
+        bar.close()
+    return state, ke, ends, (fill if fill is not None else _fill_top(scn, state))
+
+
+def _angle_variables(res: dict) -> dict:
+    deg = {"units": "degree"}
+    long = {"repose_angle": "repose angle, geometric (mean of flanks and slices)",
+            "repose_angle_spread": "s.d. over slice flanks",
+            "repose_angle_image": "repose angle from rendered slab silhouettes (photo routine)",
+            "repose_angle_silhouette": "repose angle from whole-pile silhouettes (camera view)"}
+    out = {}
+    for name in _ANGLE_NAMES:
+        attrs = {"units": "m"} if name == "pile_height" else {"units": "1"} if name.endswith("fit_r2") else dict(deg)
+        if name in long:
+            attrs["long_name"] = long[name]
+        out[name] = (("run", "replicate"), res[name], attrs)
+    return out
+
+
+def _repose_dataset(scn: Scenario, state, ke, ends, fill, res, wall, store_positions, packing) -> xr.Dataset:
+    """The batch's Dataset: angles, pile state, phase times, parameters, provenance attrs."""
+    cfg, n_runs, R, B = scn.cfg, scn.n_runs, scn.replicates, len(scn.copy_run)
+    xs = scn.sim.sphere_positions(state)
+    rad = np.asarray(scn.bodies.sphere_radius)
+    pos = np.asarray(state.pos)
+    on_plate = ((pos[..., 2] > -1e-3) & (np.hypot(pos[..., 0], pos[..., 1]) <= cfg.plate_extent)).sum(1)
+    t_sim = float(np.asarray(state.time)[0])
+    per_copy = lambda a: np.asarray(a).reshape(n_runs, R)  # noqa: E731
+    data = {
+        **_angle_variables(res),
+        "final_kinetic_energy": (("run", "replicate"), per_copy(np.asarray(ke, float)), {"units": "J"}),
+        "at_rest": (("run", "replicate"), per_copy(np.asarray(ke) < scn.ke_rest)),
+        "seeds_on_plate": (("run", "replicate"), per_copy(on_plate).astype(np.int64)),
+        "simulated_time": (("run",), np.full(n_runs, t_sim), {"units": "s"}),
+        "fill_height": (("run", "replicate"), per_copy(fill), {"units": "m", "long_name": "top of the settled fill in the cylinder"}),
+        **{f"{name}_end_time": (("run",), np.full(n_runs, t), {"units": "s"}) for name, t in ends.items() if name != "rest"},
+        "wall_seconds": (("run",), np.full(n_runs, wall / n_runs), {"units": "s", "long_name": "batch wall time / runs in batch"}),
+        "packing_seed": (("run", "replicate"), per_copy(np.asarray(scn.copy_seeds, np.int64)),
+                         {"long_name": "random seed of the initial packing (jaxdem.repose.generate_packing)"}),
+    }
+    if store_positions:
+        data["final_sphere_position"] = (
+            ("run", "replicate", "sphere", "xyz"), np.asarray(xs, np.float32).reshape(n_runs, R, -1, 3),
+            {"units": "m", "long_name": "final sub-sphere centres (z up, plate at z = 0, cylinder axis at x = y = 0)"})
+        data["sphere_radius"] = (("run", "replicate", "sphere"), np.asarray(rad, np.float32).reshape(n_runs, R, -1),
+                                 {"units": "m", "long_name": "sub-sphere radius"})
+    for name, par in PARAMETERS.items():
+        data[name] = (("run",), scn.params_by_name[name], {"units": par.units, "paper_symbol": par.symbol,
+                                                            "long_name": par.description})
+    coords = {"run": scn.run_ids, "replicate": np.arange(R)}
+    if store_positions:
+        coords["xyz"] = ["x", "y", "z"]
+    ds = xr.Dataset(data, coords=coords)
+    t = scn.template
+    ds.attrs.update({
+        "title": "lifted-cylinder repose angle (jaxdem)",
+        "preset": cfg.name,
+        "config": json.dumps(cfg.as_dict(), sort_keys=True),
+        "rolling_model": cfg.rolling_model,
+        "limit_normal_force": int(bool(cfg.limit_normal_force)),
+        "contact_model": f"Hertz-Mindlin no-slip, rolling friction {cfg.rolling_model!r}"
+                         + (", normal force clipped at 0" if cfg.limit_normal_force else ""),
+        "phases": json.dumps([dataclasses.asdict(ph) for ph in phase_protocol(cfg)]),
+        "dt": scn.dt,
+        "random_seeds": json.dumps(sorted(set(scn.copy_seeds))),
+        "packing": packing,
+        "seed_template": f"{t.name}: {t.n_spheres} spheres, volume {t.volume:.4g} m^3",
+        "youngs_modulus_scale": cfg.stiffness_scale,
+        "batch_wall_seconds": wall,
+        "sphere_steps": int(np.asarray(state.step)[0]) * rad.shape[1] * B,
+        "versions": json.dumps(_versions(), sort_keys=True),
+        "source": "jaxdem.repose.simulate_repose",
+    })
+    return ds
+
+
 def simulate_repose(
     params: dict | None = None,
     *,
@@ -488,207 +753,40 @@ def simulate_repose(
     """Run the lifted-cylinder test for a batch of parameter sets and replicates; return a Dataset.
 
     ``params``: name -> scalar or (n_runs,) array (missing names take :data:`DEFAULTS`); ``preset`` a
-    preset name or :class:`~jaxdem.presets.ReposeConfig` (``config_changes`` override its fields);
-    ``replicates`` random packings per parameter set; ``packing="shared"``: replicate r uses seed
-    ``seed + r`` for every run (common random numbers: differences between runs are parameter effects
-    plus chaos, identical runs give identical piles); ``packing="per_run"``: every run and replicate has
-    its own packing, seed ``seed + 1000 * run_id + r`` (independent replicates, as a design's centre
-    points need; the same seeds whatever the batching); ``dt`` (s) fixes the time step (default: ``dt_fraction`` of the Rayleigh step for the
-    most critical run of this batch; fix it to reuse the compiled program across batches).
+    preset name or :class:`~jaxdem.presets.ReposeConfig` (``config_changes`` override its fields, e.g.
+    ``rolling_model="cdt"``); ``replicates`` random packings per parameter set; ``packing="shared"``:
+    replicate r uses seed ``seed + r`` for every run (common random numbers: differences between runs
+    are parameter effects plus chaos, identical runs give identical piles); ``packing="per_run"``: every
+    run and replicate has its own packing, seed ``seed + 1000 * run_id + r`` (independent replicates, as
+    a design's centre points need; the same seeds whatever the batching); ``dt`` (s) fixes the time step
+    (default: ``dt_fraction`` of the Rayleigh step for the most critical run of this batch; fix it to
+    reuse the compiled program across batches).
     ``progress``: True for a tqdm bar of simulated time, a callable for status text, False for quiet.
+
+    Three steps: :func:`build_scenario` (packings, walls, parameters, compiled simulation),
+    :func:`run_protocol` of :func:`phase_protocol` (settle, lift, rest) and the measurement of the piles.
 
     Returns an ``xarray.Dataset`` with dims ``run`` and ``replicate``: the parameters (per run), the
     repose angle (geometric: ``repose_angle``, ``_left``, ``_right``, ``_spread``, ``_fit_r2``; image:
     ``repose_angle_image``, ...), ``pile_height``, ``final_kinetic_energy``, ``seeds_on_plate``,
-    ``at_rest``, ``simulated_time``, ``wall_seconds``, ``packing_seed``, and provenance attrs; with
-    ``store_positions`` also the final sub-sphere centres ``final_sphere_position`` (run, replicate,
-    sphere, xyz; m, float32) and ``sphere_radius`` (m), so the piles can be measured again
-    (:func:`remeasure_repose`).
+    ``at_rest``, ``simulated_time``, ``wall_seconds``, ``packing_seed``, and provenance attrs (among them
+    ``rolling_model`` and ``limit_normal_force``); with ``store_positions`` also the final sub-sphere
+    centres ``final_sphere_position`` (run, replicate, sphere, xyz; m, float32) and ``sphere_radius`` (m),
+    so the piles can be measured again (:func:`remeasure_repose`).
     Raises :class:`jaxdem.campaign.SimulationUnstable` naming the run and step on NaN, seeds leaving
     the domain or an energy blow-up.
     """
-    import jax.numpy as jnp
-
-    from .campaign import SimulationUnstable
-    from .materials import Material
-    from .simulate import Params, Simulation
-    from .state import Bodies
-    from .walls import make_walls
-
     t_wall0 = time.perf_counter()
     cfg = get_preset(preset, **config_changes) if isinstance(preset, str) else (
         preset.replace(**config_changes) if config_changes else preset)
-    if int(replicates) < 1:
-        raise ValueError(f"replicates={replicates!r} is out of range: allowed >= 1")
-    R = int(replicates)
-    p = validate_parameters(params or {})
-    n_runs = len(next(iter(p.values())))
-    run_ids = np.arange(n_runs) if run_ids is None else np.asarray(run_ids)
-    if run_ids.shape != (n_runs,):
-        raise ValueError(f"run_ids has shape {run_ids.shape}; expected ({n_runs},)")
-    B = n_runs * R
-    copy_run = np.repeat(np.arange(n_runs), R)  # copy b = run * R + replicate
-    copy_seeds = packing_seeds(run_ids, R, seed=seed, packing=packing)
-    seeds = sorted(set(copy_seeds))
-    pack_of = {s: _packing(cfg, s) for s in seeds}
-    packs = [pack_of[s] for s in copy_seeds]  # one per copy
-    t = _template(cfg)
-    if dt is None:
-        dt = time_step(cfg, p)  # smallest allowed seed size: the same dt for every packing
-    dt = float(dt)
-
-    # per-copy bodies (packings differ in their size scales)
-    body_of = {s: Bodies.from_templates(t, pack_of[s].scales) for s in seeds}
-    bods = [body_of[s] for s in copy_seeds]
-    bodies = Bodies(
-        sphere_body=bods[0].sphere_body,
-        sphere_offset=np.stack([b.sphere_offset for b in bods]),
-        sphere_radius=np.stack([b.sphere_radius for b in bods]),
-        volume=np.stack([b.volume for b in bods]),
-        inertia=np.stack([b.inertia for b in bods]),
-    )
-    D = cfg.cylinder_diameter
-    top = max(pk.height for pk in packs) + 2 * t.bounding_radius * cfg.size_range[1]
-    col_height = max(top + 5e-3, cfg.generation_height)
-    # cell-grid half width (m): the cylinder, or the base of a 15-degree cone of the loose bulk volume
-    bulk = float(np.sum(np.asarray(bodies.volume)[0])) / SETTLED_PACKING
-    reach = 1.3 * max(0.5 * D, (3.0 * bulk / (math.pi * math.tan(math.radians(15.0)))) ** (1.0 / 3.0)) + 5e-3
-    domain = ((-reach, -reach, -2e-3), (reach, reach, col_height + 5e-3))
-    walls = make_walls(planes=[dict(point=(0, 0, 0), normal=(0, 0, 1))],
-                       cylinders=[dict(center=(0, 0, 0), radius=0.5 * D, height=col_height + 0.05)])
-    E = p["youngs_modulus"][copy_run] * cfg.stiffness_scale
-    params_b = Params.create(
-        density=p["density"][copy_run], youngs_modulus=E, poisson_ratio=p["poisson_ratio"][copy_run],
-        restitution_pp=p["restitution_pp"][copy_run], friction_pp=p["friction_pp"][copy_run],
-        rolling_friction_pp=p["rolling_friction_pp"][copy_run], restitution_pw=p["restitution_pw"][copy_run],
-        friction_pw=p["friction_pw"][copy_run], rolling_friction_pw=p["rolling_friction_pw"][copy_run],
-        walls=walls, wall_material=Material.steel())
-    # the compiled program depends on shapes, dt and the grid only (not on the phase times)
-    key = ("sim", cfg.n_seeds, D, cfg.template, cfg.size_sd, tuple(cfg.size_range), cfg.dtype, B,
-           tuple(copy_seeds), round(dt, 15), domain, cfg.skin_fraction)
-    sim, config0 = _cached(key, lambda: _new_sim(Simulation, bodies, dt, domain, cfg.dtype, cfg.skin_fraction))
-    # start from the initial capacities (a run may have regrown them): same program, same trajectory
-    sim.config = config0
-    pos0 = np.stack([pk.positions for pk in packs])
-    q0 = np.stack([pk.quaternions for pk in packs])
-    state = sim.init_state(params_b, pos0, quaternions=q0, batch=B)
-
-    mass = p["density"][copy_run][:, None] * np.asarray(bodies.volume)  # (B, n) kg
-    m_tot = mass.sum(1)
-    ke_rest = 0.5 * m_tot * cfg.rest_speed**2
-    ke_max = 10.0 * m_tot * 9.81 * col_height + 1e-12  # more than all the potential energy: a blow-up
-    lift_est = (top + cfg.lift_clearance) / cfg.lift_speed
-    bar = _Bar(progress, cfg.settle_time + lift_est + cfg.rest_time, B, f"{cfg.name} x{B}")
-
-    def check(state, phase):
-        pos = np.asarray(state.pos)
-        step = int(np.asarray(state.step)[0])
-        tsim = float(np.asarray(state.time)[0])
-        ke = None
-        if np.isfinite(pos).all():
-            ke = sim.kinetic_energy(state, params_b)
-        b, reason = find_unstable(pos, ke, ke_max=ke_max, z_range=(-2e-3, col_height + 0.1), reach=20 * reach)
-        if b is not None:
-            bar.close()
-            raise SimulationUnstable(f"{reason} in the {phase} phase", run=int(run_ids[copy_run[b]]), step=step,
-                                     time=tsim)
-        bar.update(tsim, phase)
-        return ke
-
-    def run_until(state, params_b, t_max, phase, stop_at_rest=True):
-        n_total = int(math.ceil(t_max / dt))
-        done = 0
-        ke = None
-        while done < n_total:
-            k = min(cfg.chunk_steps, n_total - done)
-            state = sim.run(state, params_b, n_steps=k, chunk=k)
-            done += k
-            ke = check(state, phase)
-            if stop_at_rest and np.all(ke < ke_rest):
-                break
-        return state, ke
-
-    try:
-        # 1. settle inside the cylinder
-        state, ke = run_until(state, params_b, cfg.settle_time, "settle")
-        # 2. lift until the bottom rim clears the highest seed
-        xs = sim.sphere_positions(state)
-        rad = np.asarray(bodies.sphere_radius)
-        fill = np.max(xs[..., 2] + rad, axis=1)  # (B,) top of the settled fill
-        z_top = float(np.max(fill))
-        t_settle = float(np.asarray(state.time)[0])
-        lift = params_b.with_wall_velocity(cylinder=0, velocity=(0.0, 0.0, cfg.lift_speed))
-        state, ke = run_until(state, lift, (z_top + cfg.lift_clearance) / cfg.lift_speed, "lift", stop_at_rest=False)
-        t_lift = float(np.asarray(state.time)[0])
-        # 3. run to rest (cylinder held far above)
-        hold = params_b.with_wall_velocity(cylinder=0, velocity=(0.0, 0.0, 0.0))
-        state, ke = run_until(state, hold, cfg.rest_time, "rest")
-    finally:
-        bar.close()
-    t_sim = float(np.asarray(state.time)[0])
-    xs = sim.sphere_positions(state)  # (B, S, 3)
-    rad = np.asarray(bodies.sphere_radius)  # (B, S)
-    pos = np.asarray(state.pos)
-    plate_r = cfg.plate_extent
-    on_plate = ((pos[..., 2] > -1e-3) & (np.hypot(pos[..., 0], pos[..., 1]) <= plate_r)).sum(1)
-
-    res = _measure_piles(xs, rad, cfg, n_runs, R, measure_image)
-    wall = time.perf_counter() - t_wall0
-    deg = {"units": "degree"}
-    data = {
-        "repose_angle": (("run", "replicate"), res["repose_angle"], {**deg, "long_name": "repose angle, geometric (mean of flanks and slices)"}),
-        "repose_angle_left": (("run", "replicate"), res["repose_angle_left"], deg),
-        "repose_angle_right": (("run", "replicate"), res["repose_angle_right"], deg),
-        "repose_angle_spread": (("run", "replicate"), res["repose_angle_spread"], {**deg, "long_name": "s.d. over slice flanks"}),
-        "repose_fit_r2": (("run", "replicate"), res["repose_fit_r2"], {"units": "1"}),
-        "repose_angle_image": (("run", "replicate"), res["repose_angle_image"], {**deg, "long_name": "repose angle from rendered slab silhouettes (photo routine)"}),
-        "repose_angle_image_left": (("run", "replicate"), res["repose_angle_image_left"], deg),
-        "repose_angle_image_right": (("run", "replicate"), res["repose_angle_image_right"], deg),
-        "repose_angle_image_spread": (("run", "replicate"), res["repose_angle_image_spread"], deg),
-        "repose_image_fit_r2": (("run", "replicate"), res["repose_image_fit_r2"], {"units": "1"}),
-        "repose_angle_silhouette": (("run", "replicate"), res["repose_angle_silhouette"],
-                                    {**deg, "long_name": "repose angle from whole-pile silhouettes (camera view)"}),
-        "repose_angle_silhouette_spread": (("run", "replicate"), res["repose_angle_silhouette_spread"], deg),
-        "pile_height": (("run", "replicate"), res["pile_height"], {"units": "m"}),
-        "final_kinetic_energy": (("run", "replicate"), np.asarray(ke, float).reshape(n_runs, R), {"units": "J"}),
-        "at_rest": (("run", "replicate"), (np.asarray(ke) < ke_rest).reshape(n_runs, R)),
-        "seeds_on_plate": (("run", "replicate"), on_plate.reshape(n_runs, R).astype(np.int64)),
-        "simulated_time": (("run",), np.full(n_runs, t_sim), {"units": "s"}),
-        "fill_height": (("run", "replicate"), fill.reshape(n_runs, R), {"units": "m", "long_name": "top of the settled fill in the cylinder"}),
-        "settle_end_time": (("run",), np.full(n_runs, t_settle), {"units": "s"}),
-        "lift_end_time": (("run",), np.full(n_runs, t_lift), {"units": "s"}),
-        "wall_seconds": (("run",), np.full(n_runs, wall / n_runs), {"units": "s", "long_name": "batch wall time / runs in batch"}),
-        "packing_seed": (("run", "replicate"), np.asarray(copy_seeds, np.int64).reshape(n_runs, R),
-                         {"long_name": "random seed of the initial packing (jaxdem.repose.generate_packing)"}),
-    }
-    if store_positions:
-        data["final_sphere_position"] = (
-            ("run", "replicate", "sphere", "xyz"), np.asarray(xs, np.float32).reshape(n_runs, R, -1, 3),
-            {"units": "m", "long_name": "final sub-sphere centres (z up, plate at z = 0, cylinder axis at x = y = 0)"})
-        data["sphere_radius"] = (("run", "replicate", "sphere"), np.asarray(rad, np.float32).reshape(n_runs, R, -1),
-                                 {"units": "m", "long_name": "sub-sphere radius"})
-    for name, par in PARAMETERS.items():
-        data[name] = (("run",), p[name], {"units": par.units, "paper_symbol": par.symbol, "long_name": par.description})
-    coords = {"run": run_ids, "replicate": np.arange(R)}
-    if store_positions:
-        coords["xyz"] = ["x", "y", "z"]
-    ds = xr.Dataset(data, coords=coords)
-    ds.attrs.update({
-        "title": "lifted-cylinder repose angle (jaxdem)",
-        "preset": cfg.name,
-        "config": json.dumps(cfg.as_dict(), sort_keys=True),
-        "dt": dt,
-        "random_seeds": json.dumps(seeds),
-        "packing": packing,
-        "seed_template": f"{t.name}: {t.n_spheres} spheres, volume {t.volume:.4g} m^3",
-        "youngs_modulus_scale": cfg.stiffness_scale,
-        "batch_wall_seconds": wall,
-        "sphere_steps": int(np.asarray(state.step)[0]) * rad.shape[1] * B,
-        "versions": json.dumps(_versions(), sort_keys=True),
-        "source": "jaxdem.repose.simulate_repose",
-    })
+    scn = build_scenario(cfg, params, replicates=replicates, seed=seed, dt=dt, run_ids=run_ids, packing=packing)
+    state, ke, ends, fill = run_protocol(scn, phase_protocol(cfg), progress)
+    xs = scn.sim.sphere_positions(state)
+    res = _measure_piles(xs, np.asarray(scn.bodies.sphere_radius), cfg, scn.n_runs, scn.replicates, measure_image)
+    ds = _repose_dataset(scn, state, ke, ends, fill.reshape(-1), res, time.perf_counter() - t_wall0,
+                         store_positions, packing)
     if return_state:
-        return ds, (sim, state, params_b)
+        return ds, (scn.sim, state, scn.params)
     return ds
 
 

@@ -39,16 +39,25 @@ def ascent_table(table, factor_names: Sequence[str], response: str, target: floa
     return df
 
 
-def bracket_levels(ascent: pd.DataFrame, factor_names: Sequence[str]) -> list[Factor]:
+def bracket_levels(ascent: pd.DataFrame, factor_names: Sequence[str], at_end: str = "error") -> list[Factor]:
     """Factors for the next design: the best run is the centre, its neighbours the low/high levels.
 
-    Raises ValueError when the best run is the first or last of the path (no bracket).
+    When the best run is the first or last of the path there is no bracket: ``at_end="error"`` raises
+    ValueError; ``"clip"`` takes the end run and its one neighbour as the levels (the box then has the
+    best run at its edge: extend the path to centre it).
     """
+    if at_end not in ("error", "clip"):
+        raise ValueError(f"at_end must be 'error' or 'clip', got {at_end!r}")
     i = int(np.flatnonzero(ascent["best"].to_numpy())[0])
+    if len(ascent) < 2:
+        raise ValueError("a path of one run cannot bracket the best run")
+    lo_i, hi_i = i - 1, i + 1
     if i == 0 or i == len(ascent) - 1:
-        raise ValueError("the best run is at the end of the path: extend the path before bracketing")
+        if at_end == "error":
+            raise ValueError("the best run is at the end of the path: extend the path before bracketing")
+        lo_i, hi_i = (0, 1) if i == 0 else (i - 1, i)
     out = []
     for n in factor_names:
-        a, b = float(ascent[n].iloc[i - 1]), float(ascent[n].iloc[i + 1])
+        a, b = float(ascent[n].iloc[lo_i]), float(ascent[n].iloc[hi_i])
         out.append(Factor(n, min(a, b), max(a, b)))
     return out

@@ -8,7 +8,8 @@ Every design is a Dataset with dims ``run`` and ``factor``:
   (per run: position in the standard, un-randomised order) and ``centre_point`` (bool);
 * attrs ``design`` (kind), ``randomized``, ``seed`` (the seed actually used) and ``generator``.
 
-``plackett_burman`` and ``box_behnken`` use pyDOE3 (``pbdesign``, ``bbdesign``).  Run
+``plackett_burman``, ``box_behnken`` and ``latin_hypercube`` use pyDOE3 (``pbdesign``, ``bbdesign``,
+``lhs``).  Run
 order is randomised with :func:`numpy.random.default_rng` from ``seed``; when ``seed`` is
 None a fresh seed is drawn and recorded in ``attrs['seed']``.  Designs are defined by
 their *set* of rows, not by their order.
@@ -32,7 +33,7 @@ import xarray as xr
 
 from .coding import Factor, to_natural
 
-__all__ = ["plackett_burman", "box_behnken", "steepest_ascent_path", "steepest_path_from_gradient",
+__all__ = ["plackett_burman", "box_behnken", "latin_hypercube", "steepest_ascent_path", "steepest_path_from_gradient",
            "design_dataset", "design_table", "dummy_factors", "rows_as_set"]
 
 
@@ -128,6 +129,22 @@ def box_behnken(factors: Sequence[Factor], *, n_center: int = 5, randomize: bool
         coded = coded[~np.all(coded == 0, axis=1)]
     return design_dataset(coded, factors, design="box_behnken", randomize=randomize, seed=seed,
                           generator="pyDOE3.bbdesign")
+
+
+def latin_hypercube(factors: Sequence[Factor], n_runs: int, *, criterion: str = "maximin", seed=None) -> xr.Dataset:
+    """Latin hypercube of ``n_runs`` points over the box (pyDOE3 ``lhs``; ``criterion`` as pyDOE3:
+    ``maximin``, ``center``, ``centermaximin``, ``correlation`` or ``None``), seeded; not randomised further."""
+    from pyDOE3 import lhs
+
+    factors = _check_factors(factors, 1, "Latin hypercube")
+    if int(n_runs) != n_runs or n_runs < 2:
+        raise ValueError(f"n_runs must be an integer >= 2, got {n_runs}")
+    used_seed = _resolve_seed(seed)
+    u = np.asarray(lhs(len(factors), samples=int(n_runs), criterion=criterion, random_state=used_seed), dtype=float)
+    ds = design_dataset(2.0 * u - 1.0, factors, design="latin_hypercube", randomize=False,
+                        generator=f"pyDOE3.lhs(criterion={criterion!r})")
+    ds.attrs["seed"] = used_seed
+    return ds
 
 
 def _path_dataset(coded, factors, design, **attrs) -> xr.Dataset:

@@ -41,9 +41,12 @@ def read_runs(path: str, replicates: str = "stack"):
         raise CLIError(f"runs file not found: {path}")
     ds = open_netcdf(p, "runs store")
     try:
-        return runs_table(ds, replicates)
+        df = runs_table(ds, replicates)
     except ValueError as exc:
         raise CLIError(f"{path}: {exc}") from None
+    # the design parameters of the store (demcal simulate marks them with their paper symbol)
+    df.attrs["parameters"] = [v for v in ds.data_vars if ds[v].dims == ("run",) and "paper_symbol" in ds[v].attrs]
+    return df
 
 
 def open_netcdf(path, what: str):
@@ -65,6 +68,9 @@ def parse_factor_args(specs, table=None):
     """
     from surrogate.coding import Factor, parse_factor
 
+    if not specs and table is not None and table.attrs.get("parameters"):
+        # a runs store: the parameters that vary are the factors
+        specs = [n for n in table.attrs["parameters"] if table[n].nunique() > 1]
     if not specs:
         raise CLIError("at least one --factor NAME:LOW:HIGH is required")
     factors = []
@@ -168,6 +174,7 @@ def add_runs_arguments(p, what: str = "runs"):
 
 
 def add_factor_argument(p, extra: str = ""):
-    p.add_argument("--factor", action="append", metavar="NAME:LOW:HIGH", required=True,
+    p.add_argument("--factor", action="append", default=[], metavar="NAME:LOW:HIGH",
                    help="factor column and its natural values at coded -1/+1 (repeat per factor); NAME alone "
-                        "takes LOW/HIGH from the smallest/largest value in the runs" + extra)
+                        "takes LOW/HIGH from the smallest/largest value in the runs; without --factor a .nc "
+                        "store's factors are the parameters that vary in it" + extra)

@@ -118,6 +118,9 @@ def test_tiny_end_to_end_dataset(tiny_ds):
     assert json.loads(ds.attrs["config"])["name"] == "tiny"
     assert ds.attrs["dt"] > 0 and json.loads(ds.attrs["random_seeds"]) == [0]
     assert "jax" in json.loads(ds.attrs["versions"])
+    assert ds.attrs["rolling_model"] == "edem" and ds.attrs["limit_normal_force"] == 0
+    assert [p["name"] for p in json.loads(ds.attrs["phases"])] == ["settle", "lift", "rest"]
+    assert 0 < float(ds["settle_end_time"][0]) < float(ds["lift_end_time"][0]) < float(ds["simulated_time"][0])
 
 
 def test_tiny_cli_json_reproduces_the_api(tiny_ds, capsys, tmp_path):

@@ -37,6 +37,8 @@ __all__ = [
     "render_silhouette",
     "image_repose_angle",
     "ImageAngles",
+    "PILE_ANGLE_NAMES",
+    "pile_angles",
 ]
 
 
@@ -447,3 +449,44 @@ def image_repose_angle(
         views=tuple(views),
         failed_views=tuple(failed),
     )
+
+
+#: the names :func:`pile_angles` returns (the angle variables of a lifted-cylinder Dataset)
+PILE_ANGLE_NAMES = ("repose_angle", "repose_angle_left", "repose_angle_right", "repose_angle_spread",
+                    "repose_fit_r2", "pile_height", "repose_angle_image", "repose_angle_image_left",
+                    "repose_angle_image_right", "repose_angle_image_spread", "repose_image_fit_r2",
+                    "repose_angle_silhouette", "repose_angle_silhouette_spread")
+
+
+def pile_angles(positions, radii, *, center=None, plate_radius: float | None = None, plate_z: float = 0.0,
+                n_slices: int = 24, slice_width: float = 3e-3, n_views: int = 24, measure_image: bool = True) -> dict:
+    """The three repose angles of one pile, as ``demcal simulate`` reports them (name -> float, NaN where
+    a measurement is impossible, e.g. a pile too flat to fit; see :data:`PILE_ANGLE_NAMES`).
+
+    Geometric: ``n_slices`` slabs of ``slice_width`` through the axis (:func:`repose_angle`).  Image: the
+    same slabs rendered at ``n_views`` azimuths and measured by the photo routine (EDEM's clip +
+    screenshot).  Silhouette: the whole pile rendered (what a camera sees), same routine.  ``center``
+    (x, y) of the pile axis, default the centroid of the spheres on the plate (at ``plate_z``).
+    """
+    out = dict.fromkeys(PILE_ANGLE_NAMES, float("nan"))
+    where = dict(center=center, plate_radius=plate_radius, plate_z=plate_z)
+    try:
+        g = repose_angle(positions, radii, n_slices=n_slices, slice_width=slice_width, **where)
+        out.update(repose_angle=g.mean, repose_angle_left=g.left, repose_angle_right=g.right,
+                   repose_angle_spread=g.spread, repose_fit_r2=g.fit_r2, pile_height=g.height)
+    except ValueError:
+        pass  # too flat to fit: NaN
+    if not measure_image:
+        return out
+    try:
+        im = image_repose_angle(positions, radii, n_views=n_views, slab_width=slice_width, **where)
+        out.update(repose_angle_image=im.mean, repose_angle_image_left=im.left, repose_angle_image_right=im.right,
+                   repose_angle_image_spread=im.spread, repose_image_fit_r2=im.fit_r2)
+    except ValueError:
+        pass
+    try:
+        sil = image_repose_angle(positions, radii, n_views=n_views, **where)
+        out.update(repose_angle_silhouette=sil.mean, repose_angle_silhouette_spread=sil.spread)
+    except ValueError:
+        pass
+    return out

@@ -411,47 +411,19 @@ def packing_seeds(run_ids, replicates: int, *, seed: int = 0, packing: str = "sh
     raise ValueError(f"packing={packing!r} is not known: allowed 'shared' or 'per_run'")
 
 
-_ANGLE_NAMES = ["repose_angle", "repose_angle_left", "repose_angle_right", "repose_angle_spread", "repose_fit_r2",
-                "pile_height", "repose_angle_image", "repose_angle_image_left", "repose_angle_image_right",
-                "repose_angle_image_spread", "repose_image_fit_r2", "repose_angle_silhouette",
-                "repose_angle_silhouette_spread"]
-
-
 def _measure_piles(xs, rad, cfg: ReposeConfig, n_runs: int, R: int, measure_image: bool = True) -> dict:
-    """Geometric and image repose angles of the final piles ``xs`` (B, S, 3), ``rad`` (B, S) (m);
-    copy b = run * R + replicate.  Returns name -> (n_runs, R) arrays (NaN where a pile is too flat).
+    """Geometric, image and silhouette repose angles (:func:`jaxdem.measure.pile_angles`) of the final
+    piles ``xs`` (B, S, 3), ``rad`` (B, S) (m); copy b = run * R + replicate.  Returns name -> (n_runs, R)
+    arrays (NaN where a pile is too flat)."""
+    from .measure import PILE_ANGLE_NAMES, pile_angles
 
-    Geometric: ``cfg.n_slices`` slabs of ``cfg.slice_width`` through the axis.  Image: the same slabs
-    rendered (EDEM's clip + screenshot) at ``cfg.n_views`` azimuths and measured by the photo routine.
-    Silhouette: the whole pile rendered (what a camera sees, as in the lab photos), same routine."""
-    from .measure import image_repose_angle, repose_angle
-
-    plate_r = cfg.plate_extent
-    res = {k: np.full((n_runs, R), np.nan) for k in _ANGLE_NAMES}
+    res = {k: np.full((n_runs, R), np.nan) for k in PILE_ANGLE_NAMES}
     for b in range(n_runs * R):
         i, r = divmod(b, R)
-        try:
-            g = repose_angle(xs[b], rad[b], center=(0.0, 0.0), n_slices=cfg.n_slices, slice_width=cfg.slice_width,
-                             plate_radius=plate_r)
-            res["repose_angle"][i, r], res["repose_angle_left"][i, r], res["repose_angle_right"][i, r] = g.mean, g.left, g.right
-            res["repose_angle_spread"][i, r], res["repose_fit_r2"][i, r], res["pile_height"][i, r] = g.spread, g.fit_r2, g.height
-        except ValueError:
-            pass  # too flat to fit: NaN
-        if measure_image:
-            try:
-                im = image_repose_angle(xs[b], rad[b], n_views=cfg.n_views, center=(0.0, 0.0), plate_radius=plate_r,
-                                        slab_width=cfg.slice_width)
-                res["repose_angle_image"][i, r], res["repose_angle_image_left"][i, r] = im.mean, im.left
-                res["repose_angle_image_right"][i, r], res["repose_angle_image_spread"][i, r] = im.right, im.spread
-                res["repose_image_fit_r2"][i, r] = im.fit_r2
-            except ValueError:
-                pass
-            try:
-                sil = image_repose_angle(xs[b], rad[b], n_views=cfg.n_views, center=(0.0, 0.0), plate_radius=plate_r)
-                res["repose_angle_silhouette"][i, r] = sil.mean
-                res["repose_angle_silhouette_spread"][i, r] = sil.spread
-            except ValueError:
-                pass
+        one = pile_angles(xs[b], rad[b], center=(0.0, 0.0), plate_radius=cfg.plate_extent, n_slices=cfg.n_slices,
+                          slice_width=cfg.slice_width, n_views=cfg.n_views, measure_image=measure_image)
+        for k, v in one.items():
+            res[k][i, r] = v
     return res
 
 
@@ -670,7 +642,7 @@ def _angle_variables(res: dict) -> dict:
             "repose_angle_image": "repose angle from rendered slab silhouettes (photo routine)",
             "repose_angle_silhouette": "repose angle from whole-pile silhouettes (camera view)"}
     out = {}
-    for name in _ANGLE_NAMES:
+    for name in res:
         attrs = {"units": "m"} if name == "pile_height" else {"units": "1"} if name.endswith("fit_r2") else dict(deg)
         if name in long:
             attrs["long_name"] = long[name]

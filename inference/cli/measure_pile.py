@@ -1,0 +1,133 @@
+"""``demcal measure-pile FILE... [--format liggghts|csv] [--center X,Y] [--plate-radius R] [--json]``.
+
+The repose angle of piles from other DEM codes, measured as ``demcal simulate`` measures its own
+(:func:`jaxdem.measure.pile_angles`): geometric (surface profiles in ``--slices`` slabs of
+``--slice-width``), image (the same slabs rendered and measured by the photo routine) and silhouette
+(the whole pile rendered).  FILE is a LIGGGHTS text dump (``dump ... custom ... id type radius x y z``,
+the last snapshot) or a CSV of sphere centres and radii (what EDEM exports; see
+:mod:`jaxdem.pilefiles`); the format follows the file name (``.csv``) unless ``--format`` says.  The
+plate is at ``--plate-z`` (default: the bottom of the lowest sphere); the pile axis through
+``--center X,Y`` (default: the centroid of the spheres on the plate); spheres further than
+``--plate-radius`` from it are ignored.  Lengths in metres (``--length-scale 1e-3`` for mm).  Every file
+is read before anything is measured: a bad file is a one-line error naming it (exit 2), nothing written.
+``--json`` prints ``{"piles": [{"file", "spheres", "repose_angle", "repose_angle_image",
+"repose_angle_silhouette", ...}], "summary": {ANGLE: {"mean", "sd", "n"}}, "settings": {...}}`` (degrees);
+``--out FILE.nc`` writes the angles as a Dataset (dim ``replicate``, one per file).
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from inference.cli import CLIError
+from inference.cli._common import check_writable_file, print_json
+
+ANGLES = ("repose_angle", "repose_angle_image", "repose_angle_silhouette")
+
+
+def register(subparsers):
+    from jaxdem.pilefiles import PILE_FORMATS
+
+    p = subparsers.add_parser("measure-pile", help="repose angle of a pile from a LIGGGHTS dump or a CSV of spheres",
+                              description=__doc__.split("\n\n")[0])
+    p.add_argument("files", nargs="+", metavar="FILE", help="LIGGGHTS dump or CSV of sphere centres and radii")
+    p.add_argument("--format", choices=PILE_FORMATS, default=None, help="file format (default: by the file name)")
+    p.add_argument("--center", default=None, metavar="X,Y", help="pile axis (m; default: centroid on the plate)")
+    p.add_argument("--plate-radius", type=float, default=None, metavar="R", help="ignore spheres further out (m)")
+    p.add_argument("--plate-z", type=float, default=None, metavar="Z", help="plate height (m; default: lowest sphere bottom)")
+    p.add_argument("--slices", type=int, default=24, metavar="N", help="slabs through the axis (default 24)")
+    p.add_argument("--slice-width", type=float, default=3e-3, metavar="W", help="slab thickness (m; default 0.003)")
+    p.add_argument("--views", type=int, default=24, metavar="N", help="rendered views (default 24)")
+    p.add_argument("--no-image", action="store_true", help="geometric angle only (no rendering)")
+    p.add_argument("--length-scale", type=float, default=1.0, metavar="S", help="multiply lengths by S to get m")
+    p.add_argument("--out", metavar="FILE.nc", help="write the angles as a netCDF Dataset")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(func=run)
+
+
+def _settings(args) -> dict:
+    for name, v in (("--slices", args.slices), ("--views", args.views)):
+        if v < 1:
+            raise CLIError(f"{name} {v} is out of range: allowed >= 1")
+    for name, v in (("--slice-width", args.slice_width), ("--length-scale", args.length_scale),
+                    ("--plate-radius", args.plate_radius)):
+        if v is not None and not (math.isfinite(v) and v > 0):
+            raise CLIError(f"{name} {v} is out of range: allowed > 0")
+    center = None
+    if args.center is not None:
+        try:
+            center = tuple(float(v) for v in args.center.split(","))
+        except ValueError:
+            center = ()
+        if len(center) != 2 or not all(map(math.isfinite, center)):
+            raise CLIError(f"--center {args.center!r} is not X,Y (two numbers, m)")
+    return dict(center=center, plate_radius=args.plate_radius, n_slices=args.slices, slice_width=args.slice_width,
+                n_views=args.views, measure_image=not args.no_image)
+
+
+def _read_all(args) -> list:
+    from jaxdem.pilefiles import read_pile
+
+    piles = []
+    for f in args.files:
+        try:
+            piles.append(read_pile(f, args.format, length_scale=args.length_scale))
+        except (ValueError, OSError) as exc:
+            raise CLIError(str(exc).splitlines()[0] if str(exc) else f"{f}: cannot be read") from None
+    return piles
+
+
+def _summary(records) -> dict:
+    out = {}
+    for k in ANGLES:
+        v = np.array([r[k] for r in records], dtype=float)
+        v = v[np.isfinite(v)]
+        out[k] = {"mean": float(v.mean()) if v.size else None,
+                  "sd": float(v.std(ddof=1)) if v.size > 1 else None, "n": int(v.size)}
+    return out
+
+
+def _dataset(records, settings):
+    import xarray as xr
+
+    from jaxdem.measure import PILE_ANGLE_NAMES
+
+    units = {k: "m" if k == "pile_height" else "1" if k.endswith("fit_r2") else "degree" for k in PILE_ANGLE_NAMES}
+    ds = xr.Dataset({k: ("replicate", [r[k] for r in records], {"units": units[k]}) for k in PILE_ANGLE_NAMES},
+                    coords={"replicate": np.arange(len(records)), "file": ("replicate", [r["file"] for r in records])})
+    ds["spheres"] = ("replicate", [r["spheres"] for r in records])
+    ds.attrs.update(title="repose angles of piles measured from files", source="demcal measure-pile",
+                    settings=str({k: v for k, v in settings.items()}))
+    return ds
+
+
+def run(args) -> int:
+    from jaxdem.measure import pile_angles
+
+    settings = _settings(args)
+    check_writable_file(args.out)
+    piles = _read_all(args)
+    records = []
+    for f, (pos, rad) in zip(args.files, piles):
+        plate_z = float(np.min(pos[:, 2] - rad)) if args.plate_z is None else args.plate_z
+        a = pile_angles(pos, rad, plate_z=plate_z, **settings)
+        records.append({"file": f, "spheres": int(len(rad)), "plate_z": plate_z, **a})
+    if all(not math.isfinite(r["repose_angle"]) for r in records) and (
+            args.no_image or all(not math.isfinite(r["repose_angle_image"]) for r in records)):
+        raise CLIError(f"no pile could be measured (too flat or too few spheres on the plate): {args.files[0]}")
+    if args.out:
+        _dataset(records, settings).to_netcdf(args.out)
+    out = {"piles": records, "summary": _summary(records), "settings": settings}
+    if args.json:
+        print_json(out)
+    else:
+        print(f"{'file':<32} {'spheres':>8} {'geometric':>10} {'image':>8} {'silhouette':>11}  (deg)")
+        for r in records:
+            name = r["file"] if len(r["file"]) <= 32 else "..." + r["file"][-29:]
+            print(f"{name:<32} {r['spheres']:>8d} {r['repose_angle']:>10.2f} {r['repose_angle_image']:>8.2f} "
+                  f"{r['repose_angle_silhouette']:>11.2f}")
+        if len(records) > 1:
+            s = out["summary"]["repose_angle"]
+            print(f"geometric: mean {s['mean']:.2f} deg over {s['n']} piles")
+    return 0

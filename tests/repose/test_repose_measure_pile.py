@@ -1,0 +1,88 @@
+"""demcal measure-pile: piles of other DEM codes (LIGGGHTS dump, CSV of spheres) measured as our own."""
+import json
+
+import numpy as np
+import pytest
+import xarray as xr
+
+from inference.cli import main
+from jaxdem.measure import pile_angles
+from jaxdem.pilefiles import read_liggghts_dump, read_pile_csv
+
+FAST = ["--slices", "4", "--views", "4"]
+
+
+def write_dump(path, pos, rad, snapshots=2):
+    with open(path, "w") as fh:
+        for s in range(snapshots):  # an earlier, different snapshot first: the last one counts
+            p = pos if s == snapshots - 1 else pos + np.array([0, 0, 0.05])
+            fh.write(f"ITEM: TIMESTEP\n{1000 * s}\nITEM: NUMBER OF ATOMS\n{len(rad)}\n"
+                     "ITEM: BOX BOUNDS ff ff ff\n-0.1 0.1\n-0.1 0.1\n0 0.1\nITEM: ATOMS id type radius x y z vx\n")
+            for i, (q, r) in enumerate(zip(p, rad)):
+                fh.write(f"{i + 1} 1 {r:.9g} {q[0]:.9g} {q[1]:.9g} {q[2]:.9g} 0\n")
+
+
+@pytest.fixture(scope="module")
+def cone(cone_factory):
+    pos, rad = cone_factory(30.0, base_radius=15e-3, seed=2)
+    return pos + np.array([0.01, -0.02, 0.005]), rad  # off-centre, plate at z = 5 mm
+
+
+def test_readers_give_the_spheres(cone, tmp_path):
+    pos, rad = cone
+    write_dump(tmp_path / "pile.dump", pos, rad)
+    p, r = read_liggghts_dump(tmp_path / "pile.dump")
+    np.testing.assert_allclose(p, pos, rtol=1e-8) and np.testing.assert_allclose(r, rad, rtol=1e-8)
+    (tmp_path / "pile.csv").write_text("Position X [m],Position Y [m],Position Z [m],Radius [m]\n" + "\n".join(
+        f"{a},{b},{c},{d}" for (a, b, c), d in zip(pos * 1e3, rad * 1e3)))
+    p, r = read_pile_csv(tmp_path / "pile.csv", length_scale=1e-3)
+    np.testing.assert_allclose(p, pos, rtol=1e-8) and np.testing.assert_allclose(r, rad, rtol=1e-8)
+
+
+def test_measure_pile_json_matches_the_library(cone, tmp_path, capsys):
+    pos, rad = cone
+    write_dump(tmp_path / "pile.dump", pos, rad)
+    assert main(["measure-pile", str(tmp_path / "pile.dump"), *FAST, "--json", "--out", str(tmp_path / "a.nc")]) == 0
+    out = json.loads(capsys.readouterr().out)
+    rec = out["piles"][0]
+    assert rec["spheres"] == len(rad) and rec["plate_z"] == pytest.approx(0.005, abs=2e-4)
+    assert rec["repose_angle"] == pytest.approx(30.0, abs=2.0)
+    assert rec["repose_angle_image"] == pytest.approx(30.0, abs=2.5)
+    ref = pile_angles(pos - np.array([0, 0, rec["plate_z"]]), rad, n_slices=4, n_views=4)
+    assert rec["repose_angle"] == pytest.approx(ref["repose_angle"], abs=1e-5)  # 9-digit dump
+    assert out["summary"]["repose_angle"]["n"] == 1
+    with xr.open_dataset(tmp_path / "a.nc") as ds:
+        assert ds["repose_angle"].dims == ("replicate",) and ds["repose_angle"].attrs["units"] == "degree"
+
+
+def test_measure_pile_text_several_and_options(cone, tmp_path, capsys):
+    pos, rad = cone
+    write_dump(tmp_path / "a.dump", pos, rad)
+    (tmp_path / "b.txt").write_text("x,y,z,diameter\n" + "\n".join(f"{a},{b},{c},{2 * d}" for (a, b, c), d in zip(pos, rad)))
+    argv = ["measure-pile", str(tmp_path / "a.dump"), *FAST, "--center", "0.01,-0.02", "--plate-radius", "0.03",
+            "--plate-z", "0.005", "--slice-width", "0.003", "--no-image"]
+    assert main(argv) == 0
+    assert "geometric" in capsys.readouterr().out
+    assert main(["measure-pile", str(tmp_path / "b.txt"), "--format", "csv", *FAST, "--no-image", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["piles"][0]["repose_angle"] == pytest.approx(30.0, abs=2.0)
+
+
+@pytest.mark.parametrize("content, extra, msg", [
+    (None, [], "not found"),
+    ("hello\n", [], "ITEM: ATOMS"),
+    ("ITEM: NUMBER OF ATOMS\n2\nITEM: ATOMS id type x y z\n1 1 0 0 0\n2 1 0 0 1\n", [], "radius"),
+    ("ITEM: NUMBER OF ATOMS\n3\nITEM: ATOMS id type radius x y z\n1 1 0.001 0 0 0\n", [], "cut short"),
+    ("a,b\n1,2\n", ["--format", "csv"], "x, y, z"),
+    ("x,y,z,radius\n0,0,0,-1\n", ["--format", "csv"], "radii must be > 0"),
+    ("x,y,z,radius\n0,0,0,0.001\n", ["--center", "1"], "--center"),
+    ("x,y,z,radius\n0,0,0,0.001\n", ["--slices", "0"], "--slices"),
+])
+def test_measure_pile_bad_input(tmp_path, capsys, content, extra, msg):
+    f = tmp_path / "pile.csv" if "--format" in extra or "x,y" in (content or "") else tmp_path / "pile.dump"
+    if content is not None:
+        f.write_text(content)
+    out = tmp_path / "out.nc"
+    assert main(["measure-pile", str(f), *extra, "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and msg in err[0], err
+    assert not out.exists()

@@ -3,8 +3,9 @@
 Each photo is thresholded (Otsu by default), the pile (largest dark object) is outlined with
 OpenCV and its left and right flanks are fitted separately (see ``jaxdem.imaging``).
 Prints one line per photo and, for several photos, their mean, standard deviation and count.
-A photo that cannot be read or measured gets an error line naming it; the others are still
-measured, and the exit code is 1.
+A missing file or one that is not an image is bad input: a one-line error naming it, exit code 2,
+nothing measured or written.  A photo that is read but cannot be measured (no pile found) gets an
+error line naming it; the others are still measured, and the exit code is 1.
 
 ``--json`` prints, for one photo, ``{"file", "left", "right", "mean", "fit_r2", ...}``; for
 several, ``{"images": [...], "summary": {"mean", "std", "n"}}`` (failed photos appear in
@@ -20,6 +21,7 @@ import sys
 from pathlib import Path
 
 from inference.cli import CLIError
+from inference.cli._common import check_writable_file
 
 
 def _clean(obj):
@@ -88,10 +90,24 @@ def _settings(args) -> dict:
     return kw
 
 
+def _check_readable(images, read_image):
+    """Every photo exists and decodes as an image, or one CLIError naming the first that does not."""
+    for image in images:
+        if not Path(image).is_file():
+            raise CLIError(f"photo not found: {image}")
+        try:
+            read_image(image)
+        except (ValueError, OSError) as exc:
+            msg = str(exc).strip().splitlines()[0] if str(exc).strip() else "cannot be read as an image"
+            raise CLIError(msg if image in msg else f"{image}: {msg}") from None
+
+
 def run(args) -> int:
     from inference.observations.photo import PhotoBatch, PhotoError, measure_photo, read_image, save_overlay
 
     kw = _settings(args)
+    check_writable_file(args.out)
+    _check_readable(args.images, read_image)
     several = len(args.images) > 1
     records, measured, results, errors = [], [], [], []
     failed = 0

@@ -21,7 +21,9 @@ def test_measure_photo_json_single(write_photo, capsys):
 def test_measure_photo_batch_with_failure(write_photo, tmp_path, capsys):
     paths = [str(write_photo(f"p{i}.png", 24 + 2 * i, 24 + 2 * i, seed=i)[0]) for i in range(2)]
     bad = tmp_path / "bad.png"
-    bad.write_text("x")
+    import cv2
+
+    cv2.imwrite(str(bad), np.full((120, 160), 255, np.uint8))  # an image without a pile: measured, fails
     rc = main(["measure-photo", paths[0], str(bad), paths[1], "--json", "--overlay", str(tmp_path / "ov.png"),
                "--out", str(tmp_path / "angles.nc")])
     cap = capsys.readouterr()
@@ -39,6 +41,26 @@ def test_measure_photo_batch_with_failure(write_photo, tmp_path, capsys):
     assert list(ds["file"].values) == [paths[0], paths[1]]
     assert np.allclose(ds["repose_angle"].values, means)
     assert "bad.png" in ds.attrs["failed_files"]
+
+
+@pytest.mark.parametrize("content", [None, "not an image"])
+def test_measure_photo_unreadable_file_exit_2(write_photo, tmp_path, capsys, content):
+    good = str(write_photo("g.png", 30, 30, seed=1)[0])
+    bad = tmp_path / "bad.png"
+    if content is not None:
+        bad.write_text(content)
+    out = tmp_path / "angles.nc"
+    assert main(["measure-photo", good, str(bad), "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "bad.png" in err[0] and not out.exists()
+
+
+def test_measure_photo_out_unwritable_exit_2(write_photo, tmp_path, capsys):
+    good = str(write_photo("g.png", 30, 30, seed=1)[0])
+    (tmp_path / "file").write_text("")
+    assert main(["measure-photo", good, "--out", str(tmp_path / "file" / "a.nc")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "is a file, not a folder" in err[0]
 
 
 def test_measure_photo_text_and_options(write_photo, capsys):

@@ -35,30 +35,25 @@ def _rolling(cfg, mu_r, fn, fn_el, sn_sec, r_eff, arm_i, arm_j, w_i, w_j, n, his
     return model(mu_r, fn, fn_el, sn_sec, r_eff, arm_i, arm_j, w_i, w_j, n, hist_r, dt, cfg.rolling_omega_reg)
 
 
-def compute_forces(cfg, state, xs, bodies, params, dt=None):
-    """Forces, torques (N, 3) and new histories for one copy at sphere centres ``xs`` (S, 3).
-
-    ``dt`` (s, may be traced; default ``cfg.dt``) is the increment of the history springs.
-    Returns (force, torque, hist_t, hist_r, wall_hist_t, wall_hist_r).
-    """
-    dt = cfg.dt if dt is None else dt
-    dtype = xs.dtype
-    N = state.pos.shape[0]
+def _sphere_table(state, xs, bodies, params):
+    """One packed row per sphere (S, 15): centre, body COM, body velocity, body angular velocity,
+    radius, body mass, body index. ONE row gather per pair end (XLA's CPU gathers cost per index)."""
     mass = params.particle.density * bodies.volume
     inertia = params.particle.density * bodies.inertia
     omega = angular_velocity(state.quat, state.angmom, inertia)
-    rad = bodies.sphere_radius
     sb = bodies.sphere_body
+    return jnp.concatenate([xs, state.pos[sb], state.vel[sb], omega[sb], bodies.sphere_radius[:, None],
+                            mass[sb][:, None], sb[:, None].astype(xs.dtype)], axis=1)
 
-    # ---- sphere-sphere contacts -------------------------------------------------------------
-    # one packed row per sphere: ONE row gather per pair end (XLA's CPU gathers cost per index)
-    pos_s, vel_s, om_s, mass_s = state.pos[sb], state.vel[sb], omega[sb], mass[sb]
-    table = jnp.concatenate([xs, pos_s, vel_s, om_s, rad[:, None], mass_s[:, None],
-                             sb[:, None].astype(dtype)], axis=1)  # (S, 15)
-    nbr = state.nbr
-    P = nbr.i.shape[0]
-    valid = jnp.arange(P) < jnp.minimum(nbr.n_pairs, P)
-    ti, tj = table[nbr.i], table[nbr.j]
+
+def pair_contacts(cfg, table, i, j, valid, hist_t, hist_r, params, dt):
+    """Hertz-Mindlin no-slip contacts of listed sphere pairs (i, j) (K,) with ``valid`` (K,) bool.
+
+    Returns rows (2K, 6) = force | torque on the body of each pair end, their body indices (2K,),
+    and the new tangential / rolling histories (K, 3) (zero where the spheres do not touch).
+    """
+    dtype = table.dtype
+    ti, tj = table[i], table[j]
     xi_, xj_ = ti[:, 0:3], tj[:, 0:3]
     d = xj_ - xi_
     dist = jnp.sqrt(jnp.maximum(dot3(d, d), jnp.asarray(1e-36, dtype)))
@@ -81,68 +76,147 @@ def compute_forces(cfg, state, xs, bodies, params, dt=None):
     g_pp = effective_shear_modulus(params.particle, params.particle)
     beta_pp = damping_beta(params.pp.restitution)
     fn_el, fn, _ = contact.normal_force(delta, v_n, r_eff, m_eff, e_pp, beta_pp, cfg.limit_normal_force)
-    ft, xi = contact.tangential_force(state.hist_t, n, v_t, delta, r_eff, m_eff, g_pp, beta_pp,
+    ft, xi = contact.tangential_force(hist_t, n, v_t, delta, r_eff, m_eff, g_pp, beta_pp,
                                       params.pp.friction, fn, dt)
     kn_sec = fn_el / jnp.where(delta > 0, delta, 1.0)
     tr_i, tr_j, hr = _rolling(cfg, params.pp.rolling_friction, fn, fn_el, kn_sec, r_eff, arm_i, arm_j,
-                              w_i, w_j, n, state.hist_r, dt)
+                              w_i, w_j, n, hist_r, dt)
     m1 = touch[:, None]
     f_i = jnp.where(m1, -fn[:, None] * n + ft, 0.0)
     t_i = jnp.where(m1, _cross(arm_i, f_i) + tr_i, 0.0)
     t_j = jnp.where(m1, _cross(arm_j, -f_i) + tr_j, 0.0)
-    hist_t = jnp.where(m1, xi, 0.0)
-    hist_r = jnp.where(m1, hr, 0.0)
     bi, bj = ti[:, 14].astype(jnp.int32), tj[:, 14].astype(jnp.int32)
-    # one scatter of both pair ends (two scatters made XLA duplicate the whole kernel per consumer)
+    # both pair ends in ONE reduction (two scatters made XLA duplicate the whole kernel per consumer)
     rows = jnp.concatenate([jnp.concatenate([f_i, t_i], 1), jnp.concatenate([-f_i, t_j], 1)], 0)
-    ft_b = jax.ops.segment_sum(rows, jnp.concatenate([bi, bj]), N)
-    force, torque = ft_b[:, :3], ft_b[:, 3:]
+    return rows, jnp.concatenate([bi, bj]), jnp.where(m1, xi, 0.0), jnp.where(m1, hr, 0.0)
 
-    # ---- sphere-wall contacts ---------------------------------------------------------------
-    W = state.wall_hist_t.shape[0]
-    if W:
-        # each wall's candidate list (spheres within r + skin at the last build), padding = S
-        S = xs.shape[0]
-        idx = nbr.wall_idx  # (W, K)
-        K = idx.shape[1]
-        listed = idx < S
-        idc = jnp.minimum(idx, S - 1)
-        tw = table[idc]  # (W, K, 15): one row gather per entry
-        xw, rw, mw = tw[..., 0:3], tw[..., 12], tw[..., 13]
-        wd, wn, wv = wall_geometry_rows(params.walls, state.plane_offset, state.cylinder_offset, xw, rw)
-        wtouch = listed & (wd > 0)
-        wd = jnp.where(wtouch, wd, 0.0)
-        nij = -wn  # from sphere to wall
-        cw = xw + nij * (rw - 0.5 * wd)[..., None]
-        arm = cw - tw[..., 3:6]
-        om_w = tw[..., 9:12]
-        vrel = tw[..., 6:9] + _cross(om_w, arm) - wv
-        vn = dot3(vrel, nij)
-        vt = vrel - vn[..., None] * nij
-        e_pw = effective_youngs_modulus(params.particle, params.wall)
-        g_pw = effective_shear_modulus(params.particle, params.wall)
-        beta_pw = damping_beta(params.pw.restitution)
-        rows_w = jnp.broadcast_to(jnp.arange(W, dtype=jnp.int32)[:, None], idx.shape)
-        h_t = state.wall_hist_t[rows_w, idc]
-        h_r = state.wall_hist_r[rows_w, idc]
-        wfn_el, wfn, _ = contact.normal_force(wd, vn, rw, mw, e_pw, beta_pw, cfg.limit_normal_force)
-        wft, wxi = contact.tangential_force(h_t, nij, vt, wd, rw, mw, g_pw, beta_pw, params.pw.friction, wfn, dt)
-        wkn = wfn_el / jnp.where(wd > 0, wd, 1.0)
-        wtr, _, whr = _rolling(cfg, params.pw.rolling_friction, wfn, wfn_el, wkn, rw, arm, None,
-                               om_w, None, nij, h_r, dt)
-        mw1 = wtouch[..., None]
-        wf = jnp.where(mw1, -wfn[..., None] * nij + wft, 0.0)
-        wt = jnp.where(mw1, _cross(arm, wf) + wtr, 0.0)
-        wall_hist_t = state.wall_hist_t.at[rows_w, idx].set(jnp.where(mw1, wxi, 0.0), mode="drop")
-        wall_hist_r = state.wall_hist_r.at[rows_w, idx].set(jnp.where(mw1, whr, 0.0), mode="drop")
-        bw = tw[..., 14].astype(jnp.int32)
-        wft_b = jax.ops.segment_sum(jnp.concatenate([wf, wt], -1).reshape(W * K, 6), bw.reshape(W * K), N)
-        force, torque = force + wft_b[:, :3], torque + wft_b[:, 3:]
-    else:
-        wall_hist_t, wall_hist_r = state.wall_hist_t, state.wall_hist_r
 
-    force = force + mass[:, None] * params.gravity[None, :]
-    return force.astype(dtype), torque.astype(dtype), hist_t, hist_r, wall_hist_t, wall_hist_r
+def wall_contacts(cfg, table, idx, h_t, h_r, state, params, dt):
+    """Sphere-wall contacts of each wall's listed spheres ``idx`` (W, K) (padding = S).
+
+    Returns rows (W K, 6) force | torque, body indices (W K,), the new wall histories (W, K, 3) and
+    the mask of listed entries (W, K)."""
+    S = table.shape[0]
+    W, K = idx.shape
+    listed = idx < S
+    tw = table[jnp.minimum(idx, S - 1)]  # (W, K, 15): one row gather per entry
+    xw, rw, mw = tw[..., 0:3], tw[..., 12], tw[..., 13]
+    wd, wn, wv = wall_geometry_rows(params.walls, state.plane_offset, state.cylinder_offset, xw, rw)
+    wtouch = listed & (wd > 0)
+    wd = jnp.where(wtouch, wd, 0.0)
+    nij = -wn  # from sphere to wall
+    cw = xw + nij * (rw - 0.5 * wd)[..., None]
+    arm = cw - tw[..., 3:6]
+    om_w = tw[..., 9:12]
+    vrel = tw[..., 6:9] + _cross(om_w, arm) - wv
+    vn = dot3(vrel, nij)
+    vt = vrel - vn[..., None] * nij
+    e_pw = effective_youngs_modulus(params.particle, params.wall)
+    g_pw = effective_shear_modulus(params.particle, params.wall)
+    beta_pw = damping_beta(params.pw.restitution)
+    wfn_el, wfn, _ = contact.normal_force(wd, vn, rw, mw, e_pw, beta_pw, cfg.limit_normal_force)
+    wft, wxi = contact.tangential_force(h_t, nij, vt, wd, rw, mw, g_pw, beta_pw, params.pw.friction, wfn, dt)
+    wkn = wfn_el / jnp.where(wd > 0, wd, 1.0)
+    wtr, _, whr = _rolling(cfg, params.pw.rolling_friction, wfn, wfn_el, wkn, rw, arm, None,
+                           om_w, None, nij, h_r, dt)
+    mw1 = wtouch[..., None]
+    wf = jnp.where(mw1, -wfn[..., None] * nij + wft, 0.0)
+    wt = jnp.where(mw1, _cross(arm, wf) + wtr, 0.0)
+    bw = tw[..., 14].astype(jnp.int32)
+    rows = jnp.concatenate([wf, wt], -1).reshape(W * K, 6)
+    return rows, bw.reshape(W * K), jnp.where(mw1, wxi, 0.0), jnp.where(mw1, whr, 0.0), listed
+
+
+def _wall_rows(idx):
+    W, K = idx.shape
+    return jnp.broadcast_to(jnp.arange(W, dtype=jnp.int32)[:, None], (W, K))
+
+
+def _dense_contacts(cfg, state, table, params, dt, N):
+    """All listed slots at once (``cfg.contact_skin == 0``): every pair and wall slot costs a kernel
+    evaluation, used or not."""
+    nbr = state.nbr
+    P = nbr.i.shape[0]
+    valid = jnp.arange(P) < jnp.minimum(nbr.n_pairs, P)
+    rows, seg, hist_t, hist_r = pair_contacts(cfg, table, nbr.i, nbr.j, valid, state.hist_t, state.hist_r, params, dt)
+    ft_b = jax.ops.segment_sum(rows, seg, N)
+    wall_hist_t, wall_hist_r = state.wall_hist_t, state.wall_hist_r
+    if state.wall_hist_t.shape[0]:
+        S = table.shape[0]
+        idx = nbr.wall_idx
+        rw_, idc = _wall_rows(idx), jnp.minimum(idx, S - 1)
+        wrows, wseg, wht, whr, _ = wall_contacts(cfg, table, idx, wall_hist_t[rw_, idc], wall_hist_r[rw_, idc],
+                                                 state, params, dt)
+        ft_b = ft_b + jax.ops.segment_sum(wrows, wseg, N)
+        wall_hist_t = wall_hist_t.at[rw_, idx].set(wht, mode="drop")
+        wall_hist_r = wall_hist_r.at[rw_, idx].set(whr, mode="drop")
+    return ft_b, hist_t, hist_r, wall_hist_t, wall_hist_r
+
+
+def _blocked_contacts(cfg, state, table, params, dt, N):
+    """Only the near pairs and wall entries of the contact list (``cfg.contact_skin > 0``), in blocks
+    of ``cfg.contact_block`` entries: the number of kernel evaluations follows the number of near
+    contacts (a dynamic trip count), not the capacity of the Verlet list."""
+    nbr = state.nbr
+    P = nbr.i.shape[0]
+    blk = int(min(cfg.contact_block, max(P, 1)))
+    pad = (-P) % blk
+    c = jnp.pad(nbr.c, (0, pad), constant_values=P)  # outer slot of each near pair; padding = P
+    lane = jnp.arange(blk, dtype=jnp.int32)
+    n_c = jnp.minimum(nbr.n_c, P)
+
+    def pair_block(k, carry):
+        ft_b, ht, hr = carry
+        slot = jax.lax.dynamic_slice(c, ((k * blk).astype(jnp.int32),), (blk,))
+        valid = (k * blk + lane) < n_c
+        s = jnp.minimum(slot, P - 1)
+        rows, seg, ht_new, hr_new = pair_contacts(cfg, table, nbr.i[s], nbr.j[s], valid, ht[s], hr[s], params, dt)
+        slot = jnp.where(valid, slot, P)
+        return (ft_b + jax.ops.segment_sum(rows, seg, N), ht.at[slot].set(ht_new, mode="drop"),
+                hr.at[slot].set(hr_new, mode="drop"))
+
+    ft0 = jnp.zeros((N, 6), table.dtype)
+    n_blocks = ((n_c + blk - 1) // blk).astype(jnp.int32)
+    ft_b, hist_t, hist_r = jax.lax.fori_loop(0, n_blocks, pair_block, (ft0, state.hist_t, state.hist_r))
+    wall_hist_t, wall_hist_r = state.wall_hist_t, state.wall_hist_r
+    if state.wall_hist_t.shape[0]:
+        S = table.shape[0]
+        W, K = nbr.wall_idx.shape
+        wblk = int(min(cfg.contact_block, K))
+        idx_all = jnp.pad(nbr.wall_idx, ((0, 0), (0, (-K) % wblk)), constant_values=S)
+        rw_ = jnp.broadcast_to(jnp.arange(W, dtype=jnp.int32)[:, None], (W, wblk))
+
+        def wall_block(k, carry):
+            ft_b, wht, whr = carry
+            idx = jax.lax.dynamic_slice(idx_all, (jnp.int32(0), (k * wblk).astype(jnp.int32)), (W, wblk))
+            idc = jnp.minimum(idx, S - 1)
+            rows, seg, wht_new, whr_new, _ = wall_contacts(cfg, table, idx, wht[rw_, idc], whr[rw_, idc],
+                                                           state, params, dt)
+            return (ft_b + jax.ops.segment_sum(rows, seg, N), wht.at[rw_, idx].set(wht_new, mode="drop"),
+                    whr.at[rw_, idx].set(whr_new, mode="drop"))
+
+        n_wblocks = ((jnp.minimum(jnp.max(nbr.wall_n), K) + wblk - 1) // wblk).astype(jnp.int32)
+        ft_b, wall_hist_t, wall_hist_r = jax.lax.fori_loop(0, n_wblocks, wall_block,
+                                                           (ft_b, wall_hist_t, wall_hist_r))
+    return ft_b, hist_t, hist_r, wall_hist_t, wall_hist_r
+
+
+def compute_forces(cfg, state, xs, bodies, params, dt=None):
+    """Forces, torques (N, 3) and new histories for one copy at sphere centres ``xs`` (S, 3).
+
+    ``dt`` (s, may be traced; default ``cfg.dt``) is the increment of the history springs.
+    Returns (force, torque, hist_t, hist_r, wall_hist_t, wall_hist_r). With ``cfg.contact_skin > 0``
+    only the entries of the near-contact list are evaluated (see :mod:`jaxdem.neighbors`).
+    """
+    dt = cfg.dt if dt is None else dt
+    dtype = xs.dtype
+    N = state.pos.shape[0]
+    table = _sphere_table(state, xs, bodies, params)
+    contacts = _blocked_contacts if cfg.contact_skin > 0 else _dense_contacts
+    ft_b, hist_t, hist_r, wall_hist_t, wall_hist_r = contacts(cfg, state, table, params, dt, N)
+    mass = params.particle.density * bodies.volume
+    force = ft_b[:, :3] + mass[:, None] * params.gravity[None, :]
+    return force.astype(dtype), ft_b[:, 3:].astype(dtype), hist_t, hist_r, wall_hist_t, wall_hist_r
 
 
 def energies(cfg, state, bodies, params):

@@ -129,15 +129,13 @@ def build_wall_lists(walls, plane_offset, cylinder_offset, x, radius, skin, capa
     """Per-wall candidate lists: the spheres closer to wall w than r + skin (one copy).
 
     Returns idx (W, capacity) int32 (sorted; padding = S), n (W,) int32 true counts (may exceed
-    the capacity: overflow), and in_list (W, S) bool. ``capacity`` >= S lists every sphere.
+    the capacity: overflow), and in_list (W, S) bool. ``capacity`` >= S can never overflow.
     """
     from .walls import wall_geometry
 
     S = x.shape[0]
     delta, _, _ = wall_geometry(walls, plane_offset, cylinder_offset, x, radius)  # (W, S)
     cand = delta > -skin
-    if capacity >= S:
-        cand = jnp.ones_like(cand)
     n = jnp.sum(cand, axis=1, dtype=jnp.int32)
     pos = jnp.cumsum(cand, axis=1, dtype=jnp.int32) - 1
     pos = jnp.where(cand, pos, capacity)
@@ -147,6 +145,23 @@ def build_wall_lists(walls, plane_offset, cylinder_offset, x, radius, skin, capa
     idx = jnp.full((W, capacity), S, jnp.int32).at[rows, pos].set(sph, mode="drop")
     in_list = cand & (pos < capacity)
     return idx, n, in_list
+
+
+def contact_list(x, radius, i, j, n_pairs, contact_skin):
+    """Near-contact list of one copy: the slots of the listed pairs closer than r_i + r_j +
+    ``contact_skin`` (compacted to the front, padding = P) and their number.
+
+    The Verlet list (skin) says which pairs may touch before the next build; this list says which
+    may touch before the next refresh (when a sphere has moved contact_skin / 2), so the contact
+    kernel runs over it instead of every Verlet slot. Also returns ``near`` (P,) bool.
+    """
+    P = i.shape[0]
+    valid = jnp.arange(P) < n_pairs
+    d = x[j] - x[i]
+    cut = radius[i] + radius[j] + contact_skin
+    near = valid & (dot3(d, d) < cut * cut)
+    (c,) = jnp.nonzero(near, size=P, fill_value=P)
+    return c.astype(jnp.int32), jnp.sum(near, dtype=jnp.int32), near
 
 
 def pair_keys(i, j, n_pairs, n_spheres):

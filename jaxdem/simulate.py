@@ -24,13 +24,18 @@ from ._pytree import pytree_dataclass
 from .forces import compute_forces, energies, sphere_positions
 from .integrate import angular_velocity, drift, kick
 from .materials import ContactPair, Material, rayleigh_time_step
-from .neighbors import build_pairs, build_wall_lists, grid_for_box, pair_keys, remap_history
+from .neighbors import build_pairs, build_wall_lists, contact_list, grid_for_box, pair_keys, remap_history
 from .state import Bodies, NeighborList, State
 from .walls import Walls, make_walls
 
 from .contact import ROLLING_REGISTRY as _ROLLING_REGISTRY  # noqa: E402
 
 ROLLING_MODELS = tuple(_ROLLING_REGISTRY)  # names of the rolling-resistance models
+
+#: default near-contact skin (x the largest sphere radius) of :meth:`Simulation.create`
+CONTACT_SKIN_FRACTION = 0.1
+#: with the near-contact list, 'auto' pair capacities hold at least this many Verlet pairs per sphere
+NEAR_PAIR_SLOTS_PER_SPHERE = 2.0
 
 
 @dataclasses.dataclass(frozen=True)
@@ -45,7 +50,12 @@ class Config:
     limit_normal_force: clip the total normal force at 0 (default False: restitution = e); rebuild_every: 0 = skin criterion,
     k > 0 = rebuild every k steps (for tests); dtype: 'float32' or 'float64'; wall_capacity:
     length of each wall's candidate list (spheres within r + skin of the wall at the last build;
-    0 = size at init_state, >= S = every sphere, i.e. no list).
+    0 = size at init_state, >= S = every sphere, i.e. no list); contact_skin (m): near-contact
+    list (0 = off: the contact kernel runs over every Verlet slot): the pairs and wall entries
+    closer than r_i + r_j + contact_skin (r + contact_skin for walls) are compacted at a cheap
+    refresh whenever a sphere (plus a wall) has moved contact_skin / 2, and the kernel runs over
+    them only, in blocks of contact_block entries (a dynamic trip count). The Verlet list (skin)
+    is then only the candidate set of the refresh, so it may be generous.
     """
 
     dt: float
@@ -61,6 +71,8 @@ class Config:
     rebuild_every: int = 0
     dtype: str = "float32"
     wall_capacity: int = 0
+    contact_skin: float = 0.0
+    contact_block: int = 256
 
     def __post_init__(self):
         if self.rolling_model not in ROLLING_MODELS:
@@ -71,6 +83,10 @@ class Config:
             raise ValueError(f"dt={self.dt!r} is out of range: allowed > 0 s")
         if not self.skin > 0:
             raise ValueError(f"skin={self.skin!r} is out of range: allowed > 0 m")
+        if not 0 <= self.contact_skin <= self.skin:
+            raise ValueError(f"contact_skin={self.contact_skin!r} is out of range: allowed [0, skin={self.skin!r}] m")
+        if self.contact_block < 1:
+            raise ValueError(f"contact_block={self.contact_block!r} is out of range: allowed >= 1")
         if self.max_per_cell < 0 or self.pair_capacity < 0 or self.wall_capacity < 0:
             raise ValueError("max_per_cell and pair_capacity must be >= 1 (or 0: size at init_state)")
 
@@ -183,20 +199,40 @@ def _rebuild_one(cfg: Config, state: State, xs, bodies: Bodies, params: Params) 
     new = pair_keys(i, j, n_pairs, S)
     hist_t, hist_r = remap_history(old, new, sentinel, state.hist_t, state.hist_r)
     overflow = nbr.overflow | (n_pairs > cfg.pair_capacity) | (max_cell > cfg.max_per_cell)
-    wall_idx, wall_n, wall_ref = nbr.wall_idx, nbr.wall_n, nbr.wall_ref
-    wall_hist_t, wall_hist_r = state.wall_hist_t, state.wall_hist_r
-    if state.wall_hist_t.shape[0]:
-        wall_idx, wall_n, in_list = build_wall_lists(
-            params.walls, state.plane_offset, state.cylinder_offset, xs, bodies.sphere_radius, cfg.skin,
-            wall_idx.shape[1])
-        overflow = overflow | jnp.any(wall_n > wall_idx.shape[1])
-        # spheres off a wall's list cannot touch it before the next build: clear their history
-        wall_hist_t = jnp.where(in_list[..., None], wall_hist_t, 0.0)
-        wall_hist_r = jnp.where(in_list[..., None], wall_hist_r, 0.0)
-        wall_ref = jnp.concatenate([state.plane_offset, state.cylinder_offset], 0)
-    nbr = NeighborList(i=i, j=j, n_pairs=n_pairs, max_cell=max_cell, overflow=overflow, x_ref=xs,
-                       n_builds=nbr.n_builds + 1, wall_idx=wall_idx, wall_n=wall_n, wall_ref=wall_ref)
-    return state.replace(nbr=nbr, hist_t=hist_t, hist_r=hist_r, wall_hist_t=wall_hist_t, wall_hist_r=wall_hist_r)
+    nbr = nbr.replace(i=i, j=j, n_pairs=n_pairs, max_cell=max_cell, overflow=overflow, x_ref=xs,
+                      n_builds=nbr.n_builds + 1)
+    state = state.replace(nbr=nbr, hist_t=hist_t, hist_r=hist_r)
+    if cfg.contact_skin > 0:
+        return _refresh_contacts_one(cfg, state, xs, bodies, params)
+    return _build_wall_lists_one(cfg, state, xs, bodies, params, cfg.skin)
+
+
+def _build_wall_lists_one(cfg: Config, state: State, xs, bodies: Bodies, params: Params, skin) -> State:
+    """Each wall's list of the spheres within r + ``skin`` of it (history of the others cleared)."""
+    if not state.wall_hist_t.shape[0]:
+        return state
+    nbr = state.nbr
+    wall_idx, wall_n, in_list = build_wall_lists(
+        params.walls, state.plane_offset, state.cylinder_offset, xs, bodies.sphere_radius, skin,
+        nbr.wall_idx.shape[1])
+    overflow = nbr.overflow | jnp.any(wall_n > wall_idx.shape[1])
+    # spheres off a wall's list cannot touch it before the next build: clear their history
+    wall_hist_t = jnp.where(in_list[..., None], state.wall_hist_t, 0.0)
+    wall_hist_r = jnp.where(in_list[..., None], state.wall_hist_r, 0.0)
+    wall_ref = jnp.concatenate([state.plane_offset, state.cylinder_offset], 0)
+    nbr = nbr.replace(wall_idx=wall_idx, wall_n=wall_n, overflow=overflow, wall_ref=wall_ref, wall_cref=wall_ref)
+    return state.replace(nbr=nbr, wall_hist_t=wall_hist_t, wall_hist_r=wall_hist_r)
+
+
+def _refresh_contacts_one(cfg: Config, state: State, xs, bodies: Bodies, params: Params) -> State:
+    """Near-contact refresh: the listed pairs and wall entries within contact_skin, compacted; the
+    history of the pairs that drop out is cleared (they cannot touch before the next refresh)."""
+    nbr = state.nbr
+    c, n_c, near = contact_list(xs, bodies.sphere_radius, nbr.i, nbr.j, nbr.n_pairs, cfg.contact_skin)
+    state = state.replace(nbr=nbr.replace(c=c, n_c=n_c, xc_ref=xs),
+                          hist_t=jnp.where(near[:, None], state.hist_t, 0.0),
+                          hist_r=jnp.where(near[:, None], state.hist_r, 0.0))
+    return _build_wall_lists_one(cfg, state, xs, bodies, params, cfg.contact_skin)
 
 
 def _kick_drift_one(cfg: Config, state: State, bodies: Bodies, params: Params, h) -> State:
@@ -228,20 +264,32 @@ def batched_step(cfg: Config, state: State, bodies: Bodies, params: Params, dt=N
     h = jnp.asarray(cfg.dt if dt is None else dt, state.pos.dtype)
     state = jax.vmap(lambda s, b, p: _kick_drift_one(cfg, s, b, p, h))(state, bodies, params)
     xs = jax.vmap(sphere_positions)(state.pos, state.quat, bodies)
+    near = cfg.contact_skin > 0  # wall lists follow the near-contact refresh, not the Verlet build
     if cfg.rebuild_every > 0:
         need = (state.step[0] % cfg.rebuild_every) == 0
     else:
-        dx = xs - state.nbr.x_ref
-        disp = jnp.sqrt(jnp.max(dx[..., 0] ** 2 + dx[..., 1] ** 2 + dx[..., 2] ** 2))
-        if state.wall_hist_t.shape[1]:  # moving walls: their displacement since the build counts
-            dw = jnp.concatenate([state.plane_offset, state.cylinder_offset], 1) - state.nbr.wall_ref
-            disp = disp + jnp.sqrt(jnp.max(dw[..., 0] ** 2 + dw[..., 1] ** 2 + dw[..., 2] ** 2))
-        need = disp > 0.5 * cfg.skin
+        need = _largest_displacement(state, xs, state.nbr.x_ref, state.nbr.wall_ref, walls=not near) > 0.5 * cfg.skin
     need = need | force_rebuild
-    state = jax.lax.cond(
-        need, lambda s: jax.vmap(lambda s1, x1, b1, p1: _rebuild_one(cfg, s1, x1, b1, p1))(s, xs, bodies, params),
-        lambda s: s, state)
+    rebuild = lambda s: jax.vmap(lambda s1, x1, b1, p1: _rebuild_one(cfg, s1, x1, b1, p1))(s, xs, bodies, params)
+    if near:
+        refresh = lambda s: jax.vmap(lambda s1, x1, b1, p1: _refresh_contacts_one(cfg, s1, x1, b1, p1))(
+            s, xs, bodies, params)
+        need_c = _largest_displacement(state, xs, state.nbr.xc_ref, state.nbr.wall_cref, walls=True) > 0.5 * cfg.contact_skin
+        state = jax.lax.cond(need, rebuild, lambda s: jax.lax.cond(need_c, refresh, lambda s1: s1, s), state)
+    else:
+        state = jax.lax.cond(need, rebuild, lambda s: s, state)
     return jax.vmap(lambda s, x, b, p: _force_kick_one(cfg, s, x, b, p, h))(state, xs, bodies, params)
+
+
+def _largest_displacement(state: State, xs, x_ref, wall_ref, walls: bool):
+    """Largest sphere displacement since ``x_ref`` over the whole batch, plus (``walls``) the largest
+    wall displacement since ``wall_ref`` (a moving wall closes the gap to the spheres too)."""
+    dx = xs - x_ref
+    disp = jnp.sqrt(jnp.max(dx[..., 0] ** 2 + dx[..., 1] ** 2 + dx[..., 2] ** 2))
+    if walls and state.wall_hist_t.shape[1]:
+        dw = jnp.concatenate([state.plane_offset, state.cylinder_offset], 1) - wall_ref
+        disp = disp + jnp.sqrt(jnp.max(dw[..., 0] ** 2 + dw[..., 1] ** 2 + dw[..., 2] ** 2))
+    return disp
 
 
 # compiled functions keyed by (kind, Config): a Config fully determines the traced program
@@ -266,17 +314,20 @@ class Simulation:
     @classmethod
     def create(cls, bodies: Bodies, *, dt: float, domain, skin: float | None = None,
                rolling_model: str = "edem", dtype: str = "float32", pair_capacity: int | None = None,
-               max_per_cell: int | None = None, **kw) -> "Simulation":
+               max_per_cell: int | None = None, contact_skin: float | None = None, **kw) -> "Simulation":
         """Simulation for ``bodies`` in the box ``domain = (lower (3,), upper (3,))`` (m; the cell grid
         covers it; spheres outside still interact, at higher cell occupancy).
 
-        skin defaults to 0.4 x the largest sphere radius. The capacities default to 'auto': sized
+        skin defaults to 0.4 x the largest sphere radius; contact_skin (the near-contact list, see
+        :class:`Config`) to :data:`CONTACT_SKIN_FRACTION` x the largest sphere radius (0 turns it
+        off; at most ``skin``). The capacities default to 'auto': sized
         by ``init_state`` from the initial positions (1.5 x the pairs found + 16, the fullest cell
         x 1.5 + 4) and regrown by ``run`` when exceeded. Other keywords go to :class:`Config`.
         """
         r = np.asarray(bodies.sphere_radius, float)
         rmax = float(r.max())
         skin = 0.4 * rmax if skin is None else float(skin)
+        contact_skin = min(CONTACT_SKIN_FRACTION * rmax, skin) if contact_skin is None else float(contact_skin)
         cell = 2 * rmax + skin
         lower, shape = grid_for_box(domain[0], domain[1], cell)
         # capacities None: sized at init_state from the initial positions (0 = auto)
@@ -284,7 +335,7 @@ class Simulation:
         pair_capacity = 0 if pair_capacity is None else int(pair_capacity)
         cfg = Config(dt=float(dt), skin=skin, cell_size=cell, grid_lower=lower, grid_shape=shape,
                      max_per_cell=int(max_per_cell), pair_capacity=int(pair_capacity),
-                     rolling_model=rolling_model, dtype=dtype, **kw)
+                     rolling_model=rolling_model, dtype=dtype, contact_skin=contact_skin, **kw)
         return cls(cfg, bodies)
 
     @property
@@ -347,7 +398,9 @@ class Simulation:
                            n_pairs=jnp.zeros(B, jnp.int32), max_cell=jnp.zeros(B, jnp.int32),
                            overflow=jnp.zeros(B, bool), x_ref=jnp.zeros((B, S, 3), dt_),
                            n_builds=jnp.zeros(B, jnp.int32), wall_idx=jnp.full((B, W, K), S, jnp.int32),
-                           wall_n=jnp.zeros((B, W), jnp.int32), wall_ref=jnp.zeros((B, W, 3), dt_))
+                           wall_n=jnp.zeros((B, W), jnp.int32), wall_ref=jnp.zeros((B, W, 3), dt_),
+                           c=jnp.full((B, P), P, jnp.int32), n_c=jnp.zeros(B, jnp.int32),
+                           xc_ref=jnp.zeros((B, S, 3), dt_), wall_cref=jnp.zeros((B, W, 3), dt_))
         z = lambda *s: jnp.zeros((B,) + s, dt_)
         st = State(pos=pos, vel=vel, quat=quat, angmom=L, force=z(N, 3), torque=z(N, 3),
                    plane_offset=z(Wp, 3), cylinder_offset=z(Wc, 3), time=z(), step=jnp.zeros(B, jnp.int32),
@@ -364,7 +417,12 @@ class Simulation:
         body = body if body.ndim == 1 else body[0]
         if cfg.pair_capacity == 0:
             need = max(count_pairs_numpy(x, r, body, cfg.skin) for x in xs)
-            cfg = dataclasses.replace(cfg, pair_capacity=int(1.5 * need) + 16)
+            cap = int(1.5 * need) + 16
+            if cfg.contact_skin > 0:
+                # the kernel runs over the near contacts only, an unused Verlet slot costs a distance
+                # at each refresh: room for a settled bed from the start (a regrowth recompiles)
+                cap = max(cap, int(NEAR_PAIR_SLOTS_PER_SPHERE * xs.shape[1]))
+            cfg = dataclasses.replace(cfg, pair_capacity=cap)
         if cfg.max_per_cell == 0:
             occ = max(max_cell_numpy(x, cfg.grid_lower, cfg.cell_size, cfg.grid_shape) for x in xs)
             cfg = dataclasses.replace(cfg, max_per_cell=int(1.5 * occ) + 4)
@@ -513,7 +571,10 @@ def resize_pairs(state: State, capacity: int, wall_capacity: int | None = None) 
             pad = [(0, 0), (0, capacity - P)] + [(0, 0)] * (x.ndim - 2)
             return jnp.pad(x, pad)
         return x[:, :capacity]
-    nbr = state.nbr.replace(i=fit(state.nbr.i), j=fit(state.nbr.j))
+    B = state.nbr.i.shape[0]
+    # the near-contact list is refilled by the forced rebuild that follows every resize
+    nbr = state.nbr.replace(i=fit(state.nbr.i), j=fit(state.nbr.j), c=jnp.full((B, capacity), capacity, jnp.int32),
+                            n_c=jnp.zeros_like(state.nbr.n_c))
     if wall_capacity is not None:
         S = state.nbr.x_ref.shape[1]
         K = min(int(wall_capacity), S)

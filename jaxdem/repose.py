@@ -185,6 +185,26 @@ def sphere_positions(template_offsets, positions, quaternions, scales):
     return np.asarray(positions, dtype=float)[:, None, :] + np.einsum("nij,nkj->nki", R, off)
 
 
+def _lowest_free(world, com, ok, ri, bound, placed_c, placed_r, rmax):
+    """Index of the lowest candidate (by COM height) among ``ok`` whose spheres ``world`` (K, k, 3) of
+    radii ``ri`` overlap no placed sphere, or None.  Candidates are tested lowest first, each against the
+    placed spheres within reach of its centre ``com`` (bounding radius ``bound`` + 2 ``rmax``) only: the
+    same choice as testing all candidates and taking the lowest free one, with far fewer distances."""
+    order = np.nonzero(ok)[0]
+    order = order[np.argsort(com[order, 2], kind="stable")]
+    reach2 = (bound + 2 * rmax) ** 2
+    for j in order:
+        d = placed_c - com[j]
+        near = (d[:, 0] ** 2 + d[:, 1] ** 2 + d[:, 2] ** 2) < reach2
+        if not near.any():
+            return int(j)
+        pc, pr = placed_c[near], placed_r[near]
+        d2 = np.sum((world[j][:, None, :] - pc[None]) ** 2, axis=-1)
+        if (d2 >= (ri[:, None] + pr[None, :]) ** 2).all():
+            return int(j)
+    return None
+
+
 def generate_packing(
     n_seeds: int,
     template,
@@ -243,15 +263,8 @@ def generate_packing(
             world = c[:, None, :] + sub
             ok = (world[..., 2] - ri[None] >= 0).all(1)
             ok &= (np.hypot(world[..., 0], world[..., 1]) + ri[None] <= cylinder_radius).all(1)
-            if placed_r.size and ok.any():
-                zlo, zhi = world[ok][..., 2].min() - 2 * rmax, world[ok][..., 2].max() + 2 * rmax
-                near = (placed_c[:, 2] > zlo) & (placed_c[:, 2] < zhi)
-                pc, pr = placed_c[near], placed_r[near]
-                if pr.size:
-                    d = np.linalg.norm(world[:, :, None, :] - pc[None, None], axis=-1)
-                    ok &= (d >= ri[None, :, None] + pr[None, None, :]).all(axis=(1, 2))
-            if ok.any():
-                j = np.nonzero(ok)[0][np.argmin(z[ok])]
+            j = _lowest_free(world, c, ok, ri, b_i, placed_c, placed_r, rmax)
+            if j is not None:
                 pos[i], quat[i] = c[j], q[j]
                 placed_c = np.vstack([placed_c, world[j]])
                 placed_r = np.concatenate([placed_r, ri])

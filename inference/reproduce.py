@@ -219,8 +219,7 @@ def _inconsistency_notes(pb, asc, rsm, opt, levels, comp, pp) -> list[str]:
         notes.append("Table 3: recomputing from Table 2 reproduces every printed SS, F and p, including S3 "
                      f"(Young's modulus: SS {s3['ss']:.2f}, F {s3['F']:.2f}, p {s3['p']:.3f}). The "
                      "residual (3 df, MS 1.62) pools the centre-point curvature with pure error, as the printed F "
-                     "values require. (A discrepancy for S3, SS 6.22 / F 3.84 / p 0.145, had been expected by the "
-                     "issue; it does not arise from this transcription of Table 2, checked cell by cell.)")
+                     "values require.")
     c = pb.curvature
     notes.append(f"Curvature (not reported by the paper): centre mean {c['mean_centre']:.2f} vs factorial mean "
                  f"{c['mean_factorial']:.2f}, F {c['F']:.3g}, p {c['p']:.2f}: no evidence of curvature over the PB box.")
@@ -406,7 +405,7 @@ def _plots(res: ReproductionResult, out: Path) -> list[Path]:
     return files
 
 
-def _report_markdown(res: ReproductionResult, out: Path, bayesian_section, extra_sections) -> str:
+def _report_markdown(res: ReproductionResult, out: Path, bayesian_section, extra_sections, started: float = 0.0) -> str:
     c = res.comparisons
     n_all = sum(len(d) for d in c.values())
     n_no = sum(int((d["match"] == "**NO**").sum()) for d in c.values())
@@ -497,7 +496,7 @@ def _report_markdown(res: ReproductionResult, out: Path, bayesian_section, extra
         "",
     ]
     L += [f"- {n}" for n in res.notes]
-    L += ["", "<!-- extension point: later sections (e.g. the Bayesian calibration) are appended below -->", ""]
+    L += [""]
     if bayesian_section is None:
         L += [f"## {BAYESIAN_SECTION_TITLE}", "",
               "Not part of this run (no Bayesian section was supplied to `inference.reproduce.write_report`).", ""]
@@ -505,7 +504,10 @@ def _report_markdown(res: ReproductionResult, out: Path, bayesian_section, extra
         L += [_section(BAYESIAN_SECTION_TITLE, bayesian_section(res, out)), ""]
     for title, fn in extra_sections:
         L += [_section(title, fn(res, out)), ""]
-    L += ["## Files", ""] + [f"- `{p.name}`" for p in res.files] + [""]
+    # every file of this run, also those the sections wrote (e.g. bayes_*)
+    written = {Path(p).name for p in res.files} | {p.name for p in Path(out).iterdir()
+                                                      if p.is_file() and p.stat().st_mtime >= started}
+    L += ["## Files", ""] + [f"- `{n}`" for n in sorted(written)] + [""]
     return "\n".join(L)
 
 
@@ -535,6 +537,7 @@ def write_report(res: ReproductionResult, out_dir, *, plots: bool = True,
     """Write netCDF datasets, plots, ``summary.json`` and ``report.md`` into ``out_dir``; return the report path."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
+    started = time.time() - 1.0  # file system mtime resolution
     res.files = _write_netcdf(res, out)
     if plots:
         res.files += _plots(res, out)
@@ -543,7 +546,7 @@ def write_report(res: ReproductionResult, out_dir, *, plots: bool = True,
     res.files.append(p)
     report = out / "report.md"
     res.files.append(report)
-    report.write_text(_report_markdown(res, out, bayesian_section, list(extra_sections)))
+    report.write_text(_report_markdown(res, out, bayesian_section, list(extra_sections), started))
     return report
 
 

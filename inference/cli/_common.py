@@ -171,6 +171,31 @@ def add_runs_arguments(p, what: str = "runs"):
                         "the .nc store of `demcal simulate --out`")
     p.add_argument("--replicates", choices=REPLICATE_MODES, default="stack",
                    help="for a .nc store: every replicate a run (stack, default) or the mean over replicates")
+    p.add_argument("--missing", choices=("error", "drop"), default="error",
+                   help="runs without a response value (a pile too flat to measure): refuse (error, default) "
+                        "or leave them out with a warning (drop)")
+
+
+def drop_missing(df, response: str, how: str, command: str):
+    """``how="drop"``: leave out the runs without a finite ``response`` (e.g. a pile too flat to measure),
+    naming them in a warning on stderr; ``"error"``: keep them (the analysis then refuses the table)."""
+    import sys
+
+    import pandas as pd
+
+    if how == "error" or response not in df.columns:
+        return df
+    ok = pd.to_numeric(df[response], errors="coerce").notna().to_numpy()
+    if ok.all():
+        return df
+    ids = df["run"][~ok].tolist() if "run" in df.columns else [int(i) + 1 for i in (~ok).nonzero()[0]]
+    if not ok.any():
+        raise CLIError(f"no run has a {response}: nothing to analyse")
+    print(f"demcal {command}: warning: left out {int((~ok).sum())} run(s) without a {response}: "
+          f"run {[int(i) for i in ids]}", file=sys.stderr)
+    out = df[ok].reset_index(drop=True)
+    out.attrs = dict(df.attrs)
+    return out
 
 
 def add_factor_argument(p, extra: str = ""):

@@ -16,7 +16,7 @@ import math
 from pathlib import Path
 
 from inference.cli import CLIError
-from inference.cli._common import (add_factor_argument, add_runs_arguments, check_writable_dir, finite,
+from inference.cli._common import (drop_missing, add_factor_argument, add_runs_arguments, check_writable_dir, finite,
                                    open_netcdf, parse_factor_args, print_json, read_runs)
 
 
@@ -102,6 +102,7 @@ def run(args) -> int:
     if args.max_steps < 200:
         raise CLIError(f"--max-steps must be >= 200, got {args.max_steps}")
     df = read_runs(args.runs, args.replicates)
+    df = drop_missing(df, args.response, args.missing, "calibrate")
     factors = parse_factor_args(args.factor, df)
     names = [f.name for f in factors]
     try:

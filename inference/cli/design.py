@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from inference.cli import CLIError
-from inference.cli._common import check_writable_file, parse_factor_args, print_json, read_runs
+from inference.cli._common import check_writable_file, drop_missing, parse_factor_args, print_json, read_runs
 
 KINDS = ("pb", "bbd", "ascent", "lhs")
 
@@ -56,6 +56,8 @@ def register(subparsers):
     p.add_argument("--top", type=int, default=None, metavar="K", help="ascent: the K largest |effects| on the path")
     p.add_argument("--replicates", choices=("stack", "mean"), default="mean",
                    help="for a .nc --from store: replicates as runs or their mean (default mean)")
+    p.add_argument("--missing", choices=("error", "drop"), default="error",
+                   help="--from runs without a response value: refuse (default) or leave them out with a warning")
     p.add_argument("--out", required=True, metavar="design.csv", help="the design CSV to write")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=run)
@@ -104,7 +106,7 @@ def _screening(args) -> dict:
 
     if not args.response:
         raise CLIError("ascent --from RUNS needs --response COL (and --factor for the screened factors)")
-    df = read_runs(args.source, args.replicates)
+    df = drop_missing(read_runs(args.source, args.replicates), args.response, args.missing, "design")
     try:
         return analyze_pb_table(df, parse_factor_args(args.factor, df), args.response).to_dict()
     except ValueError as exc:
@@ -170,6 +172,7 @@ def _bbd_from_path(args):
     if not args.response or args.target is None:
         raise CLIError("bbd --from PATH_RUNS needs --response COL and --target VALUE")
     df, params = _path_runs(args.source, args.replicates)
+    df = drop_missing(df, args.response, args.missing, "design")
     params = [c for c in params if c != args.response]
     varied = [c for c in params if df[c].nunique() > 1]
     names = [f.split(":")[0] for f in args.factor] or varied

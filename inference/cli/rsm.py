@@ -12,7 +12,7 @@ and, with ``--target``, ``optimum`` and ``solution_ranges``.
 from __future__ import annotations
 
 from inference.cli import CLIError
-from inference.cli._common import add_factor_argument, add_runs_arguments, parse_factor_args, print_json, read_runs
+from inference.cli._common import drop_missing, add_factor_argument, add_runs_arguments, parse_factor_args, print_json, read_runs
 
 
 def register(subparsers):
@@ -36,6 +36,7 @@ def run(args) -> int:
     if args.starts < 1:
         raise CLIError(f"--starts must be >= 1, got {args.starts}")
     df = read_runs(args.runs, args.replicates)
+    df = drop_missing(df, args.response, args.missing, "rsm")
     factors = parse_factor_args(args.factor, df)
     try:
         model = fit_quadratic_table(df, factors, args.response)

@@ -15,7 +15,7 @@ import sys
 from pathlib import Path
 
 from inference.cli import CLIError
-from inference.cli._common import (add_factor_argument, add_runs_arguments, check_writable_file, parse_factor_args,
+from inference.cli._common import (drop_missing, add_factor_argument, add_runs_arguments, check_writable_file, parse_factor_args,
                                    print_json, read_runs)
 
 
@@ -38,6 +38,7 @@ def run(args) -> int:
 
     check_writable_file(args.out)
     df = read_runs(args.runs, args.replicates)
+    df = drop_missing(df, args.response, args.missing, "screen")
     factors = parse_factor_args(args.factor, df)
     try:
         res = analyze_pb_table(df, factors, args.response, curvature=args.curvature)

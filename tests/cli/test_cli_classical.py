@@ -118,6 +118,10 @@ def test_reproduce(tmp_path, capsys):
         assert s in report, s
     for f in ["pb_pareto.png", "response_surfaces.png", "predicted_vs_actual.png"]:
         assert (out / f).stat().st_size > 1000
+    files = report.split("## Files", 1)[1]
+    missing = [p.name for p in out.iterdir() if f"`{p.name}`" not in files]
+    assert not missing and any(p.name.startswith("bayes_") for p in out.iterdir())
+    assert "<!--" not in report and "issue" not in report.lower()
     ds = xr.open_dataset(out / "rsm_fit.nc")
     assert float(ds.coef_coded.sel(term="A")) == pytest.approx(1.04375)
     assert "Tao et al." in ds.attrs["source"] and ds.attrs["seed"] == 0

@@ -55,6 +55,21 @@ class SimulationUnstable(RuntimeError):
     def with_run(self, run) -> "SimulationUnstable":
         return SimulationUnstable(self.reason, run=run, step=self.step, time=self.time)
 
+    def __reduce__(self):  # picklable with its fields (sent back from Dask workers)
+        return (_unstable, (self.reason, self.run, self.step, self.time), dict(self.__dict__))
+
+
+def _unstable(reason, run, step, time):
+    return SimulationUnstable(reason, run=run, step=step, time=time)
+
+
+def _map_unstable(exc: SimulationUnstable, ids) -> SimulationUnstable:
+    """``exc`` with the run id (``exc.run`` may be the index inside the batch ``ids``)."""
+    run = exc.run
+    if isinstance(run, (int, np.integer)) and run not in ids and 0 <= run < len(ids):
+        run = ids[int(run)]
+    return exc.with_run(run if run is not None else f"one of {ids}")
+
 
 class CampaignError(ValueError):
     """A design or store that cannot be used (names the file and what is wrong)."""
@@ -180,6 +195,59 @@ def _same_config(a_json: str, b_json: str, ignore: Iterable[str] = ()) -> bool:
     return a == b
 
 
+def _clean_stale_tmp(store: Path) -> None:
+    """Remove temporary files of the store left by a process that was killed while writing."""
+    for f in store.parent.glob(f".{store.name}.tmp-*"):
+        try:
+            pid = int(f.name.rsplit("-", 1)[1])
+        except ValueError:
+            continue
+        if pid == os.getpid():
+            continue
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            f.unlink(missing_ok=True)
+        except PermissionError:  # alive, another user's
+            pass
+
+
+class _Store:
+    """The campaign's result: each finished batch merged in and the store rewritten atomically."""
+
+    def __init__(self, store: Path, existing, cfg_json, attrs, n_design):
+        self.path, self.result, self.cfg_json, self.attrs, self.n_design = store, existing, cfg_json, attrs, n_design
+
+    def append(self, out: xr.Dataset, batch: xr.Dataset, ids, seconds: float) -> None:
+        if not isinstance(out, xr.Dataset) or "run" not in out.dims:
+            raise CampaignError("simulate must return an xarray.Dataset with a 'run' dimension")
+        if sorted(out["run"].values.tolist()) != sorted(ids):
+            raise CampaignError(f"simulate returned runs {out['run'].values.tolist()}, expected {ids}")
+        for name in batch.data_vars:
+            if name not in out:
+                out[name] = batch[name]
+        if "batch_wall_seconds" not in out:
+            out["batch_wall_seconds"] = ("run", np.full(len(ids), seconds))
+        result = self.result
+        if result is None:
+            result = out
+            result.attrs = dict(out.attrs)
+        else:
+            keep_attrs = dict(result.attrs)
+            result = xr.concat([result, out], dim="run", data_vars="all", coords="minimal", compat="override",
+                               join="outer", combine_attrs="override")
+            result.attrs = {**keep_attrs, **{k: v for k, v in result.attrs.items() if k not in keep_attrs}}
+        result = result.sortby("run")
+        if self.attrs:
+            result.attrs.update(self.attrs)
+        if self.cfg_json is not None:
+            result.attrs["campaign_config"] = self.cfg_json
+        result.attrs["campaign_runs_done"] = int(result.sizes["run"])
+        result.attrs["campaign_runs_in_design"] = int(self.n_design)
+        write_atomic(result, self.path)
+        self.result = result
+
+
 def run_campaign(
     design,
     simulate: Callable,
@@ -192,6 +260,9 @@ def run_campaign(
     defaults: dict | None = None,
     quiet: bool = False,
     config_ignore: Iterable[str] = (),
+    client=None,
+    workers: int | None = None,
+    resubmit: int = 2,
 ) -> xr.Dataset:
     """Run every run of ``design`` that is not yet in ``store`` (netCDF), in batches, and return all.
 
@@ -200,11 +271,25 @@ def run_campaign(
     (use another store); ``config_ignore``: dotted keys (``"repose_config.n_slices"``) left out of that
     comparison (settings that do not change the simulations, e.g. how the stored piles are measured).
     Runs already in the store must have the same parameter values as the design
-    (else the design changed: refused).  ``attrs`` are added to the store's attrs.  Progress (runs done,
-    ETA, and the simulator's status text) is shown with tqdm unless ``quiet``.
+    (else the design changed: refused).  ``attrs`` are added to the store's attrs.  A progress bar
+    over batches (ETA, runs done, the simulator's status text) is shown with tqdm unless ``quiet``.
+
+    ``client``: None (the batches run here, one after another), ``"local"`` (an embedded Dask
+    ``LocalCluster`` of ``workers`` processes), a ``dask.distributed.Client``, a cluster object or a
+    scheduler address (see :mod:`jaxdem.distributed`).  With Dask one task is one batch; the workers
+    compute and only this process writes the store, one finished batch at a time in completion order
+    (the store is the same whatever the number of workers: batches are made from the design order).
+    A batch whose worker died is run again by Dask (its ``allowed-failures``), then resubmitted up to
+    ``resubmit`` more times.  A batch that raises :class:`SimulationUnstable` does not stop the others:
+    they finish and are stored, then the first failure (in design order) is raised, naming its run and
+    step (the others are listed in its notes).  The returned Dataset's ``campaign_status`` attr (JSON)
+    holds ``workers`` (per worker: ``batches_done``, ``batches_failed``, ``seconds``, ``device``),
+    ``batches_done``, ``batches_failed``, ``batches_stored_before``; it is not written to the store.
     """
     if int(batch_size) < 1:
         raise CampaignError(f"batch_size must be >= 1, got {batch_size}")
+    if int(resubmit) < 0:
+        raise CampaignError(f"resubmit must be >= 0, got {resubmit}")
     store = Path(store)
     ds_design = load_design(design, allowed=allowed, defaults=defaults)
     cfg_json = json.dumps(config, sort_keys=True, default=str) if config is not None else None
@@ -230,60 +315,126 @@ def run_campaign(
                         f"the store {store} holds runs whose {name!r} differs from the design: "
                         "the design changed; write to a new file"
                     )
+    _clean_stale_tmp(store)
     todo = [r for r in ds_design["run"].values.tolist() if r not in done]
+    # batches in design order: the stored runs are whole batches, so the composition of the
+    # remaining batches on a resume is the same as in the first attempt
+    batches = [todo[i:i + int(batch_size)] for i in range(0, len(todo), int(batch_size))]
+    n_before = len(existing["run"]) if existing is not None else 0
+    status = {"workers": {}, "batches_done": 0, "batches_failed": 0, "batches_resubmitted": 0,
+              "batches_to_run": len(batches), "runs_stored_before": n_before}
+    sink = _Store(store, existing, cfg_json, attrs, ds_design.sizes["run"])
     bar = None
-    if not quiet and todo:
+    if not quiet and batches:
         from tqdm.auto import tqdm
 
-        bar = tqdm(total=len(todo), unit="run", desc="runs", dynamic_ncols=True)
+        bar = tqdm(total=len(batches), unit="batch", desc=f"batches of {int(batch_size)} runs", dynamic_ncols=True)
+    failures: list = []  # (index of the batch, exception)
 
-    def progress(text: str) -> None:
-        if bar is not None:
-            bar.set_postfix_str(text, refresh=True)
+    def worker_row(name, device=None):
+        return status["workers"].setdefault(str(name), {"batches_done": 0, "batches_failed": 0, "seconds": 0.0,
+                                                        "device": device})
 
-    result = existing
     try:
-        for i in range(0, len(todo), int(batch_size)):
-            ids = todo[i : i + int(batch_size)]
-            batch = ds_design.sel(run=ids)
-            t0 = time.perf_counter()
-            try:
-                out = simulate(batch, progress)
-            except SimulationUnstable as exc:
-                run = exc.run
-                if isinstance(run, (int, np.integer)) and run not in ids and 0 <= run < len(ids):
-                    run = ids[int(run)]
-                raise exc.with_run(run if run is not None else f"one of {ids}") from exc
-            if not isinstance(out, xr.Dataset) or "run" not in out.dims:
-                raise CampaignError("simulate must return an xarray.Dataset with a 'run' dimension")
-            if sorted(out["run"].values.tolist()) != sorted(ids):
-                raise CampaignError(f"simulate returned runs {out['run'].values.tolist()}, expected {ids}")
-            for name in batch.data_vars:
-                if name not in out:
-                    out[name] = batch[name]
-            if "batch_wall_seconds" not in out:
-                out["batch_wall_seconds"] = ("run", np.full(len(ids), time.perf_counter() - t0))
-            if result is None:
-                result = out
-                result.attrs = dict(out.attrs)
-            else:
-                keep_attrs = dict(result.attrs)
-                result = xr.concat([result, out], dim="run", data_vars="all", coords="minimal", compat="override", join="outer",
-                                   combine_attrs="override")
-                result.attrs = {**keep_attrs, **{k: v for k, v in result.attrs.items() if k not in keep_attrs}}
-            result = result.sortby("run")
-            if attrs:
-                result.attrs.update(attrs)
-            if cfg_json is not None:
-                result.attrs["campaign_config"] = cfg_json
-            result.attrs["campaign_runs_done"] = int(result.sizes["run"])
-            result.attrs["campaign_runs_in_design"] = int(ds_design.sizes["run"])
-            write_atomic(result, store)
-            if bar is not None:
-                bar.update(len(ids))
+        if client is None:
+            if workers is not None:
+                raise CampaignError("workers= needs client='local' (an embedded Dask LocalCluster)")
+
+            def progress(text: str) -> None:
+                if bar is not None:
+                    bar.set_postfix_str(text, refresh=True)
+
+            for k, ids in enumerate(batches):
+                t0 = time.perf_counter()
+                row = worker_row("client")
+                try:
+                    out = simulate(ds_design.sel(run=ids), progress)
+                except SimulationUnstable as exc:
+                    failures.append((k, _map_unstable(exc, ids)))
+                    row["batches_failed"] += 1
+                    status["batches_failed"] += 1
+                    if bar is not None:
+                        bar.update(1)
+                    continue
+                sink.append(out, ds_design.sel(run=ids), ids, time.perf_counter() - t0)
+                row["batches_done"] += 1
+                row["seconds"] += time.perf_counter() - t0
+                status["batches_done"] += 1
+                if bar is not None:
+                    bar.update(1)
+        elif batches:
+            _run_on_dask(client, workers, simulate, ds_design, batches, sink, status, worker_row, failures, bar,
+                         int(resubmit))
     finally:
         if bar is not None:
             bar.close()
+    if failures:
+        failures.sort(key=lambda f: f[0])
+        first = failures[0][1]
+        for _, other in failures[1:]:
+            first.add_note(f"also failed: {other}")
+        first.add_note(f"{status['batches_done']} other batch(es) finished and are stored in {store}")
+        raise first
+    result = sink.result
     if result is None:
         raise CampaignError("nothing to run and nothing in the store")
-    return result.sel(run=[r for r in result["run"].values.tolist() if r in set(ds_design["run"].values.tolist())])
+    design_runs = set(ds_design["run"].values.tolist())
+    result = result.sel(run=[r for r in result["run"].values.tolist() if r in design_runs])
+    result.attrs["campaign_status"] = json.dumps(status, sort_keys=True)
+    return result
+
+
+def _run_on_dask(client, workers, simulate, ds_design, batches, sink, status, worker_row, failures, bar,
+                 resubmit):
+    """The batches as Dask tasks; results merged into ``sink`` here, in completion order."""
+    from distributed import KilledWorker, as_completed
+
+    from .distributed import resolve_client, run_batch_task, task_key
+
+    with resolve_client(client, workers) as c:
+        def submit(k):
+            ids = batches[k]
+            return c.submit(run_batch_task, simulate, ds_design.sel(run=ids), ids, key=task_key(ids), pure=False)
+
+        futures = {}
+        tries = {}
+        for k in range(len(batches)):
+            futures[submit(k)] = k
+            tries[k] = 0
+        ac = as_completed(list(futures))
+        n_workers = len(c.scheduler_info().get("workers", {}))
+        for fut in ac:
+            k = futures.pop(fut)
+            ids = batches[k]
+            try:
+                out, info = fut.result()
+            except SimulationUnstable as exc:
+                failures.append((k, exc))
+                status["batches_failed"] += 1
+                worker_row(getattr(exc, "worker", "unknown"))["batches_failed"] += 1
+            except KilledWorker as exc:
+                if tries[k] < resubmit:
+                    tries[k] += 1
+                    status["batches_resubmitted"] += 1
+                    new = submit(k)
+                    futures[new] = k
+                    ac.add(new)
+                    continue
+                failures.append((k, CampaignError(f"batch of runs {ids}: its workers died {tries[k] + 1} times ({exc})")))
+                status["batches_failed"] += 1
+            except BaseException:
+                for f in futures:
+                    f.cancel()
+                raise
+            else:
+                sink.append(out, ds_design.sel(run=ids), ids, info["seconds"])
+                row = worker_row(info["worker"], info["device"])
+                row["batches_done"] += 1
+                row["seconds"] = round(row["seconds"] + info["seconds"], 3)
+                status["batches_done"] += 1
+            finally:
+                fut.release()
+            if bar is not None:
+                bar.update(1)
+                bar.set_postfix_str(f"{n_workers} workers, runs stored {sink.result.sizes['run'] if sink.result is not None else 0}"
+                                    f", failed batches {status['batches_failed']}", refresh=True)

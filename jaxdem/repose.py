@@ -788,6 +788,8 @@ def run_repose_campaign(
     measure_image: bool = True,
     packing: str = "shared",
     store_positions: bool = True,
+    client=None,
+    workers: int | None = None,
     **config_changes,
 ) -> xr.Dataset:
     """Run a design (CSV/netCDF path, DataFrame, dict or Dataset; see :func:`jaxdem.campaign.load_design`)
@@ -798,6 +800,12 @@ def run_repose_campaign(
     whole design (the most critical parameter set) keeps the compiled program the same across batches.
     ``packing``: ``"shared"`` (common random numbers) or ``"per_run"`` (independent packings, seeded by
     run id and replicate, so resuming or rebatching gives the same packings); see :func:`simulate_repose`.
+
+    ``client``: None (batches one after another in this process), ``"local"`` (an embedded Dask
+    ``LocalCluster`` of ``workers`` processes, default one per core), a ``dask.distributed.Client``, a
+    cluster object or a scheduler address ``"tcp://host:8786"``: one Dask task per batch, only this
+    process writes the store (see :func:`jaxdem.campaign.run_campaign`, :mod:`jaxdem.distributed`).
+    The store is the same whatever the number of workers (run ids, packings, angles bit for bit).
     """
     from .campaign import load_design, run_campaign
 
@@ -820,4 +828,4 @@ def run_repose_campaign(
     # measured again by the studies): a store may be resumed across changes of them
     ignore = [f"repose_config.{k}" for k in ("n_slices", "slice_width", "n_views", "skin_fraction")]
     return run_campaign(ds_design, simulate, store, batch_size=batch_size, config=config, quiet=quiet,
-                        allowed=list(PARAMETERS), config_ignore=ignore)
+                        allowed=list(PARAMETERS), config_ignore=ignore, client=client, workers=workers)

@@ -1,0 +1,273 @@
+"""Campaign batches on Dask (``dask.distributed``): one machine's cores, a lab cluster or an HPC queue.
+
+:func:`jaxdem.campaign.run_campaign` (and :func:`jaxdem.repose.run_repose_campaign`) take
+``client=``:
+
+- ``None``: no Dask, the batches run one after another in this process (the default);
+- ``"local"``: an embedded :class:`distributed.LocalCluster` of ``workers`` worker *processes* started
+  and closed by the campaign (:func:`local_cluster`);
+- a :class:`distributed.Client` (used as it is, not closed) or a cluster object (``LocalCluster``,
+  a ``dask_jobqueue.SLURMCluster``, ...);
+- a scheduler address (``"tcp://host:8786"``): an existing cluster started with ``dask scheduler`` /
+  ``dask worker`` or by ``dask-jobqueue``.
+
+One Dask task is one batch (runs x replicates, one compiled JAX program).  Workers only compute;
+the client collects the results with :func:`distributed.as_completed` and alone writes the store.
+
+Threads.  Each local worker runs ONE task at a time (``threads_per_worker=1``: a batch is already a
+parallel XLA program) and is pinned (CPU affinity, set by :class:`WorkerSetup` before JAX starts in
+that process) to its own share of the cores this process may use: ``N`` workers on ``C`` cores get
+disjoint sets of ``C // N`` or ``C // N + 1`` cores.  XLA's CPU thread pool is sized from the cores a
+process may run on (``sched_getaffinity``), so the pinning is what stops ``N`` workers from running
+``N x C`` compute threads; ``OMP_NUM_THREADS`` / ``MKL_NUM_THREADS`` / ``OPENBLAS_NUM_THREADS`` (numpy,
+scipy, OpenCV in the measurement) are set to the cores per worker.  No XLA threading flag is added:
+flags such as ``--xla_cpu_multi_thread_eigen=false`` could change the floating-point results and break
+the equality of a store written by 1 and by N workers.  ``XLA_FLAGS`` of this process is passed on
+unchanged (so is ``--xla_force_host_platform_device_count``).
+
+Devices ("one worker per device").  A worker whose JAX sees several local devices (several GPUs, or
+CPU devices forced with ``XLA_FLAGS=--xla_force_host_platform_device_count=D``) runs its batches on
+device ``slot % D`` (``jax.default_device``), where ``slot`` is the worker's index (the names
+``0..N-1`` of a ``LocalCluster``; a trailing ``-k`` of ``dask worker --nworkers`` names).  With
+``workers=None`` a local cluster gets one worker per forced/visible device when there are several,
+else one per core.  On a multi-GPU machine set ``XLA_PYTHON_CLIENT_PREALLOCATE=false`` (done for
+local clusters) or give each worker its own ``CUDA_VISIBLE_DEVICES``.
+"""
+from __future__ import annotations
+
+import contextlib
+import os
+import re
+import time
+import uuid
+
+from distributed.diagnostics.plugin import WorkerPlugin
+
+__all__ = ["is_address", "resolve_client", "local_cluster", "worker_cores", "WorkerSetup", "run_batch_task", "device_slot"]
+
+_ADDRESS = re.compile(r"^(tcp|tls|ucx|inproc|ws|wss)://|^[\w.\-]+:\d+$")
+
+
+def is_address(text) -> bool:
+    """Whether ``text`` looks like a Dask scheduler address (``tcp://host:8786``, ``host:8786``)."""
+    return isinstance(text, str) and bool(_ADDRESS.search(text))
+
+
+def usable_cores() -> list[int]:
+    """The CPU cores this process may run on (its affinity; all cores where affinity is unknown)."""
+    try:
+        return sorted(os.sched_getaffinity(0))
+    except (AttributeError, OSError):  # not Linux
+        return list(range(os.cpu_count() or 1))
+
+
+def forced_device_count() -> int:
+    """``D`` of ``--xla_force_host_platform_device_count=D`` in ``XLA_FLAGS`` (1 if not set)."""
+    m = re.search(r"--xla_force_host_platform_device_count=(\d+)", os.environ.get("XLA_FLAGS", ""))
+    return int(m.group(1)) if m else 1
+
+
+def worker_cores(n_workers: int, cores: list[int] | None = None) -> list[list[int]]:
+    """Disjoint core sets for ``n_workers`` workers on ``cores`` (default: :func:`usable_cores`).
+
+    ``N <= C``: contiguous blocks of ``C // N`` or ``C // N + 1`` cores; ``N > C``: worker ``i`` gets core
+    ``i % C`` (oversubscribed, several workers share a core)."""
+    cores = list(cores) if cores is not None else usable_cores()
+    n = int(n_workers)
+    if n < 1:
+        raise ValueError(f"workers={n_workers!r} is out of range: allowed >= 1")
+    if n <= len(cores):
+        return [cores[i * len(cores) // n:(i + 1) * len(cores) // n] for i in range(n)]
+    return [[cores[i % len(cores)]] for i in range(n)]
+
+
+def device_slot(name) -> int:
+    """The worker's index from its name: ``3`` or ``"3"`` (LocalCluster), ``"host-3"`` (``--nworkers``)."""
+    m = re.search(r"(\d+)$", str(name))
+    return int(m.group(1)) if m else 0
+
+
+class WorkerSetup(WorkerPlugin):
+    """Worker plugin (registered by the campaign): pins a local worker to its cores before JAX starts.
+
+    ``core_sets[slot]`` are the cores of the worker with index ``slot`` (None: no pinning, e.g. on a
+    remote cluster whose cores the client cannot know)."""
+
+    name = "jaxdem-worker-setup"
+    idempotent = True
+
+    def __init__(self, core_sets: list[list[int]] | None = None, host_pid: int | None = None):
+        self.core_sets = core_sets
+        self.host_pid = host_pid
+
+    def setup(self, worker):
+        slot = device_slot(worker.name)
+        cores = None
+        # only pin workers started by this client's LocalCluster (their parent's parent is this process)
+        if self.core_sets and _descends_from(self.host_pid):
+            cores = self.core_sets[slot % len(self.core_sets)]
+            _pin_process(cores)
+        os.environ["JAXDEM_WORKER_SLOT"] = str(slot)
+        worker.jaxdem_setup = {"slot": slot, "cores": cores}
+
+    def teardown(self, worker):  # pragma: no cover - nothing to undo
+        pass
+
+
+def _descends_from(pid) -> bool:
+    if pid is None:
+        return False
+    try:
+        import psutil
+
+        return any(p.pid == pid for p in psutil.Process().parents())
+    except Exception:
+        return False
+
+
+def _pin_process(cores) -> None:
+    """Set the affinity of every thread of this process (threads made later inherit it)."""
+    try:
+        tids = [int(t) for t in os.listdir("/proc/self/task")]
+    except OSError:
+        tids = [0]
+    for tid in tids:
+        try:
+            os.sched_setaffinity(tid, cores)
+        except (OSError, AttributeError):
+            pass
+
+
+def local_cluster(workers: int | None = None, *, dashboard_address=None, env: dict | None = None, **kwargs):
+    """An embedded :class:`distributed.LocalCluster`: ``workers`` processes (default: one per forced
+    JAX CPU device when ``XLA_FLAGS`` forces several, else one per usable core), one thread each.
+
+    ``OMP/MKL/OPENBLAS_NUM_THREADS`` = the cores per worker go through the nanny's pre-spawn environment
+    (set before the worker process starts, as OpenMP needs; unless already set in this process, which
+    then wins, as in Dask); ``env`` (extra variables for the workers, e.g. ``XLA_FLAGS`` or
+    ``JAX_COMPILATION_CACHE_DIR``) and ``XLA_PYTHON_CLIENT_PREALLOCATE=false`` (several workers on one
+    GPU) are set in the worker process before JAX starts.  Returns ``(cluster, core_sets)``."""
+    import dask
+    from distributed import LocalCluster
+
+    cores = usable_cores()
+    if workers is None:
+        d = forced_device_count()
+        workers = d if d > 1 else len(cores)
+    sets = worker_cores(workers, cores)
+    per = str(max(1, len(cores) // int(workers)))
+    threads = {"OMP_NUM_THREADS": per, "MKL_NUM_THREADS": per, "OPENBLAS_NUM_THREADS": per}
+    pre = {**dask.config.get("distributed.nanny.pre-spawn-environ", {}), **threads}
+    worker_env = {"XLA_PYTHON_CLIENT_PREALLOCATE": "false", **(env or {})}
+    # the nanny reads its pre-spawn environment when it is made (inside this block)
+    with dask.config.set({"distributed.nanny.pre-spawn-environ": pre}):
+        cluster = LocalCluster(n_workers=int(workers), threads_per_worker=1, processes=True,
+                               dashboard_address=dashboard_address, env=worker_env, **kwargs)
+    return cluster, sets
+
+
+@contextlib.contextmanager
+def resolve_client(client, workers: int | None = None):
+    """Context manager giving a :class:`distributed.Client` for ``client`` (see the module doc), or
+    None for ``client=None``; closes what it created.  Registers :class:`WorkerSetup`."""
+    if client is None:
+        if workers is not None:
+            raise ValueError("workers= needs client='local' (an embedded LocalCluster)")
+        yield None
+        return
+    from distributed import Client
+
+    owned = []
+    core_sets = None
+    try:
+        if isinstance(client, str) and client == "local":
+            cluster, core_sets = local_cluster(workers)
+            owned.append(cluster)
+            c = Client(cluster)
+            owned.insert(0, c)
+        elif isinstance(client, Client):
+            c = client
+        elif isinstance(client, str):
+            if not is_address(client):
+                raise ValueError(f"client={client!r} is not 'local' nor a scheduler address such as tcp://host:8786")
+            c = Client(client)
+            owned.append(c)
+        elif hasattr(client, "scheduler_address"):  # a cluster object (LocalCluster, SLURMCluster, ...)
+            c = Client(client)
+            owned.append(c)
+        else:
+            raise ValueError(f"client must be None, 'local', a dask.distributed.Client, a cluster or a "
+                             f"scheduler address, got {type(client).__name__}")
+        if workers is not None and not (isinstance(client, str) and client == "local"):
+            raise ValueError("workers= applies to client='local' only (an existing cluster has its own workers)")
+        c.register_plugin(WorkerSetup(core_sets, os.getpid() if core_sets else None))
+        yield c
+    finally:
+        for obj in owned:
+            with contextlib.suppress(Exception):
+                obj.close()
+
+
+def _several_devices_possible() -> bool:
+    """Whether JAX in this worker may see several devices (without starting JAX to find out)."""
+    import glob
+    import sys
+
+    return ("jax" in sys.modules or forced_device_count() > 1
+            or len(glob.glob("/dev/nvidia[0-9]*")) > 1 or len(glob.glob("/dev/dri/renderD*")) > 1)
+
+
+def _device_context():
+    """``(context, device name)``: run on device ``slot % D`` of the ``D`` local JAX devices."""
+    if not _several_devices_possible():
+        return contextlib.nullcontext(), None
+    import jax
+
+    devs = jax.local_devices()
+    if len(devs) <= 1:
+        return contextlib.nullcontext(), str(devs[0])
+    slot = int(os.environ.get("JAXDEM_WORKER_SLOT", "0"))
+    dev = devs[slot % len(devs)]
+    return jax.default_device(dev), str(dev)
+
+
+def _default_device():
+    import sys
+
+    if "jax" not in sys.modules:  # the simulator did not use JAX (tests' fake simulators)
+        return None
+    import jax
+
+    return str(jax.config.jax_default_device or jax.local_devices()[0])
+
+
+def run_batch_task(simulate, batch, ids):
+    """The Dask task: run one batch on this worker (on its device, see the module doc).
+
+    Returns ``(dataset, info)``; ``info``: worker address, pid, device, seconds.  A
+    :class:`~jaxdem.campaign.SimulationUnstable` is re-raised with the run id."""
+    from .campaign import SimulationUnstable, _map_unstable
+
+    t0 = time.perf_counter()
+    try:
+        from distributed import get_worker
+
+        address = get_worker().address
+    except Exception:  # run outside a worker (tests)
+        address = f"pid-{os.getpid()}"
+    ctx, device = _device_context()
+    try:
+        with ctx:
+            out = simulate(batch, lambda text: None)
+            device = device or _default_device()
+    except SimulationUnstable as exc:
+        mapped = _map_unstable(exc, ids)
+        mapped.worker = address
+        raise mapped from None
+    return out, {"worker": address, "pid": os.getpid(), "device": device,
+                 "seconds": time.perf_counter() - t0}
+
+
+def task_key(ids) -> str:
+    """A readable, unique Dask key for the batch of runs ``ids``."""
+    return f"jaxdem-batch-{ids[0]}-{ids[-1]}-{uuid.uuid4().hex[:8]}"

@@ -4,18 +4,29 @@
 Without ``--design`` one parameter set is run (the ``--set`` values, the rest at their defaults);
 with ``--design CSV`` every row is a run (``--set`` fills columns the CSV lacks).  With ``--out`` the
 runs go through a resumable campaign: each finished batch is appended to the netCDF file atomically and
-a re-run of the same command skips the finished runs.  ``--json`` prints one object:
+a re-run of the same command skips the finished runs (``--out`` is checked before anything is simulated).
+A design may carry named extra columns (``--carry repose_angle``): they are checked, not simulated, and
+echoed in the output; any other unknown column is refused.  The contact model is configuration:
+``--config rolling_model=cdt`` (edem, cdt, epsd, none), ``--config limit_normal_force=true``.
+``--json`` prints one object:
 ``{"repose_angle": [...], "repose_angle_image": [...], "runs": N, "replicates": R, "wall_seconds": S}``
 (angles per run, mean over replicates, degrees; plus ``repose_angle_silhouette`` (whole-pile view),
-``repose_angle_sd``, ``run``, ``preset``, ``out``).
+``repose_angle_sd``, ``run``, ``parameters`` {NAME: [value per run]} (SI units), ``rolling_model``,
+``limit_normal_force``, ``carried`` {COL: [...]}, ``preset``, ``out``).  A run that goes unstable is a
+one-line error naming the run, the step and the likely cause (exit 2).
 """
 from __future__ import annotations
 
 import json
 import math
+import sys
 import time
 
 from inference.cli import CLIError
+from inference.cli._common import check_writable_file, parse_assignments, print_json, read_runs_csv
+
+#: a seed modulus below this (Pa) is almost surely given in MPa (the unit printed in the paper's tables)
+MODULUS_HINT_BELOW = 1e5
 
 PRESET_CHOICES = ("tiny", "reduced", "paper", "paper_100mm")
 
@@ -30,6 +41,8 @@ def register(subparsers):
     p.add_argument("--config", dest="configs", action="append", default=[], metavar="FIELD=VALUE",
                    help="change a preset field, e.g. cylinder_diameter=0.1 or rest_time=1.5 (repeatable)")
     p.add_argument("--design", default=None, metavar="CSV", help="design CSV: one run per row, parameter columns")
+    p.add_argument("--carry", action="append", default=[], metavar="COL[,COL...]",
+                   help="design columns that are not parameters, kept and echoed (e.g. repose_angle of a paper table)")
     p.add_argument("--replicates", type=int, default=1, metavar="N", help="random packings per run (default 1)")
     p.add_argument("--seed", type=int, default=0, help="random seed of replicate 0 (default 0)")
     p.add_argument("--packing", default="shared", choices=["shared", "per_run"],
@@ -40,39 +53,34 @@ def register(subparsers):
     p.add_argument("--out", default=None, metavar="FILE.nc", help="netCDF store (resumable campaign)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
-    p.set_defaults(func=run)
+    p.set_defaults(func=run_checked)
 
 
 def _parse_sets(items, what):
-    out = {}
-    for item in items:
-        if "=" not in item:
-            raise CLIError(f"{what} {item!r} is not NAME=VALUE")
-        k, v = item.split("=", 1)
-        k = k.strip()
-        try:
-            out[k] = float(v)
-        except ValueError:
-            raise CLIError(f"{what} {k}={v!r}: the value is not a number") from None
-    return out
+    return parse_assignments(items, what)
 
 
 def _parse_configs(items):
+    """``--config FIELD=VALUE`` -> {field: value} converted to the ReposeConfig field's type."""
     import dataclasses
 
     from jaxdem.presets import ReposeConfig
 
-    types = {f.name: f.type for f in dataclasses.fields(ReposeConfig)}
+    types = {f.name: str(f.type) for f in dataclasses.fields(ReposeConfig) if f.name != "name"}
     out = {}
     for item in items:
         if "=" not in item:
             raise CLIError(f"--config {item!r} is not FIELD=VALUE")
         k, v = (s.strip() for s in item.split("=", 1))
-        if k not in types or k == "name":
-            raise CLIError(f"--config {k!r} is not a preset field; allowed: {sorted(t for t in types if t != 'name')}")
-        t = str(types[k])
+        if k not in types:
+            raise CLIError(f"--config {k!r} is not a preset field; allowed: {sorted(types)}")
+        t = types[k]
         try:
-            if "int" in t:
+            if t == "bool":
+                if v.lower() not in ("true", "false", "1", "0"):
+                    raise ValueError
+                out[k] = v.lower() in ("true", "1")
+            elif "int" in t:
                 out[k] = int(v)
             elif "float" in t:
                 out[k] = float(v)
@@ -81,8 +89,49 @@ def _parse_configs(items):
             else:
                 out[k] = v
         except ValueError:
-            raise CLIError(f"--config {k}={v!r}: cannot convert to {t}") from None
+            allowed = "true or false" if t == "bool" else t
+            raise CLIError(f"--config {k}={v!r}: cannot convert to {allowed}") from None
     return out
+
+
+def _read_design(args, parameters):
+    """The --design CSV as a DataFrame of run + parameter columns, and the carried columns (name -> list)."""
+    if args.design is None:
+        if args.carry:
+            raise CLIError("--carry needs --design")
+        return None, {}
+    df = read_runs_csv(args.design)
+    carry = [c.strip() for item in args.carry for c in item.split(",") if c.strip()]
+    missing = [c for c in carry if c not in df.columns]
+    if missing:
+        raise CLIError(f"--carry {missing[0]!r} is not a column of {args.design}; columns: {list(df.columns)}")
+    unknown = [c for c in df.columns if c not in parameters and c != "run" and c not in carry]
+    if unknown:
+        raise CLIError(f"design column {unknown[0]!r} is not a parameter; allowed: {', '.join(parameters)} "
+                       f"(or keep it with --carry {unknown[0]})")
+    carried = {c: df[c].tolist() for c in carry}
+    return df.drop(columns=carry), carried
+
+
+def _modulus_hint(values) -> str:
+    low = [float(v) for v in values if float(v) < MODULUS_HINT_BELOW]
+    if not low:
+        return ""
+    return (f"youngs_modulus={low[0]:g} Pa is below {MODULUS_HINT_BELOW:g} Pa: the unit is Pa "
+            f"({low[0]:g} MPa = {low[0] * 1e6:g} Pa)")
+
+
+def run_checked(args) -> int:
+    """:func:`run`, with an unstable simulation as a one-line error (run, step, likely cause)."""
+    from jaxdem.campaign import SimulationUnstable
+
+    try:
+        return run(args)
+    except SimulationUnstable as exc:
+        hint = getattr(args, "_modulus_hint", "")
+        cause = hint or ("likely cause: a time step too large for the contact stiffness or an unphysical "
+                         "parameter (SI units: youngs_modulus in Pa, density in kg/m^3)")
+        raise CLIError(f"{exc}; {cause}") from None
 
 
 def run(args) -> int:
@@ -96,13 +145,21 @@ def run(args) -> int:
         raise CLIError(f"--set {bad[0]!r} is not a parameter; allowed: {', '.join(PARAMETERS)}")
     validate_parameters(sets)  # range errors name the value
     configs = _parse_configs(args.configs)
+    check_writable_file(args.out)
+    design_df, carried = _read_design(args, PARAMETERS)
+    moduli = [sets.get("youngs_modulus", PARAMETERS["youngs_modulus"].default)]
+    if design_df is not None and "youngs_modulus" in design_df:
+        moduli += design_df["youngs_modulus"].tolist()
+    args._modulus_hint = _modulus_hint(moduli)
+    if args._modulus_hint:
+        print(f"demcal simulate: warning: {args._modulus_hint}", file=sys.stderr)
     if args.replicates < 1:
         raise CLIError(f"--replicates {args.replicates} is out of range: allowed >= 1")
     if args.batch_size < 1:
         raise CLIError(f"--batch-size {args.batch_size} is out of range: allowed >= 1")
     t0 = time.perf_counter()
     if args.design is not None or args.out is not None:
-        design = args.design if args.design is not None else {k: [v] for k, v in sets.items()} or {"friction_pp": [PARAMETERS["friction_pp"].default]}
+        design = design_df if design_df is not None else {k: [v] for k, v in sets.items()} or {"friction_pp": [PARAMETERS["friction_pp"].default]}
         ds = run_repose_campaign(design, args.out or _tmp_store(), preset=args.preset, replicates=args.replicates,
                                  seed=args.seed, batch_size=args.batch_size, defaults=sets, quiet=args.quiet,
                                  measure_image=not args.no_image, packing=args.packing, **configs)
@@ -128,9 +185,13 @@ def run(args) -> int:
         "run": [int(r) for r in ds["run"].values],
         "preset": args.preset,
         "out": args.out,
+        "parameters": {name: [float(v) for v in ds[name].values] for name in PARAMETERS},
+        "rolling_model": ds.attrs.get("rolling_model", "edem"),
+        "limit_normal_force": bool(int(ds.attrs.get("limit_normal_force", 0))),
+        "carried": carried,
     }
     if args.json:
-        print(json.dumps(out))
+        print_json(out)
     else:
         print(f"preset {args.preset}: {out['runs']} run(s) x {out['replicates']} replicate(s), {wall:.1f} s wall")
         print(f"{'run':>5} {'angle (geom)':>13} {'angle (image)':>14} {'silhouette':>11}  (deg)")

@@ -1,0 +1,72 @@
+"""demcal simulate: the contact model as --config, parameters and carried columns in --json, output
+paths checked before simulating, an unstable run as one line with its likely cause."""
+import json
+
+import pytest
+import xarray as xr
+
+from inference.cli import main
+
+
+def _one_line_error(capsys, argv, msg):
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and msg in err[0], err
+    return err[0]
+
+
+@pytest.mark.parametrize("argv, msg", [
+    (["--config", "rolling_model=epsd2"], "rolling_model='epsd2' is out of range: allowed one of ('edem', 'cdt'"),
+    (["--config", "limit_normal_force=maybe"], "true or false"),
+    (["--carry", "repose_angle"], "--carry needs --design"),
+])
+def test_bad_config_and_carry(capsys, argv, msg):
+    _one_line_error(capsys, ["simulate", "--preset", "tiny", "--quiet", *argv], msg)
+
+
+def test_out_is_checked_before_simulating(capsys, tmp_path):
+    (tmp_path / "file").write_text("")
+    _one_line_error(capsys, ["simulate", "--out", str(tmp_path / "file" / "runs.nc")], "is a file, not a folder")
+    (tmp_path / "dir.nc").mkdir()
+    _one_line_error(capsys, ["simulate", "--out", str(tmp_path / "dir.nc")], "is a directory")
+
+
+def test_design_columns(capsys, tmp_path):
+    d = tmp_path / "d.csv"
+    d.write_text("friction_pp,repose_angle\n0.4,25.0\n")
+    _one_line_error(capsys, ["simulate", "--design", str(d), "--quiet"], "--carry repose_angle")
+    _one_line_error(capsys, ["simulate", "--design", str(d), "--carry", "repose_anlge", "--quiet"],
+                    "'repose_anlge' is not a column")
+    d.write_text("friction_p,repose_angle\n0.4,25.0\n")
+    _one_line_error(capsys, ["simulate", "--design", str(d), "--carry", "repose_angle", "--quiet"],
+                    "'friction_p' is not a parameter")
+
+
+def test_unstable_run_is_one_line_with_the_unit_hint(monkeypatch, capsys):
+    from jaxdem.campaign import SimulationUnstable
+    from inference.cli import simulate
+
+    def unstable(args):
+        args._modulus_hint = simulate._modulus_hint([29.8])
+        raise SimulationUnstable("seeds left the domain in the settle phase", run=0, step=1500, time=0.01)
+
+    monkeypatch.setattr(simulate, "run", unstable)
+    line = _one_line_error(capsys, ["simulate", "--set", "youngs_modulus=29.8", "--quiet"], "run 0, step 1500")
+    assert "the unit is Pa" in line and "29.8 MPa = 2.98e+07 Pa" in line
+    assert simulate._modulus_hint([29.8e6]) == ""
+
+
+def test_tiny_cdt_json_has_model_parameters_and_carried(capsys, tmp_path):
+    d = tmp_path / "d.csv"
+    d.write_text("# a design with an EDEM angle\nrun,friction_pp,repose_angle\n3,0.45,25.3\n")
+    store = tmp_path / "runs.nc"
+    assert main(["simulate", "--preset", "tiny", "--config", "rolling_model=cdt", "--config", "limit_normal_force=true",
+                 "--design", str(d), "--carry", "repose_angle", "--no-image", "--quiet", "--json",
+                 "--out", str(store)]) == 0
+    out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert out["rolling_model"] == "cdt" and out["limit_normal_force"] is True
+    assert out["run"] == [3] and out["parameters"]["friction_pp"] == [0.45]
+    assert out["parameters"]["youngs_modulus"] == [29.8e6] and out["carried"] == {"repose_angle": [25.3]}
+    with xr.open_dataset(store) as ds:
+        assert ds.attrs["rolling_model"] == "cdt" and ds.attrs["limit_normal_force"] == 1
+        assert json.loads(ds.attrs["config"])["rolling_model"] == "cdt"

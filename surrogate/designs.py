@@ -140,7 +140,7 @@ def latin_hypercube(factors: Sequence[Factor], n_runs: int, *, criterion: str = 
     if int(n_runs) != n_runs or n_runs < 2:
         raise ValueError(f"n_runs must be an integer >= 2, got {n_runs}")
     used_seed = _resolve_seed(seed)
-    u = np.asarray(lhs(len(factors), samples=int(n_runs), criterion=criterion, random_state=used_seed), dtype=float)
+    u = np.asarray(lhs(len(factors), samples=int(n_runs), criterion=criterion, seed=used_seed), dtype=float)
     ds = design_dataset(2.0 * u - 1.0, factors, design="latin_hypercube", randomize=False,
                         generator=f"pyDOE3.lhs(criterion={criterion!r})")
     ds.attrs["seed"] = used_seed

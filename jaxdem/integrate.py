@@ -48,27 +48,36 @@ def angular_velocity(quat, angmom, inertia):
     return matvec3(R, lb / inertia)
 
 
-def _axis_rotation(q, lb, inertia, axis, h):
-    phi = lb[:, axis] / inertia[:, axis] * h
-    c, s = jnp.cos(0.5 * phi), jnp.sin(0.5 * phi)
-    dq = jnp.zeros_like(q).at[:, 0].set(c).at[:, 1 + axis].set(s)
-    q = quat_mul(q, dq)
-    # the body-frame components of the (fixed) world L rotate by -phi about the body axis
-    a, b = (axis + 1) % 3, (axis + 2) % 3
-    cp, sp = jnp.cos(phi), jnp.sin(phi)
-    la, lbb = lb[:, a], lb[:, b]
-    lb = lb.at[:, a].set(cp * la + sp * lbb).at[:, b].set(-sp * la + cp * lbb)
-    return q, lb
+def _quat_mul_axis(q, c, s, axis):
+    """Components of q * (c, s e_axis) (quaternion q as a list of 4 component arrays)."""
+    w, x, y, z = q
+    if axis == 0:
+        return [w * c - x * s, w * s + x * c, y * c + z * s, z * c - y * s]
+    if axis == 1:
+        return [w * c - y * s, x * c - z * s, w * s + y * c, z * c + x * s]
+    return [w * c - z * s, x * c + y * s, y * c - x * s, w * s + z * c]
 
 
 def free_rotation(quat, angmom, inertia, dt):
-    """Advance orientations by dt of torque-free rotation (L fixed in the world frame)."""
+    """Advance orientations by dt of torque-free rotation (L fixed in the world frame).
+
+    NO_SQUISH splitting: exact rotations about the body axes x/2, y/2, z, y/2, x/2; each turns the
+    orientation by phi = L_body,k / I_k h about body axis k and the body-frame components of the
+    (fixed) world L by -phi. Written per component so that XLA fuses the whole splitting into one
+    elementwise loop (scatter updates of (N, 4) arrays broke it into ~60 small kernels)."""
     R = quat_to_matrix(quat)
     lb = rmatvec3(R, angmom)
-    q = quat
+    q = [quat[..., k] for k in range(4)]
+    lk = [lb[..., k] for k in range(3)]
+    ik = [inertia[..., k] for k in range(3)]
     for axis, frac in ((0, 0.5), (1, 0.5), (2, 1.0), (1, 0.5), (0, 0.5)):
-        q, lb = _axis_rotation(q, lb, inertia, axis, frac * dt)
-    return q / jnp.sqrt(q[..., 0:1] ** 2 + q[..., 1:2] ** 2 + q[..., 2:3] ** 2 + q[..., 3:4] ** 2)
+        phi = lk[axis] / ik[axis] * (frac * dt)
+        q = _quat_mul_axis(q, jnp.cos(0.5 * phi), jnp.sin(0.5 * phi), axis)
+        a, b = (axis + 1) % 3, (axis + 2) % 3
+        cp, sp = jnp.cos(phi), jnp.sin(phi)
+        lk[a], lk[b] = cp * lk[a] + sp * lk[b], -sp * lk[a] + cp * lk[b]
+    norm = jnp.sqrt(q[0] ** 2 + q[1] ** 2 + q[2] ** 2 + q[3] ** 2)
+    return jnp.stack([c / norm for c in q], axis=-1)
 
 
 def kick(vel, angmom, force, torque, mass, dt_half):

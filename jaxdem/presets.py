@@ -156,6 +156,11 @@ PRESETS = {
         name="reduced", n_seeds=250, cylinder_diameter=round(fill_diameter(250), 4), dt_fraction=0.4,
         stiffness_scale=0.1, settle_time=0.3, rest_time=0.6, rest_speed=3e-3, chunk_steps=1000,
     ),
+    # the paper's 2000 seeds at the reduced stiffness and time step (between reduced and paper)
+    "medium": ReposeConfig(
+        name="medium", n_seeds=2000, cylinder_diameter=round(fill_diameter(2000), 4), dt_fraction=0.4,
+        stiffness_scale=0.1, settle_time=0.3, rest_time=0.6, rest_speed=3e-3, chunk_steps=1000,
+    ),
     "tiny": ReposeConfig(
         name="tiny", n_seeds=24, cylinder_diameter=0.0044,  # machinery only; kept fixed dt_fraction=0.2,
         stiffness_scale=0.01, settle_time=0.04, rest_time=0.06, rest_speed=1e-2, chunk_steps=500,

@@ -8,6 +8,10 @@ a re-run of the same command skips the finished runs (``--out`` is checked befor
 A design may carry named extra columns (``--carry repose_angle``): they are checked, not simulated, and
 echoed in the output; any other unknown column is refused.  The contact model is configuration:
 ``--config rolling_model=cdt`` (edem, cdt, epsd, none), ``--config limit_normal_force=true``.
+``--workers N`` runs the batches on an embedded Dask LocalCluster of N worker processes,
+``--scheduler ADDRESS`` on an existing Dask cluster (only this process writes the store; with either,
+``--json`` adds ``workers`` {address: {batches_done, batches_failed, seconds, device}},
+``batches_done``, ``batches_failed``; docs/repose.md "Campaigns on Dask").
 ``--json`` prints one object:
 ``{"repose_angle": [...], "repose_angle_image": [...], "runs": N, "replicates": R, "wall_seconds": S}``
 (angles per run, mean over replicates, degrees; plus ``repose_angle_silhouette`` (whole-pile view),
@@ -53,6 +57,12 @@ def register(subparsers):
     p.add_argument("--out", default=None, metavar="FILE.nc", help="netCDF store (resumable campaign)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--workers", type=int, default=None, metavar="N",
+                   help="run the batches on an embedded Dask LocalCluster of N worker processes, "
+                        "each pinned to its share of the cores (see docs/repose.md)")
+    p.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                   help="run the batches on an existing Dask cluster, e.g. tcp://host:8786 "
+                        "(dask scheduler / dask worker, dask-jobqueue)")
     p.set_defaults(func=run_checked)
 
 
@@ -157,12 +167,14 @@ def run(args) -> int:
         raise CLIError(f"--replicates {args.replicates} is out of range: allowed >= 1")
     if args.batch_size < 1:
         raise CLIError(f"--batch-size {args.batch_size} is out of range: allowed >= 1")
+    client = _dask_client(args)
     t0 = time.perf_counter()
-    if args.design is not None or args.out is not None:
+    if args.design is not None or args.out is not None or client is not None:
         design = design_df if design_df is not None else {k: [v] for k, v in sets.items()} or {"friction_pp": [PARAMETERS["friction_pp"].default]}
         ds = run_repose_campaign(design, args.out or _tmp_store(), preset=args.preset, replicates=args.replicates,
                                  seed=args.seed, batch_size=args.batch_size, defaults=sets, quiet=args.quiet,
-                                 measure_image=not args.no_image, packing=args.packing, **configs)
+                                 measure_image=not args.no_image, packing=args.packing, client=client,
+                                 workers=args.workers, **configs)
     else:
         ds = simulate_repose(sets, preset=args.preset, replicates=args.replicates, seed=args.seed,
                              progress=not args.quiet, measure_image=not args.no_image, packing=args.packing,
@@ -190,6 +202,9 @@ def run(args) -> int:
         "limit_normal_force": bool(int(ds.attrs.get("limit_normal_force", 0))),
         "carried": carried,
     }
+    if "campaign_status" in ds.attrs:  # per-worker status of the campaign (Dask or this process)
+        status = json.loads(ds.attrs["campaign_status"])
+        out.update({k: status[k] for k in ("workers", "batches_done", "batches_failed")})
     if args.json:
         print_json(out)
     else:
@@ -202,6 +217,25 @@ def run(args) -> int:
         if args.out:
             print(f"stored: {args.out}")
     return 0
+
+
+def _dask_client(args):
+    """``client=`` of run_repose_campaign for --workers / --scheduler (None: no Dask)."""
+    if args.workers is not None and args.scheduler is not None:
+        raise CLIError("--workers and --scheduler exclude each other: --workers N starts a local cluster, "
+                       "--scheduler ADDRESS uses an existing one")
+    if args.workers is not None:
+        if args.workers < 1:
+            raise CLIError(f"--workers {args.workers} is out of range: allowed >= 1")
+        return "local"
+    if args.scheduler is not None:
+        from jaxdem.distributed import is_address
+
+        if not is_address(args.scheduler):
+            raise CLIError(f"--scheduler {args.scheduler!r} is not a scheduler address "
+                           "(allowed: tcp://HOST:PORT, tls://..., HOST:PORT)")
+        return args.scheduler
+    return None
 
 
 def _tmp_store():

@@ -69,7 +69,8 @@ def cluster2():
 @pytest.fixture(scope="module")
 def jax_cache(tmp_path_factory):
     """Environment for worker processes: a persistent JAX compilation cache, two forced CPU devices."""
-    return {"JAX_COMPILATION_CACHE_DIR": str(tmp_path_factory.mktemp("jax-cache")),
+    cache = str(tmp_path_factory.mktemp("jax-cache"))
+    return {"JAX_COMPILATION_CACHE_DIR": cache, "JAXDEM_COMPILATION_CACHE": cache,
             "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "0",
             "JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES": "-1",
             "XLA_FLAGS": "--xla_force_host_platform_device_count=2"}
@@ -287,3 +288,17 @@ def test_cli_client_killed_resumes_and_store_equals_one_worker(tmp_path, one_wor
     for k in a:  # same run ids, packings, angles and piles bit for bit
         np.testing.assert_array_equal(a[k], b[k], err_msg=k)
     assert not list(tmp_path.glob(".runs.nc.tmp-*"))
+
+
+@pytest.mark.parametrize("argv, msg", [
+    (["--workers", "0"], "--workers 0 is out of range: allowed >= 1"),
+    (["--scheduler", "lokal"], "--scheduler 'lokal' is not a scheduler address"),
+    (["--workers", "2", "--scheduler", "tcp://h:1"], "--workers and --scheduler exclude each other"),
+])
+def test_cli_bad_workers_or_scheduler_exit_2(argv, msg, capsys, tmp_path):
+    from inference.cli import main
+
+    assert main(["simulate", "--preset", "tiny", "--quiet", "--out", str(tmp_path / "r.nc"), *argv]) == 2
+    err = capsys.readouterr().err
+    assert msg in err and len(err.strip().splitlines()) <= 2
+    assert not (tmp_path / "r.nc").exists()

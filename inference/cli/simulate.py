@@ -135,6 +135,9 @@ def run_checked(args) -> int:
     """:func:`run`, with an unstable simulation as a one-line error (run, step, likely cause)."""
     from jaxdem.campaign import SimulationUnstable
 
+    from jaxdem.compile_cache import enable_compilation_cache
+
+    enable_compilation_cache()  # a later command (or Dask worker) reuses the compiled simulation
     try:
         return run(args)
     except SimulationUnstable as exc:

@@ -82,6 +82,18 @@ def test_history_survives_rebuilds(reference):
     _same(st1, st)
 
 
+def test_near_contact_list_equals_every_verlet_slot(reference):
+    """The kernel over the near-contact list (default) gives the run of the kernel over every Verlet
+    slot (contact_skin=0), also in blocks of 3 entries (many partial blocks) and with a near skin so
+    small that it is refreshed almost every step."""
+    bodies, p, init, sim, st = reference
+    assert sim.config.contact_skin > 0
+    assert np.all(np.asarray(st.nbr.n_c) < np.asarray(st.nbr.n_pairs))  # the near list is the shorter one
+    for kw in (dict(contact_skin=0.0), dict(contact_block=3), dict(contact_skin=1e-7, contact_block=5)):
+        other = Simulation.create(bodies, dt=5e-6, domain=DOMAIN, dtype="float64", rolling_model="epsd", **kw)
+        _same(_run(other, p, init), st)
+
+
 def test_overflow_is_detected_and_regrown(reference):
     bodies, p, init, sim, st = reference
     small = Simulation.create(bodies, dt=5e-6, domain=DOMAIN, dtype="float64", rolling_model="epsd",

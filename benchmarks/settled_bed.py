@@ -59,8 +59,10 @@ CYL_HEIGHT = 0.050   # m (finite cylinder shell in jaxdem; well above the bed)
 SPHERE_RADIUS = 0.6e-3
 KINDS = ("spheres", "clumps")
 # jaxdem variants: float32 (batch 1, the headline), float64, batch (--batch copies, float32),
-# float32-tight (float32 with the pair capacity set to 1.15 x the listed pairs)
-VARIANTS = ("float32", "float64", "batch", "float32-tight")
+# float32-tight (float32 with the pair capacity set to 1.15 x the listed pairs), float32-dense (float32
+# with the contact kernel over every Verlet slot, contact_skin=0: jaxdem before the near-contact list)
+VARIANTS = ("float32", "float64", "batch", "float32-tight", "float32-dense")
+JAXDEM_NEAR = {}      # extra Simulation.create keywords (--contact-block)
 SCRIPTS = {"spheres": ("settled_bed.in", "settled_bed_run.in", "settled_bed"),
            "clumps": ("clump_bed.in", "clump_bed_run.in", "clump_bed")}
 
@@ -299,7 +301,7 @@ def save_beds_npz(beds: dict):
 
 # ---- jaxdem ------------------------------------------------------------------------------------
 
-def make_system(kind, bed, dtype, batch, rolling, pair_capacity=None):
+def make_system(kind, bed, dtype, batch, rolling, pair_capacity=None, dense=False):
     """(sim, params, state) for the bed; ``batch`` identical copies."""
     from jaxdem.materials import Material
     from jaxdem.shapes import sphere
@@ -323,6 +325,7 @@ def make_system(kind, bed, dtype, batch, rolling, pair_capacity=None):
     top = max(float(bed["pos"][:, 2].max()) + 3e-3, 0.03)
     domain = ((-CYL_RADIUS - 1e-3, -CYL_RADIUS - 1e-3, -1e-3), (CYL_RADIUS + 1e-3, CYL_RADIUS + 1e-3, top))
     kw = {} if pair_capacity is None else dict(pair_capacity=int(pair_capacity))
+    kw.update(dict(contact_skin=0.0) if dense else JAXDEM_NEAR)
     sim = Simulation.create(bodies, dt=DT, domain=domain, skin=JAXDEM_SKIN[0], rolling_model=rolling, dtype=dtype,
                             **kw)
     pos = np.broadcast_to(bed["pos"], (batch,) + bed["pos"].shape)
@@ -340,12 +343,12 @@ def _block(x):
     return jax.block_until_ready(x)
 
 
-def time_jaxdem(kind, bed, dtype, batch, steps, blocks, rolling, pair_capacity=None, tight=False):
+def time_jaxdem(kind, bed, dtype, batch, steps, blocks, rolling, pair_capacity=None, tight=False, dense=False):
     """Median sphere-steps/s over ``blocks`` timed chunks (after a compiled warm-up chunk)."""
-    sim, params, state = make_system(kind, bed, dtype, batch, rolling, pair_capacity)
+    sim, params, state = make_system(kind, bed, dtype, batch, rolling, pair_capacity, dense)
     if tight:  # capacity = 1.15 x the listed pairs of the bed instead of jaxdem's default estimate
         need = int(np.asarray(state.nbr.n_pairs).max())
-        sim, params, state = make_system(kind, bed, dtype, batch, rolling, int(1.15 * need) + 64)
+        sim, params, state = make_system(kind, bed, dtype, batch, rolling, int(1.15 * need) + 64, dense)
     S = sim.bodies_np.n_spheres
     chunk = max(1, steps // blocks)
     t0 = time.perf_counter()
@@ -361,7 +364,8 @@ def time_jaxdem(kind, bed, dtype, batch, steps, blocks, rolling, pair_capacity=N
     cpu = time.process_time() - p0
     rates = [batch * S * chunk / t for t in times]
     n_pairs = int(np.asarray(state.nbr.n_pairs).max())
-    return dict(sphere_steps_per_s=statistics.median(rates), block_sphere_steps_per_s=rates,
+    n_near = int(np.asarray(state.nbr.n_c).max()) if sim.config.contact_skin > 0 else None
+    return dict(near_contacts=n_near, contact_skin=sim.config.contact_skin, sphere_steps_per_s=statistics.median(rates), block_sphere_steps_per_s=rates,
                 total_sphere_steps_per_s=batch * S * chunk * blocks / sum(times), warmup_s=t_compile,
                 cpu_s=cpu, sphere_steps_per_cpu_s=batch * S * chunk * blocks / cpu if cpu > 0 else None,
                 steps=chunk * blocks, batch=batch, dtype=dtype, spheres=S, n_pairs=n_pairs,
@@ -510,7 +514,7 @@ def main(argv=None):
     ap.add_argument("--batch", type=int, default=4, help="batch size of the batched jaxdem variant")
     ap.add_argument("--kinds", default="spheres,clumps", help="comma list of: spheres, clumps")
     ap.add_argument("--ranks", default="1,2", help="LIGGGHTS MPI rank counts (comma list)")
-    ap.add_argument("--variants", default="float32,float64,batch,float32-tight",
+    ap.add_argument("--variants", default="float32,float64,batch,float32-tight,float32-dense",
                     help="jaxdem variants (comma list of " + ", ".join(VARIANTS) + ")")
     ap.add_argument("--rolling", default="cdt", choices=("cdt", "edem", "none"),
                     help="jaxdem rolling model (cdt = LIGGGHTS' model, the like-for-like default)")
@@ -518,6 +522,10 @@ def main(argv=None):
                     help="jaxdem pair-list capacity (default: jaxdem's own estimate)")
     ap.add_argument("--skin", type=float, default=SKIN,
                     help=f"jaxdem neighbour skin in m (default {SKIN:g}, as LIGGGHTS; an experiment knob)")
+    ap.add_argument("--contact-block", type=int, default=None,
+                    help="jaxdem near-contact kernel block (entries per loop iteration; default jaxdem's)")
+    ap.add_argument("--contact-skin", type=float, default=None,
+                    help="jaxdem near-contact skin in m (default jaxdem's, 0.1 x the largest radius)")
     ap.add_argument("--no-liggghts", action="store_true", help="skip LIGGGHTS even if installed")
     ap.add_argument("--no-profile", action="store_true", help="skip the jaxdem profile")
     ap.add_argument("--save-beds", action="store_true", help=f"write the LIGGGHTS beds to {BEDS_NPZ.name}")
@@ -533,6 +541,10 @@ def main(argv=None):
     if not args.skin > 0:
         raise SystemExit(f"--skin={args.skin!r} is out of range: allowed > 0 m")
     JAXDEM_SKIN[0] = args.skin
+    if args.contact_block is not None:
+        JAXDEM_NEAR["contact_block"] = args.contact_block
+    if args.contact_skin is not None:
+        JAXDEM_NEAR["contact_skin"] = args.contact_skin
     if args.steps < args.blocks:
         raise SystemExit(f"--steps={args.steps} is out of range: allowed >= --blocks ({args.blocks})")
 
@@ -609,7 +621,7 @@ def main(argv=None):
                 jax.config.update("jax_enable_x64", True)
             try:
                 t = time_jaxdem(kind, bed, dtype, batch, args.steps, args.blocks, args.rolling, args.pair_capacity,
-                                tight=(var == "float32-tight"))
+                                tight=(var == "float32-tight"), dense=(var == "float32-dense"))
             except Exception as e:  # noqa: BLE001
                 log(f"jaxdem {var}: FAILED: {e!r}")
                 jd[var] = {"error": repr(e)}
@@ -622,7 +634,7 @@ def main(argv=None):
                 f"(median of {args.blocks} blocks {spread(t['block_sphere_steps_per_s'])}; "
                 f"{fmt(t['sphere_steps_per_cpu_s'])} per CPU-second; "
                 f"{t['steps']} steps, {t['rebuilds']} rebuilds, warm-up+compile {t['warmup_s']:.1f} s, "
-                f"pairs {t['n_pairs']} / capacity {t['pair_capacity']}, KE {t['kinetic_energy_J']:.2g} J)")
+                f"pairs {t['n_pairs']} / capacity {t['pair_capacity']}, near contacts {t['near_contacts']}, KE {t['kinetic_energy_J']:.2g} J)")
         r["jaxdem"] = jd
         best_jd = max([v["sphere_steps_per_s"] for v in jd.values() if "sphere_steps_per_s" in v], default=None)
         f32 = jd.get("float32", {}).get("sphere_steps_per_s")

@@ -132,7 +132,7 @@ def _wall_rows(idx):
     return jnp.broadcast_to(jnp.arange(W, dtype=jnp.int32)[:, None], (W, K))
 
 
-def _dense_contacts(cfg, state, table, params, dt, N):
+def _dense_contacts(cfg, state, table, params, dt, N, blocks=None):
     """All listed slots at once (``cfg.contact_skin == 0``): every pair and wall slot costs a kernel
     evaluation, used or not."""
     nbr = state.nbr
@@ -153,10 +153,25 @@ def _dense_contacts(cfg, state, table, params, dt, N):
     return ft_b, hist_t, hist_r, wall_hist_t, wall_hist_r
 
 
-def _blocked_contacts(cfg, state, table, params, dt, N):
+def contact_blocks(cfg, nbr):
+    """Trip counts (pair blocks, wall blocks) of the near-contact kernel for a neighbour list ``nbr``
+    (a batch axis allowed: then the largest over the batch, so a vmapped loop has ONE trip count and
+    no per-copy masking of its carry)."""
+    P = nbr.i.shape[-1]
+    blk = int(min(cfg.contact_block, max(P, 1)))
+    n_c = jnp.max(jnp.minimum(nbr.n_c, P))
+    K = nbr.wall_idx.shape[-1]
+    wblk = int(max(min(cfg.contact_block, K), 1))
+    n_w = jnp.max(jnp.minimum(nbr.wall_n, K)) if K else jnp.int32(0)
+    return ((n_c + blk - 1) // blk).astype(jnp.int32), ((n_w + wblk - 1) // wblk).astype(jnp.int32)
+
+
+def _blocked_contacts(cfg, state, table, params, dt, N, blocks=None):
     """Only the near pairs and wall entries of the contact list (``cfg.contact_skin > 0``), in blocks
     of ``cfg.contact_block`` entries: the number of kernel evaluations follows the number of near
-    contacts (a dynamic trip count), not the capacity of the Verlet list."""
+    contacts (a dynamic trip count, ``blocks`` = :func:`contact_blocks`), not the capacity of the
+    Verlet list."""
+    n_blocks, n_wblocks = contact_blocks(cfg, state.nbr) if blocks is None else blocks
     nbr = state.nbr
     P = nbr.i.shape[0]
     blk = int(min(cfg.contact_block, max(P, 1)))
@@ -176,7 +191,6 @@ def _blocked_contacts(cfg, state, table, params, dt, N):
                 hr.at[slot].set(hr_new, mode="drop"))
 
     ft0 = jnp.zeros((N, 6), table.dtype)
-    n_blocks = ((n_c + blk - 1) // blk).astype(jnp.int32)
     ft_b, hist_t, hist_r = jax.lax.fori_loop(0, n_blocks, pair_block, (ft0, state.hist_t, state.hist_r))
     wall_hist_t, wall_hist_r = state.wall_hist_t, state.wall_hist_r
     if state.wall_hist_t.shape[0]:
@@ -195,25 +209,25 @@ def _blocked_contacts(cfg, state, table, params, dt, N):
             return (ft_b + jax.ops.segment_sum(rows, seg, N), wht.at[rw_, idx].set(wht_new, mode="drop"),
                     whr.at[rw_, idx].set(whr_new, mode="drop"))
 
-        n_wblocks = ((jnp.minimum(jnp.max(nbr.wall_n), K) + wblk - 1) // wblk).astype(jnp.int32)
         ft_b, wall_hist_t, wall_hist_r = jax.lax.fori_loop(0, n_wblocks, wall_block,
                                                            (ft_b, wall_hist_t, wall_hist_r))
     return ft_b, hist_t, hist_r, wall_hist_t, wall_hist_r
 
 
-def compute_forces(cfg, state, xs, bodies, params, dt=None):
+def compute_forces(cfg, state, xs, bodies, params, dt=None, blocks=None):
     """Forces, torques (N, 3) and new histories for one copy at sphere centres ``xs`` (S, 3).
 
     ``dt`` (s, may be traced; default ``cfg.dt``) is the increment of the history springs.
     Returns (force, torque, hist_t, hist_r, wall_hist_t, wall_hist_r). With ``cfg.contact_skin > 0``
-    only the entries of the near-contact list are evaluated (see :mod:`jaxdem.neighbors`).
+    only the entries of the near-contact list are evaluated (see :mod:`jaxdem.neighbors`), in
+    ``blocks`` = (pair blocks, wall blocks) iterations (default: from this copy's list).
     """
     dt = cfg.dt if dt is None else dt
     dtype = xs.dtype
     N = state.pos.shape[0]
     table = _sphere_table(state, xs, bodies, params)
     contacts = _blocked_contacts if cfg.contact_skin > 0 else _dense_contacts
-    ft_b, hist_t, hist_r, wall_hist_t, wall_hist_r = contacts(cfg, state, table, params, dt, N)
+    ft_b, hist_t, hist_r, wall_hist_t, wall_hist_r = contacts(cfg, state, table, params, dt, N, blocks)
     mass = params.particle.density * bodies.volume
     force = ft_b[:, :3] + mass[:, None] * params.gravity[None, :]
     return force.astype(dtype), ft_b[:, 3:].astype(dtype), hist_t, hist_r, wall_hist_t, wall_hist_r

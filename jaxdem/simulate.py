@@ -21,7 +21,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ._pytree import pytree_dataclass
-from .forces import compute_forces, energies, sphere_positions
+from .forces import compute_forces, contact_blocks, energies, sphere_positions
 from .integrate import angular_velocity, drift, kick
 from .materials import ContactPair, Material, rayleigh_time_step
 from .neighbors import build_pairs, build_wall_lists, contact_list, grid_for_box, pair_keys, remap_history
@@ -246,8 +246,8 @@ def _kick_drift_one(cfg: Config, state: State, bodies: Bodies, params: Params, h
                          time=state.time + h, step=state.step + jnp.asarray(h > 0, state.step.dtype))
 
 
-def _force_kick_one(cfg: Config, state: State, xs, bodies: Bodies, params: Params, h) -> State:
-    f, t, ht, hr, wht, whr = compute_forces(cfg, state, xs, bodies, params, h)
+def _force_kick_one(cfg: Config, state: State, xs, bodies: Bodies, params: Params, h, blocks=None) -> State:
+    f, t, ht, hr, wht, whr = compute_forces(cfg, state, xs, bodies, params, h, blocks)
     mass = params.particle.density * bodies.volume
     vel, L = kick(state.vel, state.angmom, f, t, mass, 0.5 * h)
     return state.replace(vel=vel, angmom=L, force=f, torque=t, hist_t=ht, hist_r=hr,
@@ -278,7 +278,8 @@ def batched_step(cfg: Config, state: State, bodies: Bodies, params: Params, dt=N
         state = jax.lax.cond(need, rebuild, lambda s: jax.lax.cond(need_c, refresh, lambda s1: s1, s), state)
     else:
         state = jax.lax.cond(need, rebuild, lambda s: s, state)
-    return jax.vmap(lambda s, x, b, p: _force_kick_one(cfg, s, x, b, p, h))(state, xs, bodies, params)
+    blocks = contact_blocks(cfg, state.nbr) if near else None  # one trip count for the batch
+    return jax.vmap(lambda s, x, b, p: _force_kick_one(cfg, s, x, b, p, h, blocks))(state, xs, bodies, params)
 
 
 def _largest_displacement(state: State, xs, x_ref, wall_ref, walls: bool):

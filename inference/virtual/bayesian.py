@@ -1,0 +1,209 @@
+"""The Bayesian calibration with the DEM in the loop, on the same virtual lab as the classical one.
+
+1. **Active loop** (:func:`inference.calibration.active.sequential_calibration`, unchanged): a seeded
+   Latin-hypercube start of ``n_initial`` points in the PB box of the calibrated factors (default the
+   paper's three, the others held at the PB centre as the classical procedure holds its insignificant
+   ones), then batches of ``points_per_batch`` points (= one batched DEM call of ``batch_size`` piles):
+   the current MAP plus acquisition maximisers; stop on that module's rule (posterior predictive and the
+   simulation at the previous MAP within 0.5 deg of the observation, HDI widths settled) or at
+   ``max_points``.  Every point is simulated on ``replicates`` packings through the campaign stores
+   (``bayes_NN.nc``, one per DEM call), and the loop is driven by the replicate-mean silhouette angle.
+   After an interruption the loop is replayed: finished batches are read from their stores (the
+   replay is deterministic; a store whose points differ from the replayed ones is refused).
+2. **Final posteriors** on all runs, the GP fitted to every replicate pile (so its white-noise term is
+   the pile-to-pile scatter, estimated from the replicates; the pooled replicate s.d. is reported beside
+   it): (a) the angle alone (:func:`inference.calibration.calibrate`), (b) angle + bulk density
+   (:func:`inference.virtual.joint.calibrate_joint`, a second GP with its own noise).  Likelihood
+   variance of each observed mean: lab s.d.^2 / n_lab + GP variance of the mean response; the simulation
+   scatter is NOT added again (the lab's piles are simulated: their s.d. already is that scatter).
+3. **Posterior predictive check** per posterior: DEM runs at ``ppc_draws`` posterior draws (one new
+   packing each) and at the MAP (``verify_replicates`` packings); the fraction of the draws' piles within
+   the observed mean +- 2 s.d. (lab s.d. of one pile).
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import xarray as xr
+
+from .lab import ANGLE, DENSITY, PARAMETER_NAMES, BAYES_FACTORS, DemRunner, design_frame, pb_centre, pb_factors
+
+__all__ = ["BayesianResult", "bayesian_procedure", "expected_bayesian_runs", "QUICK_SAMPLER", "DEFAULT_SAMPLER"]
+
+#: emcee settings inside the active loop (as sequential_calibration's defaults) and for the final posteriors
+DEFAULT_SAMPLER = {"loop": dict(n_ensembles=2, n_walkers=24, max_steps=4000),
+                   "final": dict(n_ensembles=4, max_steps=20000)}
+QUICK_SAMPLER = {"loop": dict(n_ensembles=2, n_walkers=16, max_steps=400, check_every=100, min_steps=100),
+                 "final": dict(n_ensembles=2, n_walkers=16, max_steps=400, check_every=100, min_steps=100,
+                               n_predictive=500)}
+
+
+def expected_bayesian_runs(replicates: int, n_initial: int, max_points: int, ppc_draws: int,
+                           verify_replicates: int, n_posteriors: int = 2) -> dict:
+    return {"start design": n_initial * replicates, "acquisition (at most)": (max_points - n_initial) * replicates,
+            "posterior predictive draws": n_posteriors * ppc_draws,
+            "at the MAP": n_posteriors * verify_replicates}
+
+
+@dataclass
+class BayesianResult:
+    names: tuple
+    active: object                 # inference.calibration.active.ActiveResult
+    runs_ds: xr.Dataset            # all loop piles: dims run, replicate
+    gps: dict                      # response -> surrogate.gp.GPRegression (on replicate piles)
+    calibrations: dict             # "angle" / "angle+density" -> Calibration
+    ppc: dict                      # same keys -> xr.Dataset
+    pooled_sd: dict                # response -> pooled replicate s.d.
+    runs: dict                     # stage -> DEM piles
+    dem_seconds: dict
+    seconds: float
+    stages: dict = field(default_factory=dict)
+    notes: list = field(default_factory=list)
+
+    @property
+    def total_runs(self) -> int:
+        return int(sum(self.runs.values()))
+
+
+def _pooled_sd(v):
+    """Pooled within-point s.d. of (points, replicates) values (NaN ignored)."""
+    ss, df = 0.0, 0
+    for row in np.asarray(v, float):
+        r = row[np.isfinite(row)]
+        if r.size > 1:
+            ss += float(((r - r.mean()) ** 2).sum())
+            df += r.size - 1
+    return float(np.sqrt(ss / df)) if df else float("nan"), df
+
+
+def _piles_xy(ds, names, var):
+    R = ds.sizes["replicate"]
+    X = np.repeat(np.column_stack([ds[n].values for n in names]), R, axis=0)
+    y = ds[var].values.astype(float).reshape(-1)
+    ok = np.isfinite(y)
+    return X[ok], y[ok]
+
+
+def bayesian_procedure(runner: DemRunner, lab: xr.Dataset, *, names=BAYES_FACTORS, levels: str = "table2",
+                       replicates: int = 2, n_initial: int = 8, max_points: int = 24, ppc_draws: int = 8,
+                       verify_replicates: int = 3, seed: int = 0, sampler: dict | None = None,
+                       kernel: str = "quad+matern52", log=print) -> BayesianResult:
+    """Run the Bayesian procedure against the lab observation (see module docstring)."""
+    from inference.calibration import calibrate
+    from inference.calibration.active import sequential_calibration
+    from surrogate.gp import fit_gp
+
+    from .joint import calibrate_joint
+
+    t0 = time.perf_counter()
+    names = tuple(names)
+    sampler = {**DEFAULT_SAMPLER, **(sampler or {})}
+    box = {f.name: f for f in pb_factors(levels)}
+    lower = np.array([box[n].low for n in names])
+    upper = np.array([box[n].high for n in names])
+    fixed = pb_centre(levels)
+    per_batch = max(1, runner.batch_size // replicates)
+    obs = {q: (float(lab[f"{q}_mean"]), float(lab[f"{q}_sd"]), int(lab[f"{q}_n"])) for q in ("repose_angle", DENSITY)}
+    calls: list = []
+    notes: list = []
+
+    def simulate(x, call_seed):
+        i = len(calls)
+        offset = sum(c.sizes["run"] for c in calls)
+        ds = runner.run(f"bayes_{i:02d}", "bayes", design_frame(x, names, fixed, offset), replicates)
+        calls.append(ds)
+        v = ds[ANGLE].values.astype(float)
+        bad = ~np.isfinite(v).any(1)
+        if bad.any():
+            raise RuntimeError(f"Bayesian batch {i}: no measurable pile at point(s) {np.flatnonzero(bad).tolist()}")
+        return np.nanmean(v, 1)
+
+    a_mean, a_sd, a_n = obs["repose_angle"]
+    res = sequential_calibration(simulate, names, lower, upper, a_mean, observation_sd=a_sd, n_observations=a_n,
+                                 n_initial=n_initial, batch_size=per_batch, max_runs=max_points, seed=seed,
+                                 kernel=kernel, sampler={**sampler["loop"], "simulation_variance": 0.0},
+                                 log=lambda s: log("  " + s))
+    runs_ds = xr.concat(calls, dim="run", data_vars="all", coords="minimal", compat="override", join="outer",
+                        combine_attrs="override")
+    runs_ds["batch"] = ("run", np.concatenate([np.full(c.sizes["run"], i) for i, c in enumerate(calls)]))
+    runs = {"start design": int(calls[0].sizes["run"] * replicates),
+            "acquisition": int(sum(c.sizes["run"] for c in calls[1:]) * replicates)}
+    dem_s = {"start design": float(calls[0]["wall_seconds"].sum()),
+             "acquisition": float(sum(float(c["wall_seconds"].sum()) for c in calls[1:]))}
+
+    # final posteriors: GPs on every replicate pile -------------------------------------------
+    gps, pooled = {}, {}
+    units = {"repose_angle": "degree", DENSITY: "kg m-3"}
+    for q, var in (("repose_angle", ANGLE), (DENSITY, DENSITY)):
+        X, y = _piles_xy(runs_ds, names, var)
+        gps[q] = fit_gp(X, y, lower, upper, names, kernel=kernel, seed=seed, response=q, units=units[q])
+        pooled[q] = _pooled_sd(runs_ds[var].values)[0]
+        log(f"  GP {q}: noise sd {np.sqrt(gps[q].noise_variance):.3g} {units[q]}, pooled replicate sd {pooled[q]:.3g}")
+    fs = sampler["final"]
+    cals = {
+        "angle": calibrate(gps["repose_angle"], a_mean, observation_sd=a_sd, n_observations=a_n,
+                           simulation_variance=0.0, seed=seed + 7, **fs),
+        "angle+density": calibrate_joint(
+            [gps["repose_angle"], gps[DENSITY]], [a_mean, obs[DENSITY][0]],
+            [a_sd**2 / a_n, obs[DENSITY][1] ** 2 / obs[DENSITY][2]], simulation_variances=0.0,
+            responses=["repose_angle", DENSITY], units=["degree", "kg m-3"], seed=seed + 7, **fs),
+    }
+    for k, c in cals.items():
+        if not c.converged:
+            notes.append(f"posterior '{k}' NOT converged: " + "; ".join(c.messages))
+
+    # posterior predictive check -----------------------------------------------------------------
+    rng = np.random.default_rng(np.random.SeedSequence([int(seed), 29]))
+    draws, maps = [], []
+    for k, c in cals.items():
+        s = c.samples
+        draws.append(s[rng.choice(len(s), ppc_draws, replace=len(s) < ppc_draws)])
+        maps.append(c.map)
+    keys = list(cals)
+    d_all = np.vstack(draws)
+    ds_d = runner.run("ppc_draws", "ppc", design_frame(d_all, names, fixed, 0), 1)
+    ds_m = runner.run("ppc_map", "ppc", design_frame(np.vstack(maps), names, fixed, 500), verify_replicates)
+    runs["posterior predictive draws"], dem_s["posterior predictive draws"] = int(ds_d.sizes["run"]), float(ds_d["wall_seconds"].sum())
+    runs["at the MAP"] = int(ds_m.sizes["run"] * verify_replicates)
+    dem_s["at the MAP"] = float(ds_m["wall_seconds"].sum())
+    ppc = {}
+    d_mean, d_sd, _ = obs[DENSITY]
+    for i, k in enumerate(keys):
+        sl = slice(i * ppc_draws, (i + 1) * ppc_draws)
+        ang = ds_d[ANGLE].values[sl, 0].astype(float)
+        den = ds_d[DENSITY].values[sl, 0].astype(float)
+        in_a = np.abs(ang - a_mean) <= 2 * a_sd
+        in_d = np.abs(den - d_mean) <= 2 * d_sd
+        ma = ds_m[ANGLE].values[i].astype(float)
+        md = ds_m[DENSITY].values[i].astype(float)
+        p = xr.Dataset(
+            {**{n: ("draw", d_all[sl, j]) for j, n in enumerate(names)},
+             "repose_angle": ("draw", ang, {"units": "degree", "long_name": "simulated silhouette angle at the draw"}),
+             DENSITY: ("draw", den, {"units": "kg m-3"}),
+             "angle_within_2sd": ("draw", in_a.astype(int)), "density_within_2sd": ("draw", in_d.astype(int)),
+             **{f"map_{n}": ((), float(maps[i][j])) for j, n in enumerate(names)},
+             "map_repose_angle": ("replicate", ma, {"units": "degree"}),
+             "map_bulk_density": ("replicate", md, {"units": "kg m-3"})},
+            coords={"draw": np.arange(ppc_draws), "replicate": np.arange(verify_replicates)})
+        p.attrs.update(posterior=k, observed_angle_mean=a_mean, observed_angle_sd=a_sd, observed_density_mean=d_mean,
+                       observed_density_sd=d_sd, fraction_angle_within_2sd=float(np.mean(in_a)),
+                       fraction_density_within_2sd=float(np.mean(in_d)),
+                       fraction_both_within_2sd=float(np.mean(in_a & in_d)),
+                       map_angle_mean=float(np.nanmean(ma)), map_density_mean=float(np.nanmean(md)),
+                       rule="piles at posterior draws (1 new packing each) within observed mean +- 2 lab s.d.",
+                       seed=int(seed))
+        ppc[k] = p
+        log(f"  PPC {k}: {np.mean(in_a):.2f} of {ppc_draws} draws' angles within +-2 sd; MAP {np.nanmean(ma):.2f} deg")
+    stages = {"bayes_runs": runs_ds.drop_vars([v for v in ("final_sphere_position", "sphere_radius") if v in runs_ds]),
+              "bayes_history": res.history, "ppc_draws_runs": ds_d, "ppc_map_runs": ds_m}
+    for k in list(stages):
+        if k.endswith("_runs"):
+            stages[k] = stages[k].drop_vars([v for v in ("final_sphere_position", "sphere_radius") if v in stages[k]])
+            stages[k] = stages[k].drop_dims([d for d in ("sphere", "xyz") if d in stages[k].dims], errors="ignore")
+    if not res.stopped:
+        notes.append(f"the active loop did NOT meet its stopping rule within {max_points} points")
+    return BayesianResult(names=names, active=res, runs_ds=runs_ds, gps=gps, calibrations=cals, ppc=ppc,
+                          pooled_sd=pooled, runs=runs, dem_seconds=dem_s, seconds=time.perf_counter() - t0,
+                          stages=stages, notes=notes)

@@ -1,0 +1,333 @@
+"""The virtual lab: a hidden truth theta*, its "measured" repose angle and bulk density, and the one
+door through which every calibration procedure reaches the DEM.
+
+Truth.  By default theta* is the paper's optimum for friction_pw / friction_pp / rolling_friction_pp
+(Tao et al. 2023: 0.310, 0.424, 0.085, :data:`inference.reproduce.PAPER`) and the Plackett-Burman
+centre for the six others (the centre of the levels of the paper's Table 2,
+:func:`surrogate.paper_data.pb_levels_used`; Young's modulus converted from MPa to Pa).
+
+Lab.  theta* is simulated on ``lab_replicates`` packings of their own (packing seeds no procedure ever
+uses).  The measured angle is what a lab photographs: the whole-pile silhouette angle
+(``repose_angle_silhouette`` of :func:`jaxdem.repose.simulate_repose`, the photo routine on rendered
+views of the whole pile), its mean and s.d. over the replicates (as the paper's ten photos).  The lab also
+weighs the settled fill: :func:`settled_bulk_density` = seed mass / (cylinder cross-section x fill
+height), the cup-and-balance bulk density.
+
+DEM door.  :class:`DemRunner` runs a design through :func:`jaxdem.repose.run_repose_campaign` into one
+netCDF store per stage (``<root>/<stage>.nc``), with independent packings for every run and replicate
+(``packing="per_run"``: seed ``stage_seed + 1000 run + replicate``; each stage has its own seed block,
+:class:`StageSeeds`), so an interrupted study resumes without redoing a finished batch, and the
+replicates of a stage are true replicates.  With ``simulate=False`` (``--report-only``) it refuses to
+run anything and raises :class:`MissingRuns` when a stage is not complete on disk.
+"""
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable, Sequence
+
+import numpy as np
+import pandas as pd
+import xarray as xr
+
+__all__ = ["BAYES_FACTORS", "PARAMETER_NAMES", "Truth", "default_truth", "draw_truths", "pb_factors", "pb_centre",
+           "paper_optimum", "settled_bulk_density", "stage_observables", "StageSeeds", "DemRunner", "MissingRuns",
+           "design_frame", "lab_observation", "ANGLE", "DENSITY"]
+
+#: The paper's three calibrated factors (S5, S6, S7; Table 4/5): the factors the Bayesian procedure
+#: calibrates by default (the screening's verdict of the paper, not of our own PB runs).
+BAYES_FACTORS = ("friction_pw", "friction_pp", "rolling_friction_pp")
+#: the lab's repose angle: whole-pile silhouette (camera view), degrees
+ANGLE = "repose_angle_silhouette"
+#: the lab's bulk density of the settled fill, kg m-3
+DENSITY = "bulk_density"
+_MPA = {"youngs_modulus": 1e6}  # paper tables print MPa; the DEM takes Pa
+
+
+def _parameters():
+    from jaxdem.repose import PARAMETERS
+
+    return PARAMETERS
+
+
+PARAMETER_NAMES = ("poisson_ratio", "density", "youngs_modulus", "restitution_pp", "friction_pw", "friction_pp",
+                   "rolling_friction_pp", "restitution_pw", "rolling_friction_pw")
+
+
+def pb_factors(levels: str = "table2"):
+    """The nine Plackett-Burman factors in SI units (:class:`surrogate.coding.Factor`).
+
+    ``levels="table2"`` (default): the levels the paper's Table 2 actually uses
+    (:func:`surrogate.paper_data.pb_levels_used`; restitution_pp and rolling_friction_pw 0.05/0.20);
+    ``"table1"``: Table 1 as printed (0.10-0.20 and 0.05-0.17 for those two)."""
+    from surrogate.coding import Factor
+    from surrogate.paper_data import load_table1, pb_levels_used
+
+    if levels not in ("table1", "table2"):
+        raise ValueError(f"levels must be 'table1' or 'table2', got {levels!r}")
+    lv = pb_levels_used() if levels == "table2" else load_table1()
+    P = _parameters()
+    out = []
+    for n in PARAMETER_NAMES:
+        s = _MPA.get(n, 1.0)
+        out.append(Factor(n, float(lv["low"].sel(factor=n)) * s, float(lv["high"].sel(factor=n)) * s, P[n].units))
+    return out
+
+
+def pb_centre(levels: str = "table2") -> dict:
+    """Centre of the PB box, SI units."""
+    return {f.name: f.centre for f in pb_factors(levels)}
+
+
+def paper_optimum() -> dict:
+    """The paper's calibrated optimum (friction_pw, friction_pp, rolling_friction_pp), a published
+    reference value (:data:`inference.reproduce.PAPER`)."""
+    from inference.reproduce import PAPER
+
+    return {n: float(v) for n, v in PAPER["optimum"].items()}
+
+
+@dataclass
+class Truth:
+    """The hidden parameter set theta* (all nine parameters, SI units)."""
+
+    values: dict
+    label: str = "truth"
+    how: str = ""
+
+    def __post_init__(self):
+        from jaxdem.repose import validate_parameters
+
+        missing = [n for n in PARAMETER_NAMES if n not in self.values]
+        if missing:
+            raise ValueError(f"truth lacks {missing}")
+        validate_parameters({n: self.values[n] for n in PARAMETER_NAMES})
+        self.values = {n: float(self.values[n]) for n in PARAMETER_NAMES}
+
+    def vector(self, names: Sequence[str]) -> np.ndarray:
+        return np.array([self.values[n] for n in names], float)
+
+    def to_dataset(self) -> xr.Dataset:
+        P = _parameters()
+        ds = xr.Dataset({"truth": ("parameter", self.vector(PARAMETER_NAMES))},
+                        coords={"parameter": list(PARAMETER_NAMES),
+                                "units": ("parameter", [P[n].units for n in PARAMETER_NAMES]),
+                                "paper_symbol": ("parameter", [P[n].symbol for n in PARAMETER_NAMES])})
+        ds["truth"].attrs["long_name"] = "hidden parameter set theta* of the virtual lab (SI units)"
+        ds.attrs.update(label=self.label, how=self.how)
+        return ds
+
+
+def default_truth(overrides: dict | None = None, levels: str = "table2") -> Truth:
+    """Paper optimum for S5-S7, PB centre for the rest, then ``overrides`` ({name: value}, SI)."""
+    v = {**pb_centre(levels), **paper_optimum()}
+    bad = [n for n in (overrides or {}) if n not in PARAMETER_NAMES]
+    if bad:
+        raise ValueError(f"unknown parameter(s) {bad} in the truth; allowed: {list(PARAMETER_NAMES)}")
+    v.update({n: float(x) for n, x in (overrides or {}).items()})
+    how = "paper optimum for friction_pw/friction_pp/rolling_friction_pp, PB centre for the rest"
+    if overrides:
+        how += "; set: " + ", ".join(f"{n}={x:g}" for n, x in overrides.items())
+    return Truth(v, "truth_00", how)
+
+
+def draw_truths(k: int, *, seed: int = 0, overrides: dict | None = None, factors: Sequence[str] = BAYES_FACTORS,
+                levels: str = "table2") -> list:
+    """``k`` truths: the first is :func:`default_truth`, the others draw ``factors`` uniformly inside
+    the PB box (seeded: ``numpy.random.default_rng([seed, 13, i])``) with the rest at the PB centre."""
+    if int(k) < 1:
+        raise ValueError(f"need at least one truth, got {k}")
+    out = [default_truth(overrides, levels)]
+    box = {f.name: f for f in pb_factors(levels)}
+    for i in range(1, int(k)):
+        rng = np.random.default_rng([int(seed), 13, i])
+        v = pb_centre(levels)
+        for n in factors:
+            v[n] = float(rng.uniform(box[n].low, box[n].high))
+        out.append(Truth(v, f"truth_{i:02d}", f"{', '.join(factors)} uniform in the PB box "
+                                                f"(rng [seed={seed}, 13, {i}]), rest at the PB centre"))
+    return out
+
+
+# ---------------------------------------------------------------------------------------------------
+# observables of a simulated pile
+# ---------------------------------------------------------------------------------------------------
+
+def _template_from_config(cfg: dict):
+    from jaxdem import shapes
+
+    name = cfg.get("template", "green_onion_seed")
+    if name == "green_onion_seed":
+        return shapes.green_onion_seed()
+    if name.startswith("sphere:"):
+        return shapes.sphere(float(name.split(":", 1)[1]))
+    raise ValueError(f"unknown seed template {name!r}")
+
+
+def settled_bulk_density(ds: xr.Dataset) -> xr.DataArray:
+    """Bulk density (kg m-3) of the settled fill of every pile of a :func:`simulate_repose` Dataset:
+    seed mass / (pi D^2 / 4 x fill height), D the cylinder's inner diameter (attrs ``config``), the fill
+    height the top of the settled seeds before the lift (``fill_height``).
+
+    The seed mass is density x solid volume; the solid volume of a pile is
+    ``V_template * sum(r^3) / sum(r_template^3)`` over its stored sub-sphere radii, exact for seeds that
+    are the template scaled by a per-seed size factor (volume ~ factor^3), whatever the sphere order."""
+    for v in ("sphere_radius", "fill_height", "density"):
+        if v not in ds:
+            raise ValueError(f"the dataset has no {v!r}: cannot compute the settled bulk density")
+    cfg = json.loads(ds.attrs["config"])
+    t = _template_from_config(cfg)
+    r3 = (ds["sphere_radius"].astype(float) ** 3).sum("sphere")
+    solid = t.volume * r3 / float(np.sum(np.asarray(t.radii, float) ** 3))  # m^3, (run, replicate)
+    area = math.pi * float(cfg["cylinder_diameter"]) ** 2 / 4.0
+    rho = ds["density"] * solid / (area * ds["fill_height"])
+    rho.attrs.update(units="kg m-3", long_name="bulk density of the settled fill (seed mass / cylinder area x fill height)")
+    return rho
+
+
+def stage_observables(ds: xr.Dataset) -> xr.Dataset:
+    """The DEM Dataset with ``bulk_density`` added (angle: :data:`ANGLE`)."""
+    out = ds.copy()
+    out[DENSITY] = settled_bulk_density(ds)
+    return out
+
+
+# ---------------------------------------------------------------------------------------------------
+# the DEM door
+# ---------------------------------------------------------------------------------------------------
+
+class MissingRuns(RuntimeError):
+    """A stage's runs are not (all) on disk and the runner may not simulate (report-only)."""
+
+
+@dataclass(frozen=True)
+class StageSeeds:
+    """Seed blocks of the packings: stage ``kind`` of truth ``t`` uses packing seeds
+    ``base + 10_000_000 t + 1_000_000 block(kind) + 1000 run + replicate`` (``packing="per_run"``);
+    with run ids below 1000 no two stages, truths or replicates share a packing."""
+
+    base: int = 0
+    BLOCKS = {"pb": 1, "ascent": 2, "bbd": 3, "verify": 4, "bayes": 5, "ppc": 6, "lab": 9}
+
+    def seed(self, kind: str, truth_index: int = 0) -> int:
+        if kind not in self.BLOCKS:
+            raise ValueError(f"unknown stage kind {kind!r}; allowed {sorted(self.BLOCKS)}")
+        return int(self.base) + 10_000_000 * int(truth_index) + 1_000_000 * self.BLOCKS[kind]
+
+
+def design_frame(points, names: Sequence[str], fixed: dict, run_offset: int = 0) -> pd.DataFrame:
+    """A campaign design: ``points`` (n, k) natural values of ``names``, the other parameters from
+    ``fixed``; ``run`` ids ``run_offset ..``."""
+    points = np.atleast_2d(np.asarray(points, float))
+    df = pd.DataFrame({n: np.full(len(points), float(fixed[n])) for n in PARAMETER_NAMES if n not in names})
+    for j, n in enumerate(names):
+        df[n] = points[:, j]
+    df = df[list(PARAMETER_NAMES)]
+    df.insert(0, "run", np.arange(run_offset, run_offset + len(points)))
+    return df
+
+
+@dataclass
+class DemRunner:
+    """Every DEM run of a study, through resumable campaign stores (see module docstring).
+
+    ``batch_size``: DEM copies (points x replicates) per batched call; the campaign batch is
+    ``max(1, batch_size // replicates)`` points.  ``config``: :class:`~jaxdem.presets.ReposeConfig` changes.
+    ``campaign_kwargs``: passed on to :func:`~jaxdem.repose.run_repose_campaign` (e.g. ``client=``).
+    ``packing="shared"`` (``--quick`` only): every stage uses the same packings (seed ``seeds.base``,
+    replicate r -> ``base + r``), so the DEM's compiled programs are reused across batches of equal
+    size; the lab is then NOT independent of the procedures: machinery checks only."""
+
+    root: Path
+    preset: object = "reduced"
+    config: dict = field(default_factory=dict)
+    batch_size: int = 8
+    seeds: StageSeeds = field(default_factory=StageSeeds)
+    truth_index: int = 0
+    simulate: bool = True
+    quiet: bool = True
+    measure_image: bool = True
+    packing: str = "per_run"
+    campaign_kwargs: dict = field(default_factory=dict)
+    log: Callable = print
+
+    def __post_init__(self):
+        self.root = Path(self.root)
+        if int(self.batch_size) < 1:
+            raise ValueError(f"batch_size must be >= 1, got {self.batch_size}")
+
+    def _seed(self, kind: str) -> int:
+        if self.packing == "shared":
+            return int(self.seeds.base) + 10_000_000 * int(self.truth_index)
+        if self.packing != "per_run":
+            raise ValueError(f"packing must be 'per_run' or 'shared', got {self.packing!r}")
+        return self.seeds.seed(kind, self.truth_index)
+
+    def store(self, stage: str) -> Path:
+        return self.root / f"{stage}.nc"
+
+    def complete(self, stage: str, run_ids) -> bool:
+        p = self.store(stage)
+        if not p.exists():
+            return False
+        with xr.open_dataset(p) as ds:
+            have = set(ds["run"].values.tolist())
+        return set(np.asarray(run_ids).tolist()) <= have
+
+    def run(self, stage: str, kind: str, design: pd.DataFrame, replicates: int) -> xr.Dataset:
+        """Simulate (or load) ``design`` with ``replicates`` packings per run into ``<root>/<stage>.nc``;
+        returns the runs of the design with :data:`DENSITY` added."""
+        from jaxdem.repose import run_repose_campaign
+
+        self.root.mkdir(parents=True, exist_ok=True)
+        ids = design["run"].to_numpy()
+        if int(ids.max()) >= 1000:
+            raise ValueError(f"stage {stage}: run ids must stay below 1000 (packing seed blocks), got {ids.max()}")
+        done = self.complete(stage, ids)
+        if not done and not self.simulate:
+            raise MissingRuns(f"stage {stage!r}: runs missing in {self.store(stage)} (report-only: nothing simulated)")
+        if not done:
+            self.log(f"  DEM {stage}: {len(ids)} runs x {replicates} packings -> {self.store(stage)}")
+        ds = run_repose_campaign(design, self.store(stage), preset=self.preset, replicates=int(replicates),
+                                 seed=self._seed(kind), packing=self.packing,
+                                 batch_size=max(1, int(self.batch_size) // int(replicates)), quiet=self.quiet,
+                                 measure_image=self.measure_image, **self.campaign_kwargs, **self.config)
+        ds = stage_observables(ds.load())
+        ds.attrs.update(stage=stage, stage_kind=kind, truth_index=int(self.truth_index))
+        return ds
+
+
+def lab_observation(runner: DemRunner, truth: Truth, replicates: int = 6) -> xr.Dataset:
+    """Simulate the truth on ``replicates`` packings of its own; the lab's measured values.
+
+    Returns dims ``replicate`` (the lab's piles: ``repose_angle`` = silhouette angle, ``bulk_density``)
+    and the summaries ``<q>_mean``, ``<q>_sd`` (ddof 1), ``<q>_n`` (finite values) in the naming of
+    :mod:`inference.observations` (so :func:`inference.calibration.observation_from_dataset` reads it)."""
+    if int(replicates) < 2:
+        raise ValueError(f"the lab needs at least 2 packings to measure a scatter, got {replicates}")
+    design = design_frame(truth.vector(PARAMETER_NAMES)[None], PARAMETER_NAMES, {}, 0)
+    ds = runner.run("lab", "lab", design, int(replicates)).isel(run=0)
+    out = xr.Dataset(coords={"replicate": ds["replicate"].values})
+    units = {"repose_angle": "degree", DENSITY: "kg m-3"}
+    for q, src in (("repose_angle", ANGLE), (DENSITY, DENSITY)):
+        v = ds[src].values.astype(float)
+        ok = np.isfinite(v)
+        out[q] = ("replicate", v, {"units": units[q], "source_variable": src})
+        out[f"{q}_mean"] = ((), float(np.mean(v[ok])) if ok.any() else np.nan, {"units": units[q]})
+        out[f"{q}_sd"] = ((), float(np.std(v[ok], ddof=1)) if ok.sum() > 1 else np.nan, {"units": units[q]})
+        out[f"{q}_n"] = ((), int(ok.sum()))
+    if int(out["repose_angle_n"]) < 2:
+        raise RuntimeError(f"the lab measured only {int(out['repose_angle_n'])} of {replicates} piles (the others too flat "
+                           "to measure): no scatter; use more lab replicates")
+    out["repose_angle"].attrs["long_name"] = "whole-pile silhouette repose angle (photo routine), one per lab pile"
+    out[DENSITY].attrs["long_name"] = "bulk density of the settled fill, one per lab pile"
+    out["packing_seed"] = ("replicate", ds["packing_seed"].values)
+    out["at_rest"] = ("replicate", ds["at_rest"].values)
+    out = out.merge(truth.to_dataset())
+    out.attrs.update(title="virtual lab: the truth's measured repose angle and bulk density",
+                     preset=str(ds.attrs.get("preset")), config=ds.attrs.get("config", ""),
+                     truth_label=truth.label, truth_how=truth.how, lab_store=str(runner.store("lab")),
+                     versions=ds.attrs.get("versions", ""))
+    return out

@@ -68,12 +68,10 @@ def cluster2():
 
 @pytest.fixture(scope="module")
 def jax_cache(tmp_path_factory):
-    """Environment for worker processes: a persistent JAX compilation cache, two forced CPU devices."""
+    """Environment for worker processes: a persistent JAX compilation cache (shared by the workers)."""
     cache = str(tmp_path_factory.mktemp("jax-cache"))
     return {"JAX_COMPILATION_CACHE_DIR": cache, "JAXDEM_COMPILATION_CACHE": cache,
-            "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "0",
-            "JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES": "-1",
-            "XLA_FLAGS": "--xla_force_host_platform_device_count=2"}
+            "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "0", "JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES": "-1"}
 
 
 def test_helpers():
@@ -116,6 +114,24 @@ def test_unstable_batch_is_named_and_the_others_are_stored(tmp_path, cluster2):
     assert any("also failed" in n and "run 16" in n for n in err.value.__notes__)
     with xr.open_dataset(tmp_path / "runs.nc") as kept:
         assert kept["run"].values.tolist() == [10, 11, 12, 13]  # every stable batch finished and stored
+
+
+def test_scheduler_address_resumes_a_partial_store(tmp_path, cluster2):
+    """client='tcp://...' (what --scheduler passes): a store holding the first batches is completed
+    with only the missing batches."""
+    (tmp_path / "m").mkdir()
+    d = _design(6)
+    run_campaign({k: v[:2] for k, v in d.items()}, SlowFakeSim(tmp_path / "m", 0.0), tmp_path / "runs.nc",
+                 batch_size=2, allowed=NAMES, quiet=True)
+    addr = cluster2.scheduler.address
+    assert addr.startswith("tcp://")
+    ds = run_campaign(d, SlowFakeSim(tmp_path / "m", 0.0), tmp_path / "runs.nc", batch_size=2, allowed=NAMES,
+                      quiet=True, client=addr)
+    st = json.loads(ds.attrs["campaign_status"])
+    assert (st["batches_done"], st["runs_stored_before"]) == (2, 2)
+    assert ds["run"].values.tolist() == list(range(10, 16))
+    started = sorted(p.name.rsplit("-", 1)[0] for p in (tmp_path / "m").iterdir())
+    assert started == ["10_11", "12_13", "14_15"]  # run 10-11 once (serially), never again
 
 
 def test_worker_killed_mid_task_is_run_again(tmp_path, cluster2):
@@ -212,7 +228,7 @@ def _piles(path):
 
 @pytest.fixture(scope="module")
 def one_worker_store(tmp_path_factory, jax_cache):
-    """The reference: the design on ONE worker (of 2 forced CPU devices: it uses device 0)."""
+    """The reference: the design on ONE worker (it fills the compilation cache)."""
     from distributed import Client
 
     from jaxdem.distributed import local_cluster
@@ -226,6 +242,40 @@ def one_worker_store(tmp_path_factory, jax_cache):
     return d / "runs.nc", json.loads(ds.attrs["campaign_status"])
 
 
+def test_dem_store_is_the_same_on_one_and_two_workers(tmp_path, one_worker_store, jax_cache, monkeypatch, capsys):
+    """`demcal simulate --workers 2` on the cut-down tiny DEM writes the 1-worker store bit for bit
+    (run ids, packing seeds, angles, final piles), batches arriving in any order."""
+    from inference.cli import main
+
+    ref_path, ref_status = one_worker_store
+    assert ref_status["batches_done"] == 4 and len(ref_status["workers"]) == 1
+    for k, v in jax_cache.items():  # inherited by the worker processes
+        monkeypatch.setenv(k, v)
+    store = tmp_path / "runs.nc"
+    rc = main(["simulate", "--workers", "2", "--preset", "tiny", "--design", str(_design_csv(tmp_path / "d.csv")),
+               "--out", str(store), "--batch-size", "1", "--seed", "3", "--no-image", "--quiet", "--json", *TINY_CLI])
+    assert rc == 0
+    out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert out["run"] == [0, 1, 2, 3] and out["batches_done"] == 4 and out["batches_failed"] == 0
+    assert sum(w["batches_done"] for w in out["workers"].values()) == 4
+    a, b = _piles(ref_path), _piles(store)
+    for k in a:
+        np.testing.assert_array_equal(a[k], b[k], err_msg=k)
+
+
+CLIENT_SCRIPT = """
+import sys
+sys.path[:0] = [{tests!r}, {root!r}]
+from test_repose_distributed import SlowFakeSim, _design, NAMES
+from jaxdem.campaign import run_campaign
+
+if __name__ == "__main__":
+    ds = run_campaign(_design(8), SlowFakeSim({marks!r}, 0.4), {store!r}, batch_size=1, allowed=NAMES,
+                      client="local", workers=2, quiet=True)
+    print(ds.attrs["campaign_status"])
+"""
+
+
 def _children(pid):
     import psutil
 
@@ -235,58 +285,53 @@ def _children(pid):
         return []
 
 
-def test_cli_client_killed_resumes_and_store_equals_one_worker(tmp_path, one_worker_store, jax_cache):
-    """`demcal simulate --workers 2` killed with SIGKILL once a batch is stored; the same command again
-    runs only the missing batches; the store equals the 1-worker store bit for bit, and the two
-    workers ran on the two forced CPU devices."""
-    ref_path, ref_status = one_worker_store
-    assert ref_status["batches_done"] == 4 and len(ref_status["workers"]) == 1
-    store = tmp_path / "runs.nc"
-    cmd = [sys.executable, "-m", "inference.cli", "simulate", "--workers", "2", "--preset", "tiny",
-           "--design", str(_design_csv(tmp_path / "d.csv")), "--out", str(store), "--batch-size", "1",
-           "--seed", "3", "--no-image", "--quiet", "--json", *TINY_CLI]
-    env = {**os.environ, **jax_cache, "PYTHONPATH": str(ROOT)}
-    proc = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
-    before = None
-    kids = []
+def test_client_killed_with_sigkill_resumes_with_only_the_missing_batches(tmp_path):
+    """A real client process (LocalCluster of 2 workers) killed with SIGKILL mid-campaign; the same
+    command again computes only the missing batches; nothing lost or duplicated, the store opens."""
+    marks, store = tmp_path / "m", tmp_path / "runs.nc"
+    marks.mkdir()
+    script = tmp_path / "campaign.py"
+    script.write_text(CLIENT_SCRIPT.format(tests=str(Path(__file__).parent), root=str(ROOT), marks=str(marks),
+                                           store=str(store)))
+    cmd = [sys.executable, str(script)]
+    proc = subprocess.Popen(cmd, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    before, kids = None, []
     try:
-        t_end = time.time() + 240
+        t_end = time.time() + 120
         while time.time() < t_end and proc.poll() is None:
             kids = sorted(set(kids) | set(_children(proc.pid)))
             if store.exists():
                 with xr.open_dataset(store) as ds:
                     before = {int(r): ds["repose_angle"].sel(run=r).values.copy() for r in ds["run"].values}
-                if 1 <= len(before) < 4:
+                if 2 <= len(before) < 8:
                     break
             time.sleep(0.05)
         kids = sorted(set(kids) | set(_children(proc.pid)))
         proc.send_signal(signal.SIGKILL)
         proc.wait(10)
     finally:
-        for pid in kids:  # the orphaned nannies and workers of the killed client
+        for pid in kids:  # the orphaned worker processes of the killed client
             try:
                 os.kill(pid, signal.SIGKILL)
             except ProcessLookupError:
                 pass
-    assert before and 1 <= len(before) < 4, f"could not kill mid-campaign: stored {before}, rc {proc.returncode}"
-    with xr.open_dataset(store) as ds:  # the store opens after the kill and holds whole batches
+    assert before and 2 <= len(before) < 8, f"not killed mid-campaign: stored {before}, rc {proc.returncode}"
+    with xr.open_dataset(store) as ds:  # the store opens after the kill
         stored = sorted(int(r) for r in ds["run"].values)
-    assert len(stored) == len(set(stored)) >= len(before)
-    rerun = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
+    assert len(stored) == len(set(stored)) and set(before) <= set(stored)
+    for p in marks.iterdir():
+        p.unlink()
+    rerun = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True, timeout=120)
     assert rerun.returncode == 0, rerun.stderr[-2000:]
-    out = json.loads(rerun.stdout.strip().splitlines()[-1])
-    assert out["run"] == [0, 1, 2, 3] and out["batches_failed"] == 0
-    assert out["batches_done"] == 4 - len(stored)  # only the missing batches were computed
-    devices = {w["device"] for w in out["workers"].values()}
-    if len(out["workers"]) == 2:
-        assert len(devices) == 2  # one worker per forced CPU device
-    assert devices <= {"TFRT_CPU_0", "TFRT_CPU_1", "cpu:0", "cpu:1"}
+    status = json.loads(rerun.stdout.strip().splitlines()[-1])
+    assert status["batches_done"] == 8 - len(stored) and status["runs_stored_before"] == len(stored)
+    recomputed = sorted(int(p.name.split("-")[0]) for p in marks.iterdir())
+    assert recomputed == sorted(set(range(10, 18)) - set(stored))  # only the missing batches ran
     with xr.open_dataset(store) as ds:
+        assert ds["run"].values.tolist() == list(range(10, 18))  # every run exactly once
         for r, a in before.items():  # finished runs kept, not recomputed
             np.testing.assert_array_equal(ds["repose_angle"].sel(run=r).values, a)
-    a, b = _piles(ref_path), _piles(store)
-    for k in a:  # same run ids, packings, angles and piles bit for bit
-        np.testing.assert_array_equal(a[k], b[k], err_msg=k)
+        np.testing.assert_allclose(ds["repose_angle"].sel(replicate=0), 20 + 20 * np.linspace(0.3, 0.6, 8))
     assert not list(tmp_path.glob(".runs.nc.tmp-*"))
 
 

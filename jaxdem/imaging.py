@@ -256,6 +256,273 @@ def _slope_se(x: np.ndarray, resid: np.ndarray) -> float:
     return float(np.sqrt(s2 / sxx * inflation)) if sxx > 0 else float("nan")
 
 
+# ----------------------------------------------------------------------------- the steps
+
+
+def _check_arguments(fit_band, blur_sigma, kernel_size, mm_per_pixel, reference_line,
+                     reference_length_mm) -> tuple[float, float]:
+    """Refuse bad arguments (ValueError naming the argument); return ``fit_band`` as two floats."""
+    lo_frac, hi_frac = (float(v) for v in fit_band)
+    if not (0.0 <= lo_frac < hi_frac <= 1.0):
+        raise ValueError(f"fit_band must satisfy 0 <= lo < hi <= 1, got {fit_band!r}")
+    if blur_sigma < 0:
+        raise ValueError(f"blur_sigma must be >= 0, got {blur_sigma!r}")
+    if int(kernel_size) < 1:
+        raise ValueError(f"kernel_size must be >= 1, got {kernel_size!r}")
+    if mm_per_pixel is not None and not (np.isfinite(mm_per_pixel) and mm_per_pixel > 0):
+        raise ValueError(f"mm_per_pixel must be a positive number, got {mm_per_pixel!r}")
+    if reference_length_mm is not None:
+        if reference_line is None:
+            raise ValueError("reference_length_mm needs reference_line")
+        if mm_per_pixel is not None:
+            raise ValueError("give either mm_per_pixel or reference_length_mm, not both")
+        if not (np.isfinite(reference_length_mm) and reference_length_mm > 0):
+            raise ValueError(f"reference_length_mm must be a positive number, got {reference_length_mm!r}")
+    return lo_frac, hi_frac
+
+
+@dataclass(frozen=True)
+class _BaseFrame:
+    """The base frame: u along the plate edge, v down, the plate edge through ``origin`` at v = 0."""
+
+    alpha: float
+    """Tilt of the plate edge (rad, positive when it falls to the right)."""
+    origin: np.ndarray
+    """(x, y) of the frame's origin in the image (px)."""
+
+    def to_base(self, xy: np.ndarray) -> np.ndarray:
+        """Image (x, y) -> base (u, v)."""
+        ca, sa = np.cos(self.alpha), np.sin(self.alpha)
+        d = xy - self.origin
+        return np.stack([ca * d[:, 0] + sa * d[:, 1], -sa * d[:, 0] + ca * d[:, 1]], axis=1)
+
+    def from_base(self, uv: np.ndarray) -> np.ndarray:
+        """Base (u, v) -> image (x, y)."""
+        ca, sa = np.cos(self.alpha), np.sin(self.alpha)
+        uv = np.atleast_2d(uv)
+        return np.stack([ca * uv[:, 0] - sa * uv[:, 1], sa * uv[:, 0] + ca * uv[:, 1]], axis=1) + self.origin
+
+    def above(self, shape: tuple[int, int]) -> np.ndarray:
+        """Boolean image of the pixels above the plate edge (v < 0)."""
+        ca, sa = np.cos(self.alpha), np.sin(self.alpha)
+        yy, xx = np.mgrid[0:shape[0], 0:shape[1]]
+        return (-sa * (xx - self.origin[0]) + ca * (yy - self.origin[1])) < 0.0
+
+
+def _plate_edge_frame(reference_line) -> tuple[_BaseFrame, float]:
+    """Base frame of the plate edge ``reference_line`` and the edge's length (px)."""
+    ref = np.asarray(reference_line, dtype=float)
+    if ref.shape != (2, 2) or not np.all(np.isfinite(ref)):
+        raise ValueError(f"reference_line must be ((x1, y1), (x2, y2)) in pixels, got {reference_line!r}")
+    if ref[1, 0] < ref[0, 0]:
+        ref = ref[::-1]
+    length_px = float(np.hypot(*(ref[1] - ref[0])))
+    if length_px < 2:
+        raise ValueError(f"reference_line points are too close ({length_px:.2f} px)")
+    alpha = float(np.arctan2(ref[1, 1] - ref[0, 1], ref[1, 0] - ref[0, 0]))
+    if abs(np.degrees(alpha)) > 45:
+        raise ValueError(f"reference_line is tilted by {np.degrees(alpha):.1f} deg; allowed |tilt| <= 45")
+    return _BaseFrame(alpha, ref[0]), length_px
+
+
+def _flattened_otsu(gray: np.ndarray, dark_pile: bool, valid: np.ndarray | None) -> tuple[np.ndarray, float]:
+    """Otsu's threshold after dividing out the uneven lighting: (flattened image, threshold).
+
+    The background (the pixels away from a first guess of the pile) is fitted by a quadratic surface,
+    divided out and rescaled to its median gray; twice, each time from the new threshold's pile.
+    """
+    work = gray
+    t = _otsu(work, valid)
+    for _ in range(2):
+        pile_guess = (work < t) if dark_pile else (work > t)
+        grown = cv2.dilate(pile_guess.astype(np.uint8), np.ones((9, 9), np.uint8)) > 0
+        bg_pixels = ~grown if valid is None else (~grown & valid)
+        surf = _fit_background(gray, bg_pixels)
+        if surf is None:
+            break
+        work = gray / surf * float(np.median(surf))
+        t = _otsu(work, valid)
+    return work, t
+
+
+def _threshold(gray: np.ndarray, *, threshold, dark_pile, blur_sigma, flatten_background,
+               valid: np.ndarray | None) -> tuple[np.ndarray, float]:
+    """Binarise a gray image: (pile pixels, the threshold used), blurred first if ``blur_sigma``."""
+    if blur_sigma > 0:
+        gray = cv2.GaussianBlur(gray, (0, 0), sigmaX=float(blur_sigma))
+    work = gray
+    if threshold is not None:
+        if not np.isfinite(threshold):
+            raise ValueError(f"threshold must be a finite gray value, got {threshold!r}")
+        t = float(threshold)
+    elif flatten_background:
+        work, t = _flattened_otsu(gray, dark_pile, valid)
+    else:
+        t = _otsu(work, valid)
+    return ((work < t) if dark_pile else (work > t)), float(t)
+
+
+def _open_close(binary: np.ndarray, kernel_size: int, above: np.ndarray | None) -> np.ndarray:
+    """Morphological opening then closing (uint8 0/1) with an elliptical element; 1 px: none."""
+    m = binary.astype(np.uint8)
+    k = int(kernel_size)
+    if k > 1:
+        kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))
+        m = cv2.morphologyEx(m, cv2.MORPH_OPEN, kernel)
+        m = cv2.morphologyEx(m, cv2.MORPH_CLOSE, kernel)
+        if above is not None:
+            m &= above.astype(np.uint8)
+    return m
+
+
+def _largest_component(m: np.ndarray, min_area_fraction: float, why: str) -> tuple[np.ndarray, tuple]:
+    """The largest 8-connected object (the pile, not loose seeds): (uint8 mask, (left, top, width, height))."""
+    n_lab, labels, stats, _ = cv2.connectedComponentsWithStats(m, connectivity=8)
+    if n_lab <= 1:
+        raise ValueError(f"no pile found: nothing passes the threshold ({why})")
+    areas = stats[1:, cv2.CC_STAT_AREA]
+    best = 1 + int(np.argmax(areas))
+    if areas[best - 1] < min_area_fraction * m.shape[0] * m.shape[1]:
+        raise ValueError(f"no pile found: the largest object covers {areas[best - 1]} px, less than"
+                         f" {min_area_fraction:g} of the image ({why})")
+    box = tuple(int(stats[best, c]) for c in
+                (cv2.CC_STAT_LEFT, cv2.CC_STAT_TOP, cv2.CC_STAT_WIDTH, cv2.CC_STAT_HEIGHT))
+    return (labels == best).astype(np.uint8), box
+
+
+def _check_inside_image(box: tuple, cols: int, dark_pile: bool) -> None:
+    """Refuse a pile touching the left, right or top border (its outline is cut off)."""
+    x0, y0, w0, _ = box
+    touching = [name for name, hit in (("left", x0 == 0), ("right", x0 + w0 == cols), ("top", y0 == 0)) if hit]
+    if not touching:
+        return
+    hint = ""
+    if len(touching) >= 2 or "top" in touching:
+        hint = (" (is the pile darker than the background? dark_pile="
+                f"{dark_pile}; a dark plate or backdrop needs reference_line or cropping)")
+    raise ValueError(f"pile touches the {' and '.join(touching)} image border: cannot see its whole outline{hint}")
+
+
+def _outer_contour(comp: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``cv2.findContours`` outline of the pile: ((N, 2) float (x, y), the outline filled: holes closed)."""
+    contours, _ = cv2.findContours(comp, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    contour = max(contours, key=cv2.contourArea)
+    filled = np.zeros_like(comp)
+    cv2.drawContours(filled, [contour], -1, 1, thickness=cv2.FILLED)
+    return contour.reshape(-1, 2).astype(np.float64), filled.astype(bool)
+
+
+@dataclass(frozen=True)
+class _UpperBoundary:
+    """The pile's upper boundary in the base frame, one value per pixel column."""
+
+    u: np.ndarray
+    """Column positions along the base line (px)."""
+    height: np.ndarray
+    """Height of the topmost contour point above the base line in each column (px)."""
+    base_v: float
+    """v of the base line (0 on the plate edge; else the lowest pile row)."""
+
+    def v(self, i0: int, i1: int) -> np.ndarray:
+        """v (down) of the boundary in the columns i0..i1."""
+        return self.base_v - self.height[i0:i1 + 1]
+
+
+def _upper_boundary(pts: np.ndarray, frame: _BaseFrame, on_plate_edge: bool) -> _UpperBoundary:
+    """Topmost contour point of each column of the base frame, measured from the base line."""
+    uv = frame.to_base(pts)
+    col = np.round(uv[:, 0]).astype(np.int64)
+    c0 = int(col.min())
+    ncol = int(col.max()) - c0 + 1
+    top = np.full(ncol, np.inf)
+    np.minimum.at(top, col - c0, uv[:, 1])
+    have = np.isfinite(top)
+    base_v = 0.0 if on_plate_edge else float(uv[:, 1].max())
+    boundary = _UpperBoundary(np.arange(c0, c0 + ncol, dtype=np.float64)[have], base_v - top[have], base_v)
+    if float(boundary.height.max()) <= 0:
+        raise ValueError("no pile found above the reference line")
+    return boundary
+
+
+def _apex_column(smooth: np.ndarray) -> int:
+    """Index of the apex: the middle of the columns at the smoothed maximum height."""
+    at_max = np.nonzero(smooth >= float(smooth.max()) - 1e-9)[0]
+    return int(at_max[len(at_max) // 2]) if at_max.size else int(np.argmax(smooth))
+
+
+def _flank_columns(smooth: np.ndarray, apex_i: int, lo_h: float, hi_h: float, direction: int) -> tuple[int, int]:
+    """(first, last) column of the straight part of the flank on the side ``direction`` (-1 left, +1 right).
+
+    From the apex outwards to the toe (the first column below ``lo_h``); the flank starts after the
+    LAST column at or above ``hi_h`` before the toe, so a dip in a flat or ragged top is not taken for
+    the flank.
+    """
+    i = apex_i
+    last_hi = apex_i
+    while 0 <= i < smooth.size and smooth[i] >= lo_h:
+        if smooth[i] >= hi_h:
+            last_hi = i
+        i += direction
+    end = i - direction
+    start = last_hi + direction
+    return (end, start) if direction < 0 else (start, end)
+
+
+@dataclass(frozen=True)
+class _FlankFit:
+    """The straight line fitted to one flank."""
+
+    angle: float
+    se: float
+    r2: float
+    sd: float
+    n: int
+    ss_res: float
+    ss_tot: float
+    segment: np.ndarray
+    """(2, 2) end points (x, y) in the image (px)."""
+
+
+def _fit_flank_angle(side: str, u: np.ndarray, v: np.ndarray, frame: _BaseFrame) -> _FlankFit:
+    """Angle (deg from the base line) of the straight line through one flank's boundary (u, v)."""
+    slope, intercept, r2, ss_res, ss_tot, mad_sd, n_used, slope_se = _fit_flank(u, v)
+    # left flank rises to the right (v decreases), right flank falls (v increases)
+    angle = float(np.degrees(np.arctan(-slope if side == "left" else slope)))
+    if angle <= 0:
+        raise ValueError(f"{side} flank does not rise toward the apex (fitted angle {angle:.2f} deg): no pile shape")
+    seg_uv = np.array([[u[0], intercept + slope * u[0]], [u[-1], intercept + slope * u[-1]]])
+    # d(angle)/d(slope) = cos^2(angle)
+    se = float(np.degrees(slope_se) * np.cos(np.radians(angle)) ** 2)
+    return _FlankFit(angle, se, r2, mad_sd, n_used, ss_res, ss_tot, frame.from_base(seg_uv))
+
+
+def _fit_both_flanks(boundary: _UpperBoundary, apex_i: int, smooth: np.ndarray, fit_band: tuple[float, float],
+                     min_flank_points: int, frame: _BaseFrame) -> dict[str, _FlankFit]:
+    """Left and right flank fitted separately on their columns within ``fit_band`` of the pile height."""
+    lo_frac, hi_frac = fit_band
+    h_s = float(smooth.max())
+    fits = {}
+    for side, direction in (("left", -1), ("right", +1)):
+        i0, i1 = _flank_columns(smooth, apex_i, lo_frac * h_s, hi_frac * h_s, direction)
+        npts = i1 - i0 + 1
+        if npts < min_flank_points:
+            raise ValueError(
+                f"{side} flank too short to fit: {max(npts, 0)} columns between {lo_frac:g} and"
+                f" {hi_frac:g} of the pile height (need {min_flank_points})"
+            )
+        fits[side] = _fit_flank_angle(side, boundary.u[i0:i1 + 1], boundary.v(i0, i1), frame)
+    return fits
+
+
+def _pooled_r2(fits: dict[str, _FlankFit]) -> float:
+    """Coefficient of determination of both flank fits together (pooled sums of squares)."""
+    ss_res = ss_tot = 0.0
+    for fit in fits.values():
+        ss_res += fit.ss_res
+        ss_tot += fit.ss_tot
+    return 1.0 - ss_res / ss_tot if ss_tot > 0 else float("nan")
+
+
 # ----------------------------------------------------------------------------- main routine
 
 
@@ -319,216 +586,62 @@ def measure_repose_image(
         For bad arguments, an image with no pile, a pile touching the left,
         right or top image border, or flanks too short to fit.
     """
-    lo_frac, hi_frac = (float(v) for v in fit_band)
-    if not (0.0 <= lo_frac < hi_frac <= 1.0):
-        raise ValueError(f"fit_band must satisfy 0 <= lo < hi <= 1, got {fit_band!r}")
-    if blur_sigma < 0:
-        raise ValueError(f"blur_sigma must be >= 0, got {blur_sigma!r}")
-    if int(kernel_size) < 1:
-        raise ValueError(f"kernel_size must be >= 1, got {kernel_size!r}")
-    if mm_per_pixel is not None and not (np.isfinite(mm_per_pixel) and mm_per_pixel > 0):
-        raise ValueError(f"mm_per_pixel must be a positive number, got {mm_per_pixel!r}")
-    if reference_length_mm is not None:
-        if reference_line is None:
-            raise ValueError("reference_length_mm needs reference_line")
-        if mm_per_pixel is not None:
-            raise ValueError("give either mm_per_pixel or reference_length_mm, not both")
-        if not (np.isfinite(reference_length_mm) and reference_length_mm > 0):
-            raise ValueError(f"reference_length_mm must be a positive number, got {reference_length_mm!r}")
-
+    lo_frac, hi_frac = _check_arguments(fit_band, blur_sigma, kernel_size, mm_per_pixel, reference_line,
+                                        reference_length_mm)
     gray, mask0 = _to_gray(image)
     rows, cols = (gray if gray is not None else mask0).shape
     if rows < 16 or cols < 16:
         raise ValueError(f"image too small ({rows} x {cols} px); need at least 16 x 16")
 
-    # --- reference line: rotation into the base frame (x' along the plate, y' down, plate at y' = 0)
+    frame, above = _BaseFrame(0.0, np.zeros(2)), None
     if reference_line is not None:
-        ref = np.asarray(reference_line, dtype=float)
-        if ref.shape != (2, 2) or not np.all(np.isfinite(ref)):
-            raise ValueError(f"reference_line must be ((x1, y1), (x2, y2)) in pixels, got {reference_line!r}")
-        if ref[1, 0] < ref[0, 0]:
-            ref = ref[::-1]
-        length_px = float(np.hypot(*(ref[1] - ref[0])))
-        if length_px < 2:
-            raise ValueError(f"reference_line points are too close ({length_px:.2f} px)")
-        alpha = float(np.arctan2(ref[1, 1] - ref[0, 1], ref[1, 0] - ref[0, 0]))
-        if abs(np.degrees(alpha)) > 45:
-            raise ValueError(f"reference_line is tilted by {np.degrees(alpha):.1f} deg; allowed |tilt| <= 45")
-        origin = ref[0]
+        frame, length_px = _plate_edge_frame(reference_line)
+        above = frame.above((rows, cols))
         if reference_length_mm is not None:
             mm_per_pixel = float(reference_length_mm) / length_px
+
+    if mask0 is not None:  # a rendered silhouette: the mask itself, no clean-up
+        binary, used_threshold, k = mask0.copy(), float("nan"), 1
     else:
-        alpha = 0.0
-        origin = np.zeros(2)
-    ca, sa = np.cos(alpha), np.sin(alpha)
-
-    def to_base(xy: np.ndarray) -> np.ndarray:
-        d = xy - origin
-        return np.stack([ca * d[:, 0] + sa * d[:, 1], -sa * d[:, 0] + ca * d[:, 1]], axis=1)
-
-    def from_base(uv: np.ndarray) -> np.ndarray:
-        uv = np.atleast_2d(uv)
-        return np.stack([ca * uv[:, 0] - sa * uv[:, 1], sa * uv[:, 0] + ca * uv[:, 1]], axis=1) + origin
-
-    above = None
-    if reference_line is not None:
-        yy, xx = np.mgrid[0:rows, 0:cols]
-        above = (-sa * (xx - origin[0]) + ca * (yy - origin[1])) < 0.0
-
-    # --- binarise
-    if mask0 is not None:
-        binary = mask0.copy()
-        used_threshold = float("nan")
-    else:
-        if blur_sigma > 0:
-            gray = cv2.GaussianBlur(gray, (0, 0), sigmaX=float(blur_sigma))
-        valid = above
-        work = gray
-        if threshold is not None:
-            if not np.isfinite(threshold):
-                raise ValueError(f"threshold must be a finite gray value, got {threshold!r}")
-            t = float(threshold)
-        else:
-            t = _otsu(work, valid)
-            if flatten_background:
-                for _ in range(2):
-                    pile_guess = (work < t) if dark_pile else (work > t)
-                    grown = cv2.dilate(pile_guess.astype(np.uint8), np.ones((9, 9), np.uint8)) > 0
-                    bg_pixels = ~grown if valid is None else (~grown & valid)
-                    surf = _fit_background(gray, bg_pixels)
-                    if surf is None:
-                        break
-                    # background divided out, rescaled to its median gray value
-                    work = gray / surf * float(np.median(surf))
-                    t = _otsu(work, valid)
-        used_threshold = float(t)
-        binary = (work < t) if dark_pile else (work > t)
+        binary, used_threshold = _threshold(gray, threshold=threshold, dark_pile=dark_pile, blur_sigma=blur_sigma,
+                                            flatten_background=flatten_background, valid=above)
+        k = kernel_size
     if above is not None:
         binary &= above
+    comp, box = _largest_component(_open_close(binary, k, above), min_area_fraction,
+                                   f"threshold {used_threshold:.4g}, dark_pile={dark_pile}")
+    _check_inside_image(box, cols, dark_pile)
+    pts, filled = _outer_contour(comp)
 
-    # --- clean-up: opening, closing, largest component, holes filled
-    m = binary.astype(np.uint8)
-    k = int(kernel_size)
-    if k > 1 and mask0 is None:
-        kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))
-        m = cv2.morphologyEx(m, cv2.MORPH_OPEN, kernel)
-        m = cv2.morphologyEx(m, cv2.MORPH_CLOSE, kernel)
-        if above is not None:
-            m &= above.astype(np.uint8)
-    n_lab, labels, stats, _ = cv2.connectedComponentsWithStats(m, connectivity=8)
-    if n_lab <= 1:
-        raise ValueError("no pile found: nothing passes the threshold"
-                         f" (threshold {used_threshold:.4g}, dark_pile={dark_pile})")
-    areas = stats[1:, cv2.CC_STAT_AREA]
-    best = 1 + int(np.argmax(areas))
-    if areas[best - 1] < min_area_fraction * rows * cols:
-        raise ValueError(
-            f"no pile found: the largest object covers {areas[best - 1]} px, less than"
-            f" {min_area_fraction:g} of the image (threshold {used_threshold:.4g}, dark_pile={dark_pile})"
-        )
-    x0, y0, w0, h0 = (int(stats[best, c]) for c in
-                      (cv2.CC_STAT_LEFT, cv2.CC_STAT_TOP, cv2.CC_STAT_WIDTH, cv2.CC_STAT_HEIGHT))
-    touching = [name for name, hit in (("left", x0 == 0), ("right", x0 + w0 == cols), ("top", y0 == 0)) if hit]
-    if touching:
-        hint = ""
-        if len(touching) >= 2 or "top" in touching:
-            hint = (" (is the pile darker than the background? dark_pile="
-                    f"{dark_pile}; a dark plate or backdrop needs reference_line or cropping)")
-        raise ValueError(f"pile touches the {' and '.join(touching)} image border: cannot see its whole outline{hint}")
-    comp = (labels == best).astype(np.uint8)
-    contours, _ = cv2.findContours(comp, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
-    contour = max(contours, key=cv2.contourArea)
-    filled = np.zeros_like(comp)
-    cv2.drawContours(filled, [contour], -1, 1, thickness=cv2.FILLED)
-    pts = contour.reshape(-1, 2).astype(np.float64)
+    boundary = _upper_boundary(pts, frame, on_plate_edge=reference_line is not None)
+    smooth = _running_median(boundary.height, window=max(5, int(0.01 * boundary.u.size)))
+    apex_i = _apex_column(smooth)
+    fits = _fit_both_flanks(boundary, apex_i, smooth, (lo_frac, hi_frac), min_flank_points, frame)
+    return _result(fits, boundary, apex_i, frame, pts, filled, threshold=used_threshold,
+                   mm_per_pixel=mm_per_pixel, fit_band=(lo_frac, hi_frac))
 
-    # --- upper boundary in the base frame
-    uv = to_base(pts)
-    col = np.round(uv[:, 0]).astype(np.int64)
-    c0 = int(col.min())
-    ncol = int(col.max()) - c0 + 1
-    top = np.full(ncol, np.inf)
-    np.minimum.at(top, col - c0, uv[:, 1])
-    have = np.isfinite(top)
-    xs = np.arange(c0, c0 + ncol, dtype=np.float64)[have]
-    base_v = 0.0 if reference_line is not None else float(uv[:, 1].max())
-    heights = base_v - top[have]
-    height = float(heights.max())
-    if height <= 0:
-        raise ValueError("no pile found above the reference line")
 
-    smooth = _running_median(heights, window=max(5, int(0.01 * xs.size)))
-    h_s = float(smooth.max())
-    apex_i = int(np.argmax(smooth))
-    # apex: middle of the columns at the smoothed maximum
-    at_max = np.nonzero(smooth >= h_s - 1e-9)[0]
-    apex_i = int(at_max[len(at_max) // 2]) if at_max.size else apex_i
-    lo_h, hi_h = lo_frac * h_s, hi_frac * h_s
-
-    def flank_range(direction: int) -> tuple[int, int]:
-        # from the apex outwards to the toe (the first column below lo_h); the flank starts after the
-        # LAST column at or above hi_h before the toe, so a dip in a flat or ragged top is not taken
-        # for the flank
-        i = apex_i
-        n = smooth.size
-        last_hi = apex_i
-        while 0 <= i < n and smooth[i] >= lo_h:
-            if smooth[i] >= hi_h:
-                last_hi = i
-            i += direction
-        end = i - direction
-        start = last_hi + direction
-        return (end, start) if direction < 0 else (start, end)
-
-    results = {}
-    ss_res_tot = ss_tot_tot = 0.0
-    for side, direction in (("left", -1), ("right", +1)):
-        i0, i1 = flank_range(direction)
-        npts = i1 - i0 + 1
-        if npts < min_flank_points:
-            raise ValueError(
-                f"{side} flank too short to fit: {max(npts, 0)} columns between {lo_frac:g} and"
-                f" {hi_frac:g} of the pile height (need {min_flank_points})"
-            )
-        fx = xs[i0:i1 + 1]
-        fy = base_v - heights[i0:i1 + 1]  # y' (down) of the boundary
-        slope, intercept, r2, ss_res, ss_tot, mad_sd, n_used, slope_se = _fit_flank(fx, fy)
-        # left flank rises to the right (y' decreases), right flank falls (y' increases)
-        angle = float(np.degrees(np.arctan(-slope if side == "left" else slope)))
-        if angle <= 0:
-            raise ValueError(f"{side} flank does not rise toward the apex (fitted angle {angle:.2f} deg): no pile shape")
-        seg_uv = np.array([[fx[0], intercept + slope * fx[0]], [fx[-1], intercept + slope * fx[-1]]])
-        # d(angle)/d(slope) = cos^2(angle)
-        se = float(np.degrees(slope_se) * np.cos(np.radians(angle)) ** 2)
-        results[side] = dict(angle=angle, r2=r2, sd=mad_sd, n=n_used, se=se, seg=from_base(seg_uv))
-        ss_res_tot += ss_res
-        ss_tot_tot += ss_tot
-
-    apex_uv = np.array([[xs[apex_i], base_v - heights[apex_i]]])
-    base_uv = np.array([[xs[0], base_v], [xs[-1], base_v]])
+def _result(fits: dict[str, _FlankFit], boundary: _UpperBoundary, apex_i: int, frame: _BaseFrame,
+            contour: np.ndarray, mask: np.ndarray, *, threshold: float, mm_per_pixel, fit_band) -> ImageReposeAngle:
+    """The measurement as an :class:`ImageReposeAngle` (points back in image pixels)."""
+    left, right = fits["left"], fits["right"]
+    u, base_v = boundary.u, boundary.base_v
     return ImageReposeAngle(
-        left=results["left"]["angle"],
-        right=results["right"]["angle"],
-        mean=0.5 * (results["left"]["angle"] + results["right"]["angle"]),
-        left_se=results["left"]["se"],
-        right_se=results["right"]["se"],
-        fit_r2_left=results["left"]["r2"],
-        fit_r2_right=results["right"]["r2"],
-        fit_r2=1.0 - ss_res_tot / ss_tot_tot if ss_tot_tot > 0 else float("nan"),
-        residual_sd_left=results["left"]["sd"],
-        residual_sd_right=results["right"]["sd"],
-        n_left=results["left"]["n"],
-        n_right=results["right"]["n"],
-        threshold=used_threshold,
-        tilt_deg=float(np.degrees(alpha)),
-        height_px=height,
-        base_width_px=float(xs[-1] - xs[0] + 1),
+        left=left.angle, right=right.angle, mean=0.5 * (left.angle + right.angle),
+        left_se=left.se, right_se=right.se,
+        fit_r2_left=left.r2, fit_r2_right=right.r2, fit_r2=_pooled_r2(fits),
+        residual_sd_left=left.sd, residual_sd_right=right.sd,
+        n_left=left.n, n_right=right.n,
+        threshold=threshold,
+        tilt_deg=float(np.degrees(frame.alpha)),
+        height_px=float(boundary.height.max()),
+        base_width_px=float(u[-1] - u[0] + 1),
         mm_per_pixel=None if mm_per_pixel is None else float(mm_per_pixel),
-        fit_band=(lo_frac, hi_frac),
-        apex=from_base(apex_uv)[0],
-        left_line=results["left"]["seg"],
-        right_line=results["right"]["seg"],
-        base_line=from_base(base_uv),
-        contour=pts,
-        mask=filled.astype(bool),
+        fit_band=fit_band,
+        apex=frame.from_base(np.array([[u[apex_i], base_v - boundary.height[apex_i]]]))[0],
+        left_line=left.segment,
+        right_line=right.segment,
+        base_line=frame.from_base(np.array([[u[0], base_v], [u[-1], base_v]])),
+        contour=contour,
+        mask=mask,
     )

@@ -1,0 +1,697 @@
+"""Benchmark: the lifted-cylinder repose test in jaxdem against its LIGGGHTS 3.8 twin (seconds per angle).
+
+The scenario is a jaxdem preset (default ``reduced``: 250 nine-sphere green-onion seeds in a 12.3 mm
+steel cylinder on a steel plate).  LIGGGHTS runs the same scenario (benchmarks/liggghts/lifted_cylinder.in):
+
+* seed: jaxdem's own template (``jaxdem.shapes.green_onion_seed()``) written as a LIGGGHTS multisphere
+  template (``fix particletemplate/multisphere``, mm, scaled), in NCLASSES equal-probability size classes
+  of the preset's truncated-normal size factor (``particledistribution/discrete/numberbased``);
+* geometry: the preset's cylinder diameter, an open mesh cylinder (ASCII STL written here) of the same
+  height as jaxdem's (``col_height + 0.05``), steel plate = ``zplane`` primitive wall at z = 0;
+* materials: seed density, E x ``stiffness_scale``, Poisson; steel = ``jaxdem.materials.Material.steel()``;
+  restitution, friction and rolling friction seed-seed and seed-steel of each parameter setting
+  (defaults :data:`jaxdem.repose.DEFAULTS`); Hertz-Mindlin with history, ``rolling_friction cdt``;
+* time step ``jaxdem.repose.time_step`` (the same dt in both codes), neighbour skin
+  ``skin_fraction x`` the largest sphere radius;
+* phases (``jaxdem.repose.phase_protocol``): settle (at most ``settle_time``, stopped at rest), lift at
+  ``lift_speed`` (``fix move/mesh ... linear 0 0 v`` from the end of the settle phase) until the bottom
+  rim is ``lift_clearance`` above the top of the settled fill, rest (at most ``rest_time``, stopped at
+  rest); at rest = kinetic energy (bodies, translational + rotational) below ``n m rest_speed^2 / 2``,
+  checked every ``chunk_steps`` steps, as in jaxdem;
+* insertion: LIGGGHTS' ``fix insert/pack`` (random, non-overlapping) inside the cylinder; jaxdem uses its
+  own packing generator (both random loose packings of the same number of seeds).
+
+jaxdem runs ``jaxdem.repose.simulate_repose(..., rolling_model="cdt")`` in batches of ``--batch`` piles
+(one process, as fast as it uses the machine).  Both codes' final piles are measured with THIS
+project's measurement (``jaxdem.measure.pile_angles``: ``repose_angle`` and ``image_repose_angle``, the
+preset's n_slices, slice_width, n_views, plate radius).  Every finished pile is stored under ``--out``
+(LIGGGHTS dump + JSON sidecar, jaxdem netCDF); a rerun resumes.
+
+Timing (whole machine): LIGGGHTS runs ``--jobs`` (default: the number of cores) independent 1-rank
+runs at once, and (``--liggghts-mode both``) ``--mpi-piles`` piles again with ``mpirun -np <cores>``;
+seconds per angle = pool wall time / piles; the faster way is LIGGGHTS' figure.  jaxdem: batch wall
+time (compile included) / piles.
+
+Usage:
+    python benchmarks/lifted_cylinder_liggghts.py --json                  # the benchmark (long)
+    python benchmarks/lifted_cylinder_liggghts.py --preset tiny --replicates 1 --settings default
+    python benchmarks/lifted_cylinder_liggghts.py --report-only --json    # re-measure the stored piles
+"""
+from __future__ import annotations
+
+import argparse
+import concurrent.futures as cf
+import json
+import math
+import os
+import platform
+import re
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+ROOT = HERE.parent
+LIGGGHTS_DIR = HERE / "liggghts"
+INPUT = LIGGGHTS_DIR / "lifted_cylinder.in"
+DEFAULT_OUT = HERE / "out" / "lifted_cylinder_liggghts"
+NCLASSES = 5  # size classes in lifted_cylinder.in (scale1..5, w1..5)
+CYL_SEGMENTS = 96  # facets around the mesh cylinder
+CYL_ROW = 2e-3  # m, height of one row of facets
+PAPER_OPTIMUM = {"friction_pw": 0.31, "friction_pp": 0.424, "rolling_friction_pp": 0.085}
+DEFAULT_SETTINGS = [dict(PAPER_OPTIMUM), {**PAPER_OPTIMUM, "rolling_friction_pp": 0.05},
+                    {**PAPER_OPTIMUM, "rolling_friction_pp": 0.12}]
+CORES = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+# prime random seeds (> 10000) for fix insert/pack, one per replicate
+_PRIME_BASE = 104729
+
+
+def log(msg=""):
+    print(msg, file=sys.stderr, flush=True)
+
+
+# ---- the scenario --------------------------------------------------------------------------------
+
+def get_config(preset: str, **changes):
+    """The jaxdem preset with ``rolling_model="cdt"`` (the model LIGGGHTS has)."""
+    import dataclasses
+
+    from jaxdem.presets import ReposeConfig, get_preset
+
+    if "rolling_model" not in {f.name for f in dataclasses.fields(ReposeConfig)}:
+        raise RuntimeError("jaxdem.presets.ReposeConfig has no rolling_model field: cannot run jaxdem with cdt")
+    return get_preset(preset, rolling_model="cdt", **changes)
+
+
+def parse_settings(text: str | None) -> list:
+    """``"name=v,name=v;name=v"`` -> list of dicts (each completed with the paper optimum); None/'default'
+    -> the three default settings."""
+    if text is None or text.strip() in ("", "default"):
+        return [dict(s) for s in DEFAULT_SETTINGS]
+    from jaxdem.repose import PARAMETERS
+
+    out = []
+    for part in text.split(";"):
+        part = part.strip()
+        if not part:
+            continue
+        s = dict(PAPER_OPTIMUM)
+        for kv in part.split(","):
+            k, _, v = kv.partition("=")
+            k = k.strip()
+            if k not in PARAMETERS:
+                raise ValueError(f"unknown parameter {k!r} in --settings; allowed: {list(PARAMETERS)}")
+            s[k] = float(v)
+        out.append(s)
+    return out
+
+
+def setting_label(s: dict) -> str:
+    return ",".join(f"{k}={s[k]:g}" for k in sorted(s))
+
+
+def full_params(s: dict) -> dict:
+    """All nine parameters of a setting (jaxdem.repose.DEFAULTS for the ones it does not set)."""
+    from jaxdem.repose import DEFAULTS, validate_parameters
+
+    p = validate_parameters({**DEFAULTS, **s})
+    return {k: float(v[0]) for k, v in p.items()}
+
+
+def size_classes(cfg, n: int = NCLASSES):
+    """(scales (n,), number fractions (n,)): the preset's truncated-normal size factor in ``n``
+    equal-probability classes, each represented by its conditional mean."""
+    if cfg.size_sd <= 0:
+        return np.ones(n), np.full(n, 1.0 / n)
+    from scipy.special import ndtr, ndtri  # normal cdf and its inverse
+
+    def pdf(z):
+        return np.exp(-0.5 * z * z) / math.sqrt(2 * math.pi)
+
+    lo, hi = cfg.size_range
+    sd = cfg.size_sd
+    a, b = ndtr((lo - 1) / sd), ndtr((hi - 1) / sd)
+    edges = 1.0 + sd * ndtri(a + (b - a) * np.linspace(0, 1, n + 1))  # equal-probability class edges
+    edges[0], edges[-1] = lo, hi
+    za, zb = (edges[:-1] - 1) / sd, (edges[1:] - 1) / sd
+    # conditional mean of a normal in [za, zb]: mu + sd (phi(za) - phi(zb)) / (Phi(zb) - Phi(za))
+    scales = 1.0 + sd * (pdf(za) - pdf(zb)) / (ndtr(zb) - ndtr(za))
+    return scales, np.full(n, 1.0 / n)
+
+
+def template_text() -> str:
+    """jaxdem.shapes.green_onion_seed() as a LIGGGHTS multisphere template (x y z r in mm)."""
+    from jaxdem.shapes import green_onion_seed
+
+    t = green_onion_seed()
+    lines = ["# jaxdem.shapes.green_onion_seed(): x y z r (mm), principal body frame, COM at origin"]
+    lines += [f"{o[0]:.9f} {o[1]:.9f} {o[2]:.9f} {r:.9f}" for o, r in zip(t.offsets * 1e3, t.radii * 1e3)]
+    return "\n".join(lines) + "\n"
+
+
+def cylinder_stl(radius: float, height: float, segments: int = CYL_SEGMENTS, row: float = CYL_ROW,
+                 name: str = "cylinder") -> str:
+    """ASCII STL of an open cylinder (side wall only) on z = 0 .. height, axis x = y = 0 (m).
+
+    The ``segments`` flat facets are tangent to the circle of ``radius`` (vertices at radius /
+    cos(pi/segments)), so no point of the wall is closer to the axis than ``radius``; rows of about
+    ``row`` m keep the triangles compact.  Normals point to the axis."""
+    rv = radius / math.cos(math.pi / segments)
+    nz = max(1, int(math.ceil(height / row)))
+    zs = np.linspace(0.0, height, nz + 1)
+    th = 2 * math.pi * np.arange(segments + 1) / segments
+    out = [f"solid {name}"]
+
+    def facet(n, a, b, c):
+        out.append(f"  facet normal {n[0]:.9e} {n[1]:.9e} {n[2]:.9e}")
+        out.append("    outer loop")
+        for p in (a, b, c):
+            out.append(f"      vertex {p[0]:.9e} {p[1]:.9e} {p[2]:.9e}")
+        out.append("    endloop")
+        out.append("  endfacet")
+
+    for i in range(segments):
+        t0, t1 = th[i], th[i + 1]
+        tm = 0.5 * (t0 + t1)
+        n = (-math.cos(tm), -math.sin(tm), 0.0)
+        p0 = (rv * math.cos(t0), rv * math.sin(t0))
+        p1 = (rv * math.cos(t1), rv * math.sin(t1))
+        for j in range(nz):
+            z0, z1 = zs[j], zs[j + 1]
+            facet(n, (*p0, z0), (*p1, z1), (*p1, z0))
+            facet(n, (*p0, z0), (*p0, z1), (*p1, z1))
+    out.append(f"endsolid {name}")
+    return "\n".join(out) + "\n"
+
+
+def read_stl(text: str) -> np.ndarray:
+    """Triangles (n, 3, 3) of an ASCII STL."""
+    v = [list(map(float, ln.split()[1:4])) for ln in text.splitlines() if ln.strip().startswith("vertex")]
+    return np.asarray(v).reshape(-1, 3, 3)
+
+
+def scenario(cfg, settings: list, insert_fraction: float = 0.25) -> dict:
+    """Everything the LIGGGHTS twin needs from the preset (SI units), the same numbers jaxdem uses."""
+    from jaxdem.materials import Material
+    from jaxdem.presets import SETTLED_PACKING
+    from jaxdem.repose import time_step
+    from jaxdem.shapes import green_onion_seed
+
+    t = green_onion_seed()
+    params = [full_params(s) for s in settings]
+    dt = time_step(cfg, {k: [p[k] for p in params] for k in params[0]})
+    scales, weights = size_classes(cfg)
+    s3 = float(np.sum(weights * scales**3))
+    R = 0.5 * cfg.cylinder_diameter
+    bound = float(t.bounding_radius) * float(scales.max())
+    # insertion region: the cylinder less 0.1 mm.  insert/pack keeps each seed's bounding sphere inside
+    # the region (all_in) and checks overlaps sphere by sphere; its random sequential insertion needs
+    # a low solid fraction: the region is ``insert_fraction`` solid, counted in the part of it the
+    # seed centres can reach (radius less one bounding radius)
+    r_ins = R - 0.1e-3
+    r_eff = max(r_ins - bound, 0.5 * r_ins)
+    solid = cfg.n_seeds * float(t.volume) * s3
+    z_ins = solid / (insert_fraction * math.pi * r_eff**2)
+    bulk = cfg.n_seeds * float(t.volume) * s3 / SETTLED_PACKING
+    reach = 1.3 * max(R, (3.0 * bulk / (math.pi * math.tan(math.radians(15.0)))) ** (1.0 / 3.0)) + 5e-3
+    steel = Material.steel()
+    mass = cfg.n_seeds * params[0]["density"] * float(t.volume) * s3
+    scn = dict(
+        preset=cfg.name, n_seeds=cfg.n_seeds, cylinder_radius=R, dt=dt, bounding_radius=bound,
+        size_scales=scales.tolist(), size_weights=weights.tolist(), insert_radius=r_ins,
+        insert_fraction=insert_fraction, half_width=max(reach, cfg.plate_extent) + 5e-3,
+        skin=cfg.skin_fraction * float(t.radii.max()) * float(scales.max()),
+        chunk=cfg.chunk_steps, nsettle=int(math.ceil(cfg.settle_time / dt)), nrest=int(math.ceil(cfg.rest_time / dt)),
+        vlift=cfg.lift_speed, clearance=cfg.lift_clearance, ke_rest=0.5 * mass * cfg.rest_speed**2,
+        stiffness_scale=cfg.stiffness_scale, steel=dict(density=float(steel.density),
+                                                        youngs_modulus=float(steel.youngs_modulus),
+                                                        poisson_ratio=float(steel.poisson_ratio)),
+        plate_extent=cfg.plate_extent, n_slices=cfg.n_slices, slice_width=cfg.slice_width, n_views=cfg.n_views,
+        rolling_model=cfg.rolling_model,
+    )
+    return with_insert_height(scn, z_ins)
+
+
+def with_insert_height(scn: dict, z_ins: float) -> dict:
+    """The scenario with an insertion region ``z_ins`` m high, and the cylinder and box heights that go
+    with it: as in jaxdem, the wall is ``col_height + 0.05`` m high with ``col_height`` = top of the
+    initial seeds (+ 2 bounding radii) + 5 mm; the box holds the cylinder lifted clear of any fill."""
+    b = scn["bounding_radius"]
+    col_height = z_ins + 2 * b + 5e-3
+    cyl_height = col_height + 0.05
+    lift_max = z_ins + 2 * b + scn["clearance"]
+    h = scn["half_width"]
+    return dict(scn, insert_height=z_ins, cylinder_height=cyl_height,
+                box=dict(xlo=-h, xhi=h, zlo=-2e-3, zhi=cyl_height + lift_max + 5e-3))
+
+
+def _primes_from(start: int, count: int) -> list:
+    out, k = [], start
+    while len(out) < count:
+        k += 1
+        if k > 1 and all(k % d for d in range(2, int(k**0.5) + 1)):
+            out.append(k)
+    return out
+
+
+def insertion_seed(replicate: int) -> int:
+    """Prime random seed of fix insert/pack for replicate r (the same for every setting)."""
+    return _primes_from(_PRIME_BASE, replicate + 1)[-1]
+
+
+def liggghts_variables(scn: dict, params: dict, replicate: int, outdir: Path, stem: str) -> dict:
+    """The -var values of lifted_cylinder.in for one pile."""
+    v = dict(outdir=outdir, stem=stem, template=outdir / "seed9.multisphere", cylmesh=outdir / cylinder_name(scn),
+             nseeds=scn["n_seeds"], seed=insertion_seed(replicate),
+             xlo=scn["box"]["xlo"], xhi=scn["box"]["xhi"], zlo=scn["box"]["zlo"], zhi=scn["box"]["zhi"],
+             rins=scn["insert_radius"], zins=scn["insert_height"],
+             density=params["density"], E_seed=params["youngs_modulus"] * scn["stiffness_scale"],
+             nu_seed=params["poisson_ratio"], E_steel=scn["steel"]["youngs_modulus"],
+             nu_steel=scn["steel"]["poisson_ratio"],
+             e_pp=params["restitution_pp"], e_pw=params["restitution_pw"], mu_pp=params["friction_pp"],
+             mu_pw=params["friction_pw"], mur_pp=params["rolling_friction_pp"], mur_pw=params["rolling_friction_pw"],
+             rolling="cdt", dt=scn["dt"], skin=scn["skin"], chunk=scn["chunk"], nsettle=scn["nsettle"],
+             nrest=scn["nrest"], vlift=scn["vlift"], clearance=scn["clearance"], ke_rest=scn["ke_rest"],
+             thermo_every=scn["chunk"])
+    for k, (s, w) in enumerate(zip(scn["size_scales"], scn["size_weights"]), start=1):
+        v[f"scale{k}"] = s * 1e-3  # template in mm
+        v[f"w{k}"] = w
+    return {k: (f"{x:.10g}" if isinstance(x, float) else str(x)) for k, x in v.items()}
+
+
+def cylinder_name(scn: dict) -> str:
+    return f"cylinder_{scn['cylinder_height'] * 1e3:.2f}mm.stl"
+
+
+def input_variables() -> set:
+    """Names of the ``index`` variables lifted_cylinder.in declares."""
+    return set(re.findall(r"^variable\s+(\S+)\s+index\s", INPUT.read_text(), flags=re.M))
+
+
+def write_inputs(scn: dict, outdir: Path):
+    """Seed template and cylinder STL into ``outdir`` (rewritten only when they change)."""
+    outdir.mkdir(parents=True, exist_ok=True)
+    for name, text in (("seed9.multisphere", template_text()),
+                       (cylinder_name(scn), cylinder_stl(scn["cylinder_radius"], scn["cylinder_height"]))):
+        p = outdir / name
+        if not p.exists() or p.read_text() != text:
+            p.write_text(text)
+
+
+# ---- LIGGGHTS ------------------------------------------------------------------------------------
+
+def find_liggghts():
+    for name in ("liggghts", "lmp_auto", "lmp_serial", "lmp_mpi", "lmp"):
+        p = shutil.which(name)
+        if p:
+            return p
+    return None
+
+
+def liggghts_version(exe) -> str:
+    try:
+        res = subprocess.run([exe, "-in", "/dev/null", "-log", "none"], capture_output=True, text=True, errors="replace",
+                             timeout=60)
+        m = re.search(r"LIGGGHTS \(Version ([^)]*)\)", res.stdout + res.stderr)
+        if m:
+            return m.group(1)
+    except Exception:  # noqa: BLE001
+        pass
+    try:
+        out = subprocess.run(["dpkg-query", "-W", "-f=${Version}", "liggghts"], capture_output=True, text=True).stdout
+        return f"Debian liggghts {out}" if out else "unknown"
+    except Exception:  # noqa: BLE001
+        return "unknown"
+
+
+def liggghts_command(exe, variables: dict, ranks: int = 1) -> list:
+    cmd = [exe, "-in", str(INPUT), "-log", "none", "-echo", "none"]
+    for k, v in variables.items():
+        cmd += ["-var", k, str(v)]
+    if ranks > 1:
+        mpirun = shutil.which("mpirun")
+        if mpirun is None:
+            raise RuntimeError("mpirun not found: install openmpi-bin for the multi-rank LIGGGHTS runs")
+        cmd = [mpirun, "--allow-run-as-root", "--oversubscribe", "-np", str(ranks)] + cmd
+    return cmd
+
+
+_PHASE = re.compile(r"PHASE_END (\w+) step (\d+) time (\S+) ke (\S+)(?: fill_top (\S+))?(?: seeds (\S+))?")
+
+
+def parse_log(text: str) -> dict:
+    """Phase ends (step, time, ke), fill top, inserted and final seed counts, Loop times of a pile's log."""
+    out = {"phases": {}}
+    for m in _PHASE.finditer(text):
+        out["phases"][m.group(1)] = dict(step=int(m.group(2)), time=float(m.group(3)), ke=float(m.group(4)))
+        if m.group(5):
+            out["fill_top"] = float(m.group(5))
+        if m.group(6):
+            out["seeds_final"] = float(m.group(6))
+    m = re.search(r"INSERTED (\S+) seeds", text)
+    if m:
+        out["seeds_inserted"] = float(m.group(1))
+    loops = re.findall(r"Loop time of (\S+) on (\d+) procs for (\d+) steps with (\d+) atoms", text)
+    out["loop_time_s"] = sum(float(x[0]) for x in loops)
+    out["steps"] = sum(int(x[2]) for x in loops)
+    out["procs"] = int(loops[-1][1]) if loops else None
+    out["atoms"] = int(loops[-1][3]) if loops else None
+    return out
+
+
+def run_liggghts_pile(exe, scn: dict, params: dict, replicate: int, folder: Path, stem: str, ranks: int = 1,
+                      extra: dict | None = None, timeout: float = 4 * 3600) -> dict:
+    """Run one pile; on success the dump ``stem.dump`` and sidecar ``stem.json`` are in ``folder``."""
+    folder.mkdir(parents=True, exist_ok=True)
+    for attempt in range(4):
+        write_inputs(scn, folder)
+        variables = liggghts_variables(scn, params, replicate, folder, stem)
+        cmd = liggghts_command(exe, variables, ranks)
+        t0 = time.perf_counter()
+        with open(folder / f"{stem}.log", "w") as f:  # written as it runs
+            res = subprocess.run(cmd, stdout=f, stderr=subprocess.STDOUT, cwd=ROOT, timeout=timeout)
+        wall = time.perf_counter() - t0
+        text = (folder / f"{stem}.log").read_text(errors="replace")
+        if res.returncode != 0 or "ERROR" in text or "DONE" not in text:
+            err = [ln for ln in text.splitlines() if "ERROR" in ln]
+            raise RuntimeError(f"LIGGGHTS pile {stem} (np={ranks}) failed: {err[-1] if err else res.returncode} "
+                               f"(log {folder / (stem + '.log')})")
+        info = parse_log(text)
+        if info.get("seeds_inserted", scn["n_seeds"]) >= scn["n_seeds"] - 0.5:
+            break
+        log(f"[liggghts] {stem}: insert/pack placed only {info['seeds_inserted']:.0f} of {scn['n_seeds']} seeds in "
+            f"{scn['insert_height'] * 1e3:.1f} mm: again with a 1.5x taller region")
+        scn = with_insert_height(scn, 1.5 * scn["insert_height"])
+    else:
+        raise RuntimeError(f"LIGGGHTS pile {stem}: insert/pack could not place {scn['n_seeds']} seeds")
+    info["insert_height"] = scn["insert_height"]
+    info["cylinder_height"] = scn["cylinder_height"]
+    at_rest = info["phases"].get("rest", {}).get("ke", np.inf) < scn["ke_rest"]
+    side = dict(stem=stem, replicate=replicate, params=params, ranks=ranks, wall_s=wall, at_rest=bool(at_rest),
+                insert_seed=insertion_seed(replicate), command=" ".join(map(str, cmd)), **info, **(extra or {}))
+    os.replace(folder / f"{stem}.dump.tmp", folder / f"{stem}.dump")
+    (folder / f"{stem}.json").write_text(json.dumps(side, indent=1, default=str))
+    return side
+
+
+def read_dump(path: Path):
+    """(columns, data (n, k)) of a LIGGGHTS custom dump (one snapshot)."""
+    with open(path) as f:
+        lines = f.readlines()
+    k = next(i for i, ln in enumerate(lines) if ln.startswith("ITEM: ATOMS"))
+    cols = lines[k].split()[2:]
+    data = np.loadtxt(lines[k + 1:], ndmin=2).reshape(-1, len(cols))
+    return cols, data
+
+
+def pile_from_dump(path: Path, seed_type: int = 1):
+    """Sphere centres (S, 3) and radii (S,) (m) of the seeds (atom type ``seed_type``) in a dump."""
+    cols, d = read_dump(path)
+    c = {name: i for i, name in enumerate(cols)}
+    if "type" in c:
+        d = d[d[:, c["type"]] == seed_type]
+    d = d[np.argsort(d[:, c["id"]])] if "id" in c else d
+    return d[:, [c["x"], c["y"], c["z"]]], d[:, c["radius"]]
+
+
+# ---- measurement -------------------------------------------------------------------------------
+
+def measure_pile(xyz, radius, scn: dict, measure_image: bool = True) -> dict:
+    """This project's pile angles (jaxdem.measure.pile_angles) with the preset's settings, as jaxdem's
+    own measurement of its piles (centre = cylinder axis)."""
+    from jaxdem.measure import pile_angles
+
+    return pile_angles(np.asarray(xyz, float), np.asarray(radius, float), center=(0.0, 0.0),
+                       plate_radius=scn["plate_extent"], n_slices=scn["n_slices"], slice_width=scn["slice_width"],
+                       n_views=scn["n_views"], measure_image=measure_image)
+
+
+# ---- jaxdem --------------------------------------------------------------------------------------
+
+def jaxdem_piles(cfg, scn, settings, replicates, folder: Path, batch: int, run: bool = True) -> list:
+    """Run the missing (setting, replicate) piles with jaxdem in batches of ``batch``; one netCDF per pile."""
+    from jaxdem.repose import simulate_repose
+
+    folder.mkdir(parents=True, exist_ok=True)
+    todo = [(i, r) for i, s in enumerate(settings) for r in range(replicates)
+            if not (folder / f"s{i}_r{r}.nc").exists() or
+            json.loads(_nc_attr(folder / f"s{i}_r{r}.nc", "benchmark_setting")) != full_params(s)]
+    if run:
+        for b0 in range(0, len(todo), batch):
+            chunk = todo[b0:b0 + batch]
+            params = {k: np.array([full_params(settings[i])[k] for i, _ in chunk]) for k in full_params(settings[0])}
+            log(f"[jaxdem] batch of {len(chunk)} piles: {chunk}")
+            t0 = time.perf_counter()
+            # one replicate per run, packing seed 1000 r (packing='per_run', run id r): replicate r has the
+            # same packing at every setting, whatever the batching
+            ds = simulate_repose(params, preset=cfg, replicates=1, run_ids=np.array([r for _, r in chunk]),
+                                 packing="per_run", dt=scn["dt"], progress=False, rolling_model="cdt")
+            wall = time.perf_counter() - t0
+            log(f"[jaxdem] batch done in {wall:.0f} s ({wall / len(chunk):.1f} s per angle)")
+            for j, (i, r) in enumerate(chunk):
+                one = ds.isel(run=[j])
+                one.attrs["benchmark_setting"] = json.dumps(full_params(settings[i]))
+                one.attrs["benchmark_batch"] = len(chunk)
+                one.attrs["benchmark_batch_wall_s"] = wall
+                tmp = folder / f"s{i}_r{r}.nc.tmp"
+                one.to_netcdf(tmp)
+                os.replace(tmp, folder / f"s{i}_r{r}.nc")
+    return todo
+
+
+def _nc_attr(path: Path, name: str):
+    import xarray as xr
+
+    with xr.open_dataset(path) as ds:
+        return ds.attrs.get(name, "null")
+
+
+def jaxdem_pile(path: Path):
+    """(sphere centres (S, 3), radii (S,), attrs) of a stored jaxdem pile."""
+    import xarray as xr
+
+    with xr.open_dataset(path) as ds:
+        xyz = ds["final_sphere_position"].values.reshape(-1, 3).astype(float)
+        rad = ds["sphere_radius"].values.reshape(-1).astype(float)
+        info = dict(wall_s=float(ds["wall_seconds"].values.reshape(-1)[0]), at_rest=bool(ds["at_rest"].values.all()),
+                    batch=int(ds.attrs.get("benchmark_batch", 1)), simulated_time=float(ds["simulated_time"].values[0]),
+                    versions=ds.attrs.get("versions"))
+    return xyz, rad, info
+
+
+# ---- the benchmark -------------------------------------------------------------------------------
+
+def _pool(exe, scn, jobs_list, folder, jobs, ranks, tag):
+    """Run the piles ``jobs_list`` [(setting index, replicate, params)] ``jobs`` at a time; returns the
+    pool record (wall, piles) or None when nothing ran."""
+    if not jobs_list:
+        return None
+    log(f"[liggghts] {len(jobs_list)} piles, {jobs} at a time, {ranks} rank(s) each ({tag})")
+    t0 = time.perf_counter()
+    done = 0
+    with cf.ThreadPoolExecutor(max_workers=jobs) as ex:
+        futs = {ex.submit(run_liggghts_pile, exe, scn, p, r, folder, f"s{i}_r{r}", ranks,
+                          dict(setting_index=i, mode=tag, jobs=jobs)): (i, r) for i, r, p in jobs_list}
+        for f in cf.as_completed(futs):
+            side = f.result()
+            done += 1
+            log(f"[liggghts] {side['stem']} done: {side['wall_s']:.0f} s wall, {side['steps']} steps, "
+                f"at rest {side['at_rest']}")
+    wall = time.perf_counter() - t0
+    rec = dict(mode=tag, jobs=jobs, ranks=ranks, piles=done, wall_s=wall, seconds_per_angle=wall / done,
+               finished=time.strftime("%Y-%m-%dT%H:%M:%S"))
+    with open(folder / "pools.jsonl", "a") as f:
+        f.write(json.dumps(rec) + "\n")
+    return rec
+
+
+def _pools(folder: Path) -> list:
+    p = folder / "pools.jsonl"
+    return [json.loads(ln) for ln in p.read_text().splitlines() if ln.strip()] if p.exists() else []
+
+
+def _stats(a):
+    a = [x for x in a if x is not None and np.isfinite(x)]
+    return dict(n=len(a), mean=float(np.mean(a)) if a else None, sd=float(np.std(a, ddof=1)) if len(a) > 1 else None)
+
+
+def _cpu_model():
+    try:
+        for ln in Path("/proc/cpuinfo").read_text().splitlines():
+            if ln.startswith("model name"):
+                return ln.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or "?"
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--preset", default="reduced", help="jaxdem preset (default reduced)")
+    ap.add_argument("--config", default="", help="preset changes, e.g. settle_time=0.1,rest_time=0.2")
+    ap.add_argument("--settings", default=None,
+                    help="';'-separated settings of 'name=value,...' (completed with the paper optimum "
+                         "friction_pw=0.31,friction_pp=0.424,rolling_friction_pp=0.085); default: the optimum and "
+                         "rolling_friction_pp 0.05 and 0.12")
+    ap.add_argument("--replicates", type=int, default=3, help="packings per setting (default 3)")
+    ap.add_argument("--batch", type=int, default=8, help="jaxdem piles per batch (default 8)")
+    ap.add_argument("--jobs", type=int, default=CORES,
+                    help="concurrent 1-rank LIGGGHTS runs (default: the number of cores)")
+    ap.add_argument("--liggghts-mode", choices=("jobs", "mpi", "both"), default="both",
+                    help="jobs: --jobs 1-rank runs at once; mpi: each pile with mpirun -np <cores>; both: all piles "
+                         "as jobs and --mpi-piles piles again with mpirun (default)")
+    ap.add_argument("--mpi-piles", type=int, default=2, help="piles re-run with mpirun in mode 'both' (default 2)")
+    ap.add_argument("--ranks", type=int, default=CORES, help="MPI ranks of the mpi mode (default: the cores)")
+    ap.add_argument("--insert-fraction", type=float, default=0.25,
+                    help="solid fraction of the LIGGGHTS insertion region (sets its height; default 0.25; a pile "
+                         "whose insertion falls short is rerun with a 1.5x taller region, up to 3 times)")
+    ap.add_argument("--no-jaxdem", action="store_true")
+    ap.add_argument("--no-liggghts", action="store_true")
+    ap.add_argument("--no-image", action="store_true", help="skip the image/silhouette angles (faster report)")
+    ap.add_argument("--out", type=Path, default=DEFAULT_OUT, help=f"output folder (default {DEFAULT_OUT})")
+    ap.add_argument("--report-only", action="store_true", help="run nothing: measure and report the stored piles")
+    ap.add_argument("--json", action="store_true", help="print one JSON line (last line of stdout)")
+    a = ap.parse_args(argv)
+
+    changes, base = {}, get_config(a.preset)
+    for kv in filter(None, (x.strip() for x in a.config.split(","))):
+        k, _, v = (x.strip() for x in kv.partition("="))
+        old = getattr(base, k)  # AttributeError names an unknown field
+        changes[k] = v if isinstance(old, str) else (v.lower() in ("1", "true", "yes") if isinstance(old, bool)
+                                                     else type(old)(float(v)))
+    cfg = get_config(a.preset, **changes)
+    settings = parse_settings(a.settings)
+    scn = scenario(cfg, settings, a.insert_fraction)
+    tag = cfg.name + ("" if not changes else "_" + "_".join(f"{k}{v:g}" if isinstance(v, float) else f"{k}{v}"
+                                                             for k, v in sorted(changes.items())))
+    out = a.out / tag
+    lig_dir, mpi_dir, jax_dir = out / "liggghts", out / "liggghts_mpi", out / "jaxdem"
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "scenario.json").write_text(json.dumps(scn, indent=1))
+    log(f"[scenario] {cfg.name}: {cfg.n_seeds} seeds, D = {cfg.cylinder_diameter * 1e3:.1f} mm, dt = {scn['dt']:.4g} s, "
+        f"settle <= {scn['nsettle']} steps, rest <= {scn['nrest']} steps, size classes "
+        f"{np.round(scn['size_scales'], 4).tolist()}; {len(settings)} settings x {a.replicates} replicates -> {out}")
+
+    exe = None if a.no_liggghts else find_liggghts()
+    if exe is None and not a.no_liggghts and not a.report_only:
+        log("LIGGGHTS not found (apt-get install -y liggghts): LIGGGHTS skipped")
+    commands = {}
+    if exe is not None:
+        commands["liggghts_example"] = " ".join(liggghts_command(exe, liggghts_variables(
+            scn, full_params(settings[0]), 0, lig_dir, "s0_r0")))
+    commands["jaxdem"] = (f"jaxdem.repose.simulate_repose(params, preset={cfg.name!r}, replicates=1, run_ids=r, "
+                          f"packing='per_run', dt={scn['dt']:.6g}, rolling_model='cdt') in batches of {a.batch}")
+    commands["benchmark"] = "python benchmarks/lifted_cylinder_liggghts.py " + " ".join(argv if argv is not None
+                                                                                         else sys.argv[1:])
+
+    # LIGGGHTS piles
+    if exe is not None and not a.report_only:
+        todo = []
+        for i, s in enumerate(settings):
+            p = full_params(s)
+            for r in range(a.replicates):
+                side = lig_dir / f"s{i}_r{r}.json"
+                if not (side.exists() and (lig_dir / f"s{i}_r{r}.dump").exists()
+                        and json.loads(side.read_text())["params"] == p):
+                    todo.append((i, r, p))
+        if a.liggghts_mode == "mpi":
+            _pool(exe, scn, todo, lig_dir, 1, a.ranks, "mpi")
+        else:
+            _pool(exe, scn, todo, lig_dir, a.jobs, 1, "jobs")
+        if a.liggghts_mode == "both" and a.mpi_piles > 0:
+            p = full_params(settings[0])
+            mtodo = [(0, r, p) for r in range(a.mpi_piles) if not (mpi_dir / f"s0_r{r}.dump").exists()]
+            _pool(exe, scn, mtodo, mpi_dir, 1, a.ranks, "mpi")
+
+    # jaxdem piles
+    if not a.no_jaxdem:
+        jaxdem_piles(cfg, scn, settings, a.replicates, jax_dir, a.batch, run=not a.report_only)
+
+    # measure everything stored
+    report = dict(preset=cfg.name, config_changes=changes, scenario=scn, replicates=a.replicates,
+                  settings={setting_label(s): full_params(s) for s in settings})
+    angles, angles_image, piles = {}, {}, {}
+    jax_walls = []
+    for i, s in enumerate(settings):
+        lab = setting_label(s)
+        angles[lab] = {"jaxdem": [], "liggghts": []}
+        angles_image[lab] = {"jaxdem": [], "liggghts": []}
+        for r in range(a.replicates):
+            d, side = lig_dir / f"s{i}_r{r}.dump", lig_dir / f"s{i}_r{r}.json"
+            if d.exists() and side.exists() and json.loads(side.read_text())["params"] == full_params(s):
+                info = json.loads(side.read_text())
+                m = measure_pile(*pile_from_dump(d), scn, not a.no_image)
+                angles[lab]["liggghts"].append(m["repose_angle"])
+                angles_image[lab]["liggghts"].append(m["repose_angle_image"])
+                piles[f"liggghts/s{i}_r{r}"] = dict(wall_s=info["wall_s"], at_rest=info["at_rest"],
+                                                    steps=info["steps"], phases=info["phases"],
+                                                    seeds_inserted=info.get("seeds_inserted"), **m)
+            nc = jax_dir / f"s{i}_r{r}.nc"
+            if nc.exists() and (not a.no_jaxdem or a.report_only) and \
+                    json.loads(_nc_attr(nc, "benchmark_setting")) == full_params(s):
+                xyz, rad, info = jaxdem_pile(nc)
+                m = measure_pile(xyz, rad, scn, not a.no_image)
+                angles[lab]["jaxdem"].append(m["repose_angle"])
+                angles_image[lab]["jaxdem"].append(m["repose_angle_image"])
+                jax_walls.append(info["wall_s"])
+                piles[f"jaxdem/s{i}_r{r}"] = dict(wall_s=info["wall_s"], at_rest=info["at_rest"], batch=info["batch"],
+                                                  simulated_time=info["simulated_time"], **m)
+    for r in range(a.mpi_piles):
+        d = mpi_dir / f"s0_r{r}.dump"
+        if d.exists():
+            info = json.loads((mpi_dir / f"s0_r{r}.json").read_text())
+            m = measure_pile(*pile_from_dump(d), scn, not a.no_image)
+            piles[f"liggghts_mpi/s0_r{r}"] = dict(wall_s=info["wall_s"], at_rest=info["at_rest"], steps=info["steps"], **m)
+
+    stored = _pools(lig_dir) + _pools(mpi_dir)
+    pools = {mode: [p for p in stored if p["mode"] == mode] for mode in ("jobs", "mpi")}
+    per_mode = {k: (sum(p["wall_s"] for p in v) / sum(p["piles"] for p in v)) if v else None
+                for k, v in pools.items()}
+    lig_best = min(((v, k) for k, v in per_mode.items() if v is not None), default=(None, None))
+    jax_spa = float(np.mean(jax_walls)) if jax_walls else None
+    report.update(
+        jaxdem_seconds_per_angle=jax_spa,
+        liggghts_seconds_per_angle=lig_best[0],
+        liggghts_best_mode=lig_best[1],
+        liggghts_seconds_per_angle_by_mode=per_mode,
+        ratio=(lig_best[0] / jax_spa) if (lig_best[0] and jax_spa) else None,
+        angles=angles, angles_image=angles_image,
+        angle_stats={lab: {code: _stats(v) for code, v in d.items()} for lab, d in angles.items()},
+        angle_image_stats={lab: {code: _stats(v) for code, v in d.items()} for lab, d in angles_image.items()},
+        piles=piles, liggghts_pools=pools,
+        device=dict(cpu=_cpu_model(), cores=os.cpu_count(), cores_usable=CORES, machine=platform.machine()),
+        commands=commands,
+    )
+    versions = {"python": platform.python_version(), "numpy": np.__version__}
+    if exe is not None:
+        versions["liggghts"] = liggghts_version(exe)
+    try:
+        import jax
+
+        import jaxdem
+
+        versions.update(jaxdem=getattr(jaxdem, "__version__", "?"), jax=jax.__version__)
+        if not a.no_jaxdem:
+            report["device"]["jax"] = str(jax.devices()[0])
+    except Exception:  # noqa: BLE001
+        pass
+    report["versions"] = versions
+    (out / "report.json").write_text(json.dumps(report, indent=1, default=float))
+
+    for lab in angles:
+        st = report["angle_stats"][lab]
+        log(f"{lab}: " + "; ".join(f"{c} {v['mean']:.2f} +- {v['sd'] if v['sd'] is not None else float('nan'):.2f} deg "
+                                   f"(n={v['n']})" if v["mean"] is not None else f"{c} -" for c, v in st.items()))
+    log(f"seconds per angle: jaxdem {jax_spa}, LIGGGHTS {lig_best[0]} ({lig_best[1]}; by mode {per_mode}); "
+        f"ratio {report['ratio']}")
+    if a.json:
+        print(json.dumps(report, default=float))
+    return report
+
+
+if __name__ == "__main__":
+    main()

@@ -353,15 +353,13 @@ def run_campaign(
                     failures.append((k, _map_unstable(exc, ids)))
                     row["batches_failed"] += 1
                     status["batches_failed"] += 1
-                    if bar is not None:
-                        bar.update(1)
+                    _advance(bar)
                     continue
                 sink.append(out, ds_design.sel(run=ids), ids, time.perf_counter() - t0)
                 row["batches_done"] += 1
                 row["seconds"] += time.perf_counter() - t0
                 status["batches_done"] += 1
-                if bar is not None:
-                    bar.update(1)
+                _advance(bar)
         elif batches:
             _run_on_dask(client, workers, simulate, ds_design, batches, sink, status, worker_row, failures, bar,
                          int(resubmit))
@@ -382,6 +380,24 @@ def run_campaign(
     result = result.sel(run=[r for r in result["run"].values.tolist() if r in design_runs])
     result.attrs["campaign_status"] = json.dumps(status, sort_keys=True)
     return result
+
+
+def _advance(bar, status: str | None = None) -> None:
+    """One more batch on the progress bar (None: no bar), with a new status text if given.
+
+    The last batch is left for ``bar.close()`` to draw: tqdm draws the bar again on close, so drawn
+    here too, the final line would be printed twice.
+    """
+    if bar is None:
+        return
+    if bar.n + 1 >= bar.total:
+        bar.n += 1
+        if status is not None:
+            bar.set_postfix_str(status, refresh=False)
+        return
+    bar.update(1)
+    if status is not None:
+        bar.set_postfix_str(status, refresh=True)
 
 
 def _run_on_dask(client, workers, simulate, ds_design, batches, sink, status, worker_row, failures, bar,
@@ -434,7 +450,5 @@ def _run_on_dask(client, workers, simulate, ds_design, batches, sink, status, wo
                 status["batches_done"] += 1
             finally:
                 fut.release()
-            if bar is not None:
-                bar.update(1)
-                bar.set_postfix_str(f"{n_workers} workers, runs stored {sink.result.sizes['run'] if sink.result is not None else 0}"
-                                    f", failed batches {status['batches_failed']}", refresh=True)
+            _advance(bar, f"{n_workers} workers, runs stored {sink.result.sizes['run'] if sink.result is not None else 0}"
+                          f", failed batches {status['batches_failed']}")

@@ -400,8 +400,16 @@ class _Bar:
         if self.cb is not None:
             self.cb(f"{self.label}: {text}")
 
-    def close(self):
+    def close(self, status: str = "stopped"):
+        """End the bar with ``status`` ("done": at the simulated time reached, the total being an estimate).
+
+        tqdm's close draws the bar once more; the last update has already drawn it, so the final line is
+        changed first (without drawing), else it would be printed twice.
+        """
         if self.bar is not None:
+            if status == "done":
+                self.bar.total = self.bar.n
+            self.bar.set_postfix_str(status, refresh=False)
             self.bar.close()
 
 
@@ -643,8 +651,10 @@ def run_protocol(scn: Scenario, phases, progress=True):
                 if ph.stop_at_rest and np.all(ke < scn.ke_rest):
                     break
             ends[ph.name] = float(np.asarray(state.time)[0])
-    finally:
+    except BaseException:
         bar.close()
+        raise
+    bar.close("done")
     return state, ke, ends, (fill if fill is not None else _fill_top(scn, state))
 
 

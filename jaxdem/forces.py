@@ -162,7 +162,7 @@ def contact_blocks(cfg, nbr):
     n_c = jnp.max(jnp.minimum(nbr.n_c, P))
     K = nbr.wall_idx.shape[-1]
     wblk = int(max(min(cfg.contact_block, K), 1))
-    n_w = jnp.max(jnp.minimum(nbr.wall_n, K)) if K else jnp.int32(0)
+    n_w = jnp.max(jnp.minimum(nbr.wall_n, K)) if nbr.wall_n.size else jnp.int32(0)
     return ((n_c + blk - 1) // blk).astype(jnp.int32), ((n_w + wblk - 1) // wblk).astype(jnp.int32)
 
 
@@ -170,25 +170,23 @@ def _blocked_contacts(cfg, state, table, params, dt, N, blocks=None):
     """Only the near pairs and wall entries of the contact list (``cfg.contact_skin > 0``), in blocks
     of ``cfg.contact_block`` entries: the number of kernel evaluations follows the number of near
     contacts (a dynamic trip count, ``blocks`` = :func:`contact_blocks`), not the capacity of the
-    Verlet list."""
+    Verlet list. The near pairs (``nbr.ci``, ``nbr.cj``) and their histories are stored in near order,
+    so a block reads and writes contiguous slices (no per-pair gather or scatter of the history)."""
     n_blocks, n_wblocks = contact_blocks(cfg, state.nbr) if blocks is None else blocks
     nbr = state.nbr
     P = nbr.i.shape[0]
     blk = int(min(cfg.contact_block, max(P, 1)))
-    pad = (-P) % blk
-    c = jnp.pad(nbr.c, (0, pad), constant_values=P)  # outer slot of each near pair; padding = P
     lane = jnp.arange(blk, dtype=jnp.int32)
     n_c = jnp.minimum(nbr.n_c, P)
 
     def pair_block(k, carry):
         ft_b, ht, hr = carry
-        slot = jax.lax.dynamic_slice(c, ((k * blk).astype(jnp.int32),), (blk,))
-        valid = (k * blk + lane) < n_c
-        s = jnp.minimum(slot, P - 1)
-        rows, seg, ht_new, hr_new = pair_contacts(cfg, table, nbr.i[s], nbr.j[s], valid, ht[s], hr[s], params, dt)
-        slot = jnp.where(valid, slot, P)
-        return (ft_b + jax.ops.segment_sum(rows, seg, N), ht.at[slot].set(ht_new, mode="drop"),
-                hr.at[slot].set(hr_new, mode="drop"))
+        o = (k * blk).astype(jnp.int32)
+        sl = lambda a: jax.lax.dynamic_slice_in_dim(a, o, blk)
+        rows, seg, ht_new, hr_new = pair_contacts(cfg, table, sl(nbr.ci), sl(nbr.cj), (o + lane) < n_c,
+                                                  sl(ht), sl(hr), params, dt)
+        return (ft_b + jax.ops.segment_sum(rows, seg, N), jax.lax.dynamic_update_slice_in_dim(ht, ht_new, o, 0),
+                jax.lax.dynamic_update_slice_in_dim(hr, hr_new, o, 0))
 
     ft0 = jnp.zeros((N, 6), table.dtype)
     ft_b, hist_t, hist_r = jax.lax.fori_loop(0, n_blocks, pair_block, (ft0, state.hist_t, state.hist_r))

@@ -48,10 +48,10 @@ def build_pairs(x, radius, body, *, lower, cell_size, shape, max_per_cell, skin,
     ijk = cell_coords(x, lower, cell_size, shape)
     cid = (ijk[:, 0] * ny + ijk[:, 1]) * nz + ijk[:, 2]
     order = jnp.argsort(cid).astype(jnp.int32)
-    scid = cid[order]
-    cells = jnp.arange(ncell, dtype=jnp.int32)
-    start = jnp.searchsorted(scid, cells, side="left").astype(jnp.int32)
-    count = jnp.searchsorted(scid, cells, side="right").astype(jnp.int32) - start
+    # occupancy by a scatter-add and the first slot of each cell by an exclusive cumsum (8x cheaper
+    # on XLA CPU than two searchsorted over all cells)
+    count = jnp.zeros(ncell, jnp.int32).at[cid].add(1)
+    start = jnp.cumsum(count, dtype=jnp.int32) - count
     max_cell = jnp.max(count)
     M = max_per_cell
     kk = jnp.arange(M, dtype=jnp.int32)

@@ -197,14 +197,43 @@ def _rebuild_one(cfg: Config, state: State, xs, bodies: Bodies, params: Params) 
     sentinel = S * S
     old = pair_keys(nbr.i, nbr.j, nbr.n_pairs, S)
     new = pair_keys(i, j, n_pairs, S)
-    hist_t, hist_r = remap_history(old, new, sentinel, state.hist_t, state.hist_r)
+    near = cfg.contact_skin > 0
+    ht, hr = _verlet_history(state) if near else (state.hist_t, state.hist_r)
+    hist_t, hist_r = remap_history(old, new, sentinel, ht, hr)
     overflow = nbr.overflow | (n_pairs > cfg.pair_capacity) | (max_cell > cfg.max_per_cell)
     nbr = nbr.replace(i=i, j=j, n_pairs=n_pairs, max_cell=max_cell, overflow=overflow, x_ref=xs,
                       n_builds=nbr.n_builds + 1)
+    if near:
+        return _select_near_one(cfg, state.replace(nbr=nbr), xs, bodies, params, hist_t, hist_r)
     state = state.replace(nbr=nbr, hist_t=hist_t, hist_r=hist_r)
-    if cfg.contact_skin > 0:
-        return _refresh_contacts_one(cfg, state, xs, bodies, params)
     return _build_wall_lists_one(cfg, state, xs, bodies, params, cfg.skin)
+
+
+def _verlet_history(state: State):
+    """Near-ordered pair histories (entry k = near pair k) scattered back to the Verlet slots (P, 3);
+    slots off the near list have no history (they do not touch)."""
+    P = state.nbr.i.shape[0]
+    z = jnp.zeros((P, 3), state.hist_t.dtype)
+    c = state.nbr.c
+    return z.at[c].set(state.hist_t, mode="drop"), z.at[c].set(state.hist_r, mode="drop")
+
+
+def _select_near_one(cfg: Config, state: State, xs, bodies: Bodies, params: Params, ht_verlet, hr_verlet) -> State:
+    """The near-contact list from the Verlet list (pairs within contact_skin, compacted: their Verlet
+    slot ``c`` and spheres ``ci``, ``cj``), the Verlet-ordered histories ``ht_verlet``, ``hr_verlet``
+    gathered into near order, and the wall lists rebuilt with contact_skin."""
+    nbr = state.nbr
+    P, Pn = nbr.i.shape[0], state.hist_t.shape[0]
+    c, n_c, _ = contact_list(xs, bodies.sphere_radius, nbr.i, nbr.j, nbr.n_pairs, cfg.contact_skin)
+    c = jnp.pad(c, (0, Pn - P), constant_values=P)  # near arrays: a whole number of kernel blocks
+    valid = jnp.arange(Pn) < n_c
+    s = jnp.minimum(c, P - 1)
+    m = valid[:, None]
+    state = state.replace(
+        nbr=nbr.replace(c=jnp.where(valid, c, P), ci=jnp.where(valid, nbr.i[s], 0), cj=jnp.where(valid, nbr.j[s], 0),
+                        n_c=n_c, xc_ref=xs),
+        hist_t=jnp.where(m, ht_verlet[s], 0.0), hist_r=jnp.where(m, hr_verlet[s], 0.0))
+    return _build_wall_lists_one(cfg, state, xs, bodies, params, cfg.contact_skin)
 
 
 def _build_wall_lists_one(cfg: Config, state: State, xs, bodies: Bodies, params: Params, skin) -> State:
@@ -227,12 +256,8 @@ def _build_wall_lists_one(cfg: Config, state: State, xs, bodies: Bodies, params:
 def _refresh_contacts_one(cfg: Config, state: State, xs, bodies: Bodies, params: Params) -> State:
     """Near-contact refresh: the listed pairs and wall entries within contact_skin, compacted; the
     history of the pairs that drop out is cleared (they cannot touch before the next refresh)."""
-    nbr = state.nbr
-    c, n_c, near = contact_list(xs, bodies.sphere_radius, nbr.i, nbr.j, nbr.n_pairs, cfg.contact_skin)
-    state = state.replace(nbr=nbr.replace(c=c, n_c=n_c, xc_ref=xs),
-                          hist_t=jnp.where(near[:, None], state.hist_t, 0.0),
-                          hist_r=jnp.where(near[:, None], state.hist_r, 0.0))
-    return _build_wall_lists_one(cfg, state, xs, bodies, params, cfg.contact_skin)
+    ht, hr = _verlet_history(state)
+    return _select_near_one(cfg, state, xs, bodies, params, ht, hr)
 
 
 def _kick_drift_one(cfg: Config, state: State, bodies: Bodies, params: Params, h) -> State:
@@ -394,18 +419,20 @@ class Simulation:
         if self.config.pair_capacity == 0 or self.config.max_per_cell == 0 or self.config.wall_capacity == 0:
             self._size_capacities(np.asarray(jax.vmap(sphere_positions)(pos, quat, bodies)), pb)
         P = self.config.pair_capacity
+        Pn = near_length(self.config)
         K = min(self.config.wall_capacity, S)
         nbr = NeighborList(i=jnp.zeros((B, P), jnp.int32), j=jnp.zeros((B, P), jnp.int32),
                            n_pairs=jnp.zeros(B, jnp.int32), max_cell=jnp.zeros(B, jnp.int32),
                            overflow=jnp.zeros(B, bool), x_ref=jnp.zeros((B, S, 3), dt_),
                            n_builds=jnp.zeros(B, jnp.int32), wall_idx=jnp.full((B, W, K), S, jnp.int32),
                            wall_n=jnp.zeros((B, W), jnp.int32), wall_ref=jnp.zeros((B, W, 3), dt_),
-                           c=jnp.full((B, P), P, jnp.int32), n_c=jnp.zeros(B, jnp.int32),
+                           c=jnp.full((B, Pn), P, jnp.int32), ci=jnp.zeros((B, Pn), jnp.int32),
+                           cj=jnp.zeros((B, Pn), jnp.int32), n_c=jnp.zeros(B, jnp.int32),
                            xc_ref=jnp.zeros((B, S, 3), dt_), wall_cref=jnp.zeros((B, W, 3), dt_))
         z = lambda *s: jnp.zeros((B,) + s, dt_)
         st = State(pos=pos, vel=vel, quat=quat, angmom=L, force=z(N, 3), torque=z(N, 3),
                    plane_offset=z(Wp, 3), cylinder_offset=z(Wc, 3), time=z(), step=jnp.zeros(B, jnp.int32),
-                   nbr=nbr, hist_t=z(P, 3), hist_r=z(P, 3), wall_hist_t=z(W, S, 3), wall_hist_r=z(W, S, 3))
+                   nbr=nbr, hist_t=z(Pn, 3), hist_r=z(Pn, 3), wall_hist_t=z(W, S, 3), wall_hist_r=z(W, S, 3))
         return self._refresh(st, pb)
 
     def _size_capacities(self, xs: np.ndarray, pb: Params):
@@ -452,7 +479,7 @@ class Simulation:
         """After an overflow at init: regrow the capacities and refresh the state."""
         if not self._grow(state):
             return state
-        state = resize_pairs(state, self.config.pair_capacity, self.config.wall_capacity)
+        state = resize_pairs(state, self.config.pair_capacity, self.config.wall_capacity, self.config)
         state = state.replace(nbr=state.nbr.replace(overflow=jnp.zeros_like(state.nbr.overflow)))
         return self._refresh(state, pb)
 
@@ -520,7 +547,7 @@ class Simulation:
             if self._grow(new):
                 # repeat the chunk from its start with the larger capacities; its first step
                 # rebuilds the list (history carried by pair identity), so nothing is lost
-                state = resize_pairs(state, self.config.pair_capacity, self.config.wall_capacity)
+                state = resize_pairs(state, self.config.pair_capacity, self.config.wall_capacity, self.config)
                 rebuild_first = True
                 continue
             state = new
@@ -562,23 +589,45 @@ class Simulation:
         return np.asarray(jax.vmap(sphere_positions)(state.pos, state.quat, self.bodies(B)))
 
 
-def resize_pairs(state: State, capacity: int, wall_capacity: int | None = None) -> State:
+def near_length(cfg: Config) -> int:
+    """Length of the near-contact arrays and their histories: the pair capacity rounded up to a whole
+    number of kernel blocks (the pair capacity itself without the near list)."""
+    P = cfg.pair_capacity
+    if cfg.contact_skin <= 0:
+        return P
+    blk = int(min(cfg.contact_block, max(P, 1)))
+    return -(-P // blk) * blk
+
+
+def resize_pairs(state: State, capacity: int, wall_capacity: int | None = None, config: Config | None = None) -> State:
     """The state with its pair arrays padded (or truncated) to ``capacity`` slots and its wall
-    lists to ``wall_capacity`` entries (at most S); the next build refills them."""
+    lists to ``wall_capacity`` entries (at most S); the next build refills them (a forced rebuild
+    must follow). With the near-contact list (``config.contact_skin > 0``) the near-ordered
+    histories are laid out in Verlet order first, so the rebuild carries them by pair identity."""
     P = state.nbr.i.shape[1]
 
-    def fit(x):
-        if capacity >= P:
-            pad = [(0, 0), (0, capacity - P)] + [(0, 0)] * (x.ndim - 2)
+    def fit(x, n=capacity):
+        if n >= x.shape[1]:
+            pad = [(0, 0), (0, n - x.shape[1])] + [(0, 0)] * (x.ndim - 2)
             return jnp.pad(x, pad)
-        return x[:, :capacity]
+        return x[:, :n]
     B = state.nbr.i.shape[0]
-    # the near-contact list is refilled by the forced rebuild that follows every resize
-    nbr = state.nbr.replace(i=fit(state.nbr.i), j=fit(state.nbr.j), c=jnp.full((B, capacity), capacity, jnp.int32),
-                            n_c=jnp.zeros_like(state.nbr.n_c))
+    nbr = state.nbr.replace(i=fit(state.nbr.i), j=fit(state.nbr.j))
+    ht, hr = state.hist_t, state.hist_r
+    if config is not None and config.contact_skin > 0:
+        ht, hr = jax.vmap(_verlet_history)(state)
+        Pn = near_length(dataclasses.replace(config, pair_capacity=int(capacity)))
+        ht, hr = fit(fit(ht), Pn), fit(fit(hr), Pn)
+        # near entry k = Verlet slot k (slots >= capacity: none), until the rebuild selects the near pairs
+        c = jnp.broadcast_to(jnp.where(jnp.arange(Pn) < capacity, jnp.arange(Pn), capacity).astype(jnp.int32), (B, Pn))
+        z = jnp.zeros((B, Pn), jnp.int32)
+        nbr = nbr.replace(c=c, ci=z, cj=z, n_c=jnp.zeros_like(state.nbr.n_c))
+    else:
+        ht, hr = fit(ht), fit(hr)
+        nbr = nbr.replace(c=fit(state.nbr.c), ci=fit(state.nbr.ci), cj=fit(state.nbr.cj))
     if wall_capacity is not None:
         S = state.nbr.x_ref.shape[1]
         K = min(int(wall_capacity), S)
         B, W = state.nbr.wall_idx.shape[:2]
         nbr = nbr.replace(wall_idx=jnp.full((B, W, K), S, jnp.int32))
-    return state.replace(nbr=nbr, hist_t=fit(state.hist_t), hist_r=fit(state.hist_r))
+    return state.replace(nbr=nbr, hist_t=ht, hist_r=hr)

@@ -82,8 +82,10 @@ class NeighborList:
     the last build; n_builds: builds so far. Walls: wall_idx (W, K) the spheres within r + skin of
     each wall at the last build (padding = S), wall_n (W,) their true numbers, wall_ref (W, 3) the
     wall displacements at the last build (moving walls count in the rebuild criterion).
-    Near-contact list (``Config.contact_skin > 0``): c (P,) the slots of the pairs closer than
-    r_i + r_j + contact_skin at the last refresh (first ``n_c`` entries; padding = P), xc_ref (S, 3)
+    Near-contact list (``Config.contact_skin > 0``): c (Pn,) the Verlet slots of the pairs closer than
+    r_i + r_j + contact_skin at the last refresh (first ``n_c`` entries; padding = P; Pn = P rounded
+    up to whole kernel blocks), ci, cj (Pn,) their spheres; the pair histories of the ``State`` are
+    then in this near order (entry k = near pair k), not in Verlet order; xc_ref (S, 3)
     the sphere centres and wall_cref (W, 3) the wall displacements at that refresh; the wall lists
     are then refreshed with it (entries within r + contact_skin of the wall).
     """
@@ -99,6 +101,8 @@ class NeighborList:
     wall_n: object
     wall_ref: object
     c: object
+    ci: object
+    cj: object
     n_c: object
     xc_ref: object
     wall_cref: object

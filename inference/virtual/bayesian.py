@@ -22,6 +22,7 @@
 """
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass, field
 
@@ -109,15 +110,28 @@ def bayesian_procedure(runner: DemRunner, lab: xr.Dataset, *, names=BAYES_FACTOR
     calls: list = []
     notes: list = []
 
+    retries: list = []
+    retry_runner = dataclasses.replace(runner, packing="per_run")  # new packings even in shared (quick) mode
+
     def simulate(x, call_seed):
         i = len(calls)
         offset = sum(c.sizes["run"] for c in calls)
         ds = runner.run(f"bayes_{i:02d}", "bayes", design_frame(x, names, fixed, offset), replicates)
         calls.append(ds)
         v = ds[ANGLE].values.astype(float)
-        bad = ~np.isfinite(v).any(1)
-        if bad.any():
-            raise RuntimeError(f"Bayesian batch {i}: no measurable pile at point(s) {np.flatnonzero(bad).tolist()}")
+        for attempt in range(2):  # a point without any measurable pile is simulated again on new packings
+            bad = np.flatnonzero(~np.isfinite(v).any(1))
+            if not bad.size:
+                break
+            d = design_frame(x[bad], names, fixed, offset)
+            d["run"] = offset + bad
+            ds_r = retry_runner.run(f"bayes_{i:02d}_retry{attempt}", "retry", d, replicates)
+            retries.append(ds_r)
+            notes.append(f"batch {i}: point(s) {bad.tolist()} gave no measurable pile; simulated again on new packings")
+            v[bad] = np.where(np.isfinite(v[bad]), v[bad], ds_r[ANGLE].values.astype(float))
+        if not np.isfinite(v).any(1).all():
+            raise RuntimeError(f"Bayesian batch {i}: no measurable pile at point(s) "
+                               f"{np.flatnonzero(~np.isfinite(v).any(1)).tolist()} after two retries")
         return np.nanmean(v, 1)
 
     a_mean, a_sd, a_n = obs["repose_angle"]
@@ -125,13 +139,21 @@ def bayesian_procedure(runner: DemRunner, lab: xr.Dataset, *, names=BAYES_FACTOR
                                  n_initial=n_initial, batch_size=per_batch, max_runs=max_points, seed=seed,
                                  kernel=kernel, sampler={**sampler["loop"], "simulation_variance": 0.0},
                                  log=lambda s: log("  " + s))
-    runs_ds = xr.concat(calls, dim="run", data_vars="all", coords="minimal", compat="override", join="outer",
+    parts = calls + retries
+    runs_ds = xr.concat(parts, dim="run", data_vars="all", coords="minimal", compat="override", join="outer",
                         combine_attrs="override")
-    runs_ds["batch"] = ("run", np.concatenate([np.full(c.sizes["run"], i) for i, c in enumerate(calls)]))
+    runs_ds = runs_ds.assign_coords(run=np.arange(runs_ds.sizes["run"]))
+    runs_ds["design_run"] = ("run", np.concatenate([c["run"].values for c in parts]))
+    runs_ds["batch"] = ("run", np.concatenate([np.full(c.sizes["run"], i) for i, c in enumerate(calls)]
+                                              + [np.full(c.sizes["run"], -1) for c in retries]))
+    runs_ds["batch"].attrs["long_name"] = "active-loop batch (0 = start design, -1 = retry of an unmeasurable point)"
     runs = {"start design": int(calls[0].sizes["run"] * replicates),
             "acquisition": int(sum(c.sizes["run"] for c in calls[1:]) * replicates)}
     dem_s = {"start design": float(calls[0]["wall_seconds"].sum()),
              "acquisition": float(sum(float(c["wall_seconds"].sum()) for c in calls[1:]))}
+    if retries:
+        runs["retries"] = int(sum(c.sizes["run"] for c in retries) * replicates)
+        dem_s["retries"] = float(sum(float(c["wall_seconds"].sum()) for c in retries))
 
     # final posteriors: GPs on every replicate pile -------------------------------------------
     gps, pooled = {}, {}
@@ -197,7 +219,7 @@ def bayesian_procedure(runner: DemRunner, lab: xr.Dataset, *, names=BAYES_FACTOR
         ppc[k] = p
         log(f"  PPC {k}: {np.mean(in_a):.2f} of {ppc_draws} draws' angles within +-2 sd; MAP {np.nanmean(ma):.2f} deg")
     stages = {"bayes_runs": runs_ds.drop_vars([v for v in ("final_sphere_position", "sphere_radius") if v in runs_ds]),
-              "bayes_history": res.history, "ppc_draws_runs": ds_d, "ppc_map_runs": ds_m}
+              "bayes_history": res.history, "bayes_ppc_draws_runs": ds_d, "bayes_ppc_map_runs": ds_m}
     for k in list(stages):
         if k.endswith("_runs"):
             stages[k] = stages[k].drop_vars([v for v in ("final_sphere_position", "sphere_radius") if v in stages[k]])

@@ -176,7 +176,7 @@ def classical_procedure(runner: DemRunner, observed: float, *, replicates: int =
     best = int(np.flatnonzero(asc["best"].to_numpy())[0])
     if np.nanmax(ya) < observed:
         notes.append(f"the steepest-ascent path never reached the observed {observed:.2f} deg (max {np.nanmax(ya):.2f}); "
-                     "the closest step is its last")
+                     f"the closest step is step {best + 1}")
     elif ya[0] >= observed:
         notes.append(f"the first ascent step is already at or above the observed angle ({ya[0]:.2f} deg)")
     log(f"  ascent: {done} of {len(pts)} steps, closest step {best + 1} ({ya[best]:.2f} deg)")

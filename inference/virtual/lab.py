@@ -209,7 +209,7 @@ class StageSeeds:
     with run ids below 1000 no two stages, truths or replicates share a packing."""
 
     base: int = 0
-    BLOCKS = {"pb": 1, "ascent": 2, "bbd": 3, "verify": 4, "bayes": 5, "ppc": 6, "lab": 9}
+    BLOCKS = {"pb": 1, "ascent": 2, "bbd": 3, "verify": 4, "bayes": 5, "ppc": 6, "retry": 7, "lab": 9}
 
     def seed(self, kind: str, truth_index: int = 0) -> int:
         if kind not in self.BLOCKS:
@@ -268,13 +268,15 @@ class DemRunner:
     def store(self, stage: str) -> Path:
         return self.root / f"{stage}.nc"
 
-    def complete(self, stage: str, run_ids) -> bool:
+    def missing(self, stage: str, run_ids) -> list:
+        """Run ids of ``run_ids`` not yet in the stage's store."""
         p = self.store(stage)
+        ids = np.asarray(run_ids).tolist()
         if not p.exists():
-            return False
+            return ids
         with xr.open_dataset(p) as ds:
             have = set(ds["run"].values.tolist())
-        return set(np.asarray(run_ids).tolist()) <= have
+        return [i for i in ids if i not in have]
 
     def run(self, stage: str, kind: str, design: pd.DataFrame, replicates: int) -> xr.Dataset:
         """Simulate (or load) ``design`` with ``replicates`` packings per run into ``<root>/<stage>.nc``;
@@ -285,11 +287,12 @@ class DemRunner:
         ids = design["run"].to_numpy()
         if int(ids.max()) >= 1000:
             raise ValueError(f"stage {stage}: run ids must stay below 1000 (packing seed blocks), got {ids.max()}")
-        done = self.complete(stage, ids)
-        if not done and not self.simulate:
-            raise MissingRuns(f"stage {stage!r}: runs missing in {self.store(stage)} (report-only: nothing simulated)")
-        if not done:
-            self.log(f"  DEM {stage}: {len(ids)} runs x {replicates} packings -> {self.store(stage)}")
+        todo = self.missing(stage, ids)
+        if todo and not self.simulate:
+            raise MissingRuns(f"stage {stage!r}: {len(todo)} runs missing in {self.store(stage)} (report-only: "
+                              "nothing simulated)")
+        if todo:
+            self.log(f"  DEM {stage}: {len(todo)} new runs x {replicates} packings -> {self.store(stage)}")
         ds = run_repose_campaign(design, self.store(stage), preset=self.preset, replicates=int(replicates),
                                  seed=self._seed(kind), packing=self.packing,
                                  batch_size=max(1, int(self.batch_size) // int(replicates)), quiet=self.quiet,

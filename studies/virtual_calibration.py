@@ -1,0 +1,472 @@
+"""The methods comparison with jaxdem in the loop (issue #13): the paper's classical procedure and the
+Bayesian procedure calibrating the same virtual seed, run for run.
+
+    python studies/virtual_calibration.py [--preset reduced] [--lab-replicates 6] [--replicates 2]
+        [--batch-size 8] [--truth NAME=VALUE ...] [--truths 1] [--seed 0] [--out studies/out/virtual_calibration]
+        [--report-only] [--quick]
+
+A hidden truth theta* (the paper's optimum for S5-S7, the PB centre for the rest; ``--truth`` changes
+it) is simulated on ``--lab-replicates`` packings of its own: the "lab" measures the whole-pile
+silhouette angle (mean, s.d.) and the bulk density of the settled fill.  Then, against that observation
+only, (1) the classical procedure of Tao et al. (2023), automated (:mod:`inference.virtual.classical`:
+PB screening -> steepest ascent -> Box-Behnken -> quadratic RSM -> target optimisation ->
+verification) and (2) the Bayesian procedure (:mod:`inference.virtual.bayesian`: space-filling start,
+GP, emcee, active acquisition in DEM batches, stop on the rule of
+:mod:`inference.calibration.active`, posteriors on the angle and on angle + bulk density, posterior
+predictive check).  Every DEM run goes through a resumable campaign store under
+``<out>/truth_NN/dem/``: re-run the same command after an interruption and only missing runs are
+simulated.  ``--report-only`` simulates nothing and reports what is on disk.  ``--truths K`` repeats
+with K-1 more truths drawn inside the PB box (coverage of the stated uncertainties).
+
+``--quick`` runs the whole chain on the ``tiny`` preset with short times, one replicate and a small
+MCMC: it checks the machinery (tests), its numbers mean nothing.
+
+Writes ``<out>/report.md``, ``<out>/summary.nc`` and per truth ``truth_NN/{lab,classical_*,bayes_*}.nc``
+(every stage a Dataset), posteriors (arviz netCDF) and PNG figures.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+import warnings
+from pathlib import Path
+
+import numpy as np
+import xarray as xr
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from inference.virtual import lab as L  # noqa: E402
+from inference.virtual.bayesian import (DEFAULT_SAMPLER, QUICK_SAMPLER, bayesian_procedure,  # noqa: E402
+                                        expected_bayesian_runs)
+from inference.virtual.classical import classical_procedure, expected_classical_runs  # noqa: E402
+
+#: --quick: the tiny preset made cheaper still (machinery only): fast lift, short settle and rest
+QUICK_CONFIG = {"n_seeds": 30, "cylinder_diameter": 0.0061, "lift_speed": 1.0, "settle_time": 0.02, "rest_time": 0.03,
+                "dt_fraction": 0.5, "chunk_steps": 500}
+HDI = 0.94
+METHODS = ("classical", "bayes_angle", "bayes_angle_density")
+METHOD_LABEL = {"classical": "classical (PB, ascent, BBD, RSM)", "bayes_angle": "Bayesian, angle",
+                "bayes_angle_density": "Bayesian, angle + bulk density"}
+
+
+def parse_assign(items, what="NAME=VALUE"):
+    out = {}
+    for s in items or []:
+        if "=" not in s:
+            raise SystemExit(f"error: expected {what}, got {s!r}")
+        k, v = s.split("=", 1)
+        try:
+            out[k.strip()] = float(v) if k.strip() != "template" else v
+        except ValueError:
+            out[k.strip()] = v
+    return out
+
+
+def settings_from_args(a) -> dict:
+    s = dict(preset=a.preset, lab_replicates=a.lab_replicates, replicates=a.replicates, batch_size=a.batch_size,
+             verify_replicates=a.verify_replicates, ppc_draws=a.ppc_draws, n_initial=a.initial,
+             max_points=a.max_points, seed=a.seed, truths=a.truths, config=parse_assign(a.config),
+             truth=parse_assign(a.truth), levels=a.levels, sampler=DEFAULT_SAMPLER, n_iso=2000, n_starts=50,
+             packing="per_run")
+    if a.quick:
+        # machinery only: one shared set of packings and one pile per DEM call, so that the DEM's compiled
+        # programs are reused across calls (a new packing or batch size costs a full XLA compile)
+        s.update(preset="tiny", config={**QUICK_CONFIG, **s["config"]}, sampler=QUICK_SAMPLER, n_iso=300, n_starts=10,
+                 packing="shared")
+        for k, v in dict(lab_replicates=3, replicates=1, verify_replicates=2, ppc_draws=4, n_initial=5,
+                         max_points=7, batch_size=1).items():
+            if getattr(a, {"n_initial": "initial"}.get(k, k)) == DEFAULTS[k]:
+                s[k] = v
+    for k in ("config",):
+        for n, v in s[k].items():
+            if isinstance(v, float) and v.is_integer() and n in ("n_seeds", "chunk_steps", "n_slices", "n_views"):
+                s[k][n] = int(v)
+    return s
+
+
+DEFAULTS = dict(lab_replicates=6, replicates=2, verify_replicates=3, ppc_draws=8, n_initial=8, max_points=24,
+                batch_size=8)
+
+
+def expected_runs(s) -> dict:
+    c = expected_classical_runs(s["replicates"], s["verify_replicates"])
+    b = expected_bayesian_runs(s["replicates"], s["n_initial"], s["max_points"], s["ppc_draws"], s["verify_replicates"])
+    return {"lab": s["lab_replicates"], **{f"classical: {k}": v for k, v in c.items()},
+            **{f"Bayesian: {k}": v for k, v in b.items()}}
+
+
+# ---------------------------------------------------------------------------------------------------
+# per-truth run and summary
+# ---------------------------------------------------------------------------------------------------
+
+def _hpd_inside(cal, point):
+    lp = cal.run.log_prob.reshape(-1)
+    thr = float(np.quantile(lp, 1.0 - HDI))
+    return bool(cal.log_posterior(np.asarray(point, float)[None])[0] >= thr)
+
+
+def summarise(truth, lab, cl, by, s) -> xr.Dataset:
+    """Per method and parameter: estimate, error vs theta*, stated uncertainty, theta* inside it."""
+    from inference.calibration import hdi
+
+    names = list(L.PARAMETER_NAMES)
+    box = {f.name: f for f in L.pb_factors(s["levels"])}
+    M, P = len(METHODS), len(names)
+    est, lo, hi, inside = (np.full((M, P), np.nan) for _ in range(4))
+    mapv = np.full((M, P), np.nan)
+    calibrated = np.zeros((M, P), int)
+    for j, n in enumerate(names):
+        est[0, j] = cl.estimate[n]
+        if n in cl.solution.ranges:
+            lo[0, j], hi[0, j] = cl.solution.ranges[n]
+            calibrated[0, j] = 1
+            inside[0, j] = float(lo[0, j] - 1e-12 <= truth.values[n] <= hi[0, j] + 1e-12)
+    for m, key in ((1, "angle"), (2, "angle+density")):
+        cal = by.calibrations[key]
+        for j, n in enumerate(names):
+            if n in cal.names:
+                k = list(cal.names).index(n)
+                x = cal.samples[:, k]
+                est[m, j] = float(np.median(x))
+                mapv[m, j] = float(cal.map[k])
+                lo[m, j], hi[m, j] = hdi(x, HDI)
+                inside[m, j] = float(lo[m, j] <= truth.values[n] <= hi[m, j])
+                calibrated[m, j] = 1
+            else:
+                est[m, j] = L.pb_centre(s["levels"])[n]
+    tv = truth.vector(names)
+    width = np.array([box[n].high - box[n].low for n in names])
+    ver_c = np.asarray(cl.stages["verification"][L.ANGLE].values[0], float)
+    sim_at = [float(np.nanmean(ver_c))] + [float(by.ppc[k].attrs["map_angle_mean"]) for k in ("angle", "angle+density")]
+    runs = [cl.total_runs, by.total_runs, by.total_runs]
+    dem_s = [float(sum(cl.dem_seconds.values())), float(sum(by.dem_seconds.values())),
+             float(sum(by.dem_seconds.values()))]
+    joint_in = [np.nan]
+    for key in ("angle", "angle+density"):
+        cal = by.calibrations[key]
+        joint_in.append(float(_hpd_inside(cal, [truth.values[n] for n in cal.names])))
+    ds = xr.Dataset(
+        {"truth": ("parameter", tv, {"long_name": "theta*"}),
+         "estimate": (("method", "parameter"), est, {"long_name": "RSM optimum (classical) / posterior median (Bayes); "
+                                                                  "not calibrated: PB centre"}),
+         "map": (("method", "parameter"), mapv),
+         "error": (("method", "parameter"), est - tv[None], {"long_name": "estimate - truth"}),
+         "relative_error_of_box": (("method", "parameter"), (est - tv[None]) / width[None],
+                                   {"long_name": "(estimate - truth) / PB range"}),
+         "uncertainty_low": (("method", "parameter"), lo, {"long_name": "94 % HDI (Bayes) / RSM solution-set range (classical)"}),
+         "uncertainty_high": (("method", "parameter"), hi),
+         "truth_inside": (("method", "parameter"), inside, {"long_name": "1: theta* inside the stated uncertainty; NaN: "
+                                                                        "parameter not calibrated"}),
+         "calibrated": (("method", "parameter"), calibrated),
+         "truth_in_joint_hpd": ("method", np.array(joint_in), {"long_name": "theta* inside the joint 94 % HPD region"}),
+         "dem_runs": ("method", np.array(runs), {"long_name": "DEM piles simulated by the method (the Bayesian "
+                                                               "posteriors share their runs)"}),
+         "dem_wall_seconds": ("method", np.array(dem_s), {"units": "s", "long_name": "DEM wall time (from the stores)"}),
+         "simulated_angle_at_estimate": ("method", np.array(sim_at), {"units": "degree"}),
+         "observed_angle": ((), float(lab["repose_angle_mean"]), {"units": "degree"}),
+         "observed_angle_sd": ((), float(lab["repose_angle_sd"]), {"units": "degree"}),
+         "observed_bulk_density": ((), float(lab["bulk_density_mean"]), {"units": "kg m-3"}),
+         "observed_bulk_density_sd": ((), float(lab["bulk_density_sd"]), {"units": "kg m-3"})},
+        coords={"method": list(METHODS), "parameter": names,
+                "box_low": ("parameter", [box[n].low for n in names]),
+                "box_high": ("parameter", [box[n].high for n in names])})
+    ds.attrs.update(truth_label=truth.label, truth_how=truth.how, preset=str(s["preset"]), hdi_prob=HDI,
+                    settings=json.dumps({k: v for k, v in s.items() if k != "sampler"}, default=str),
+                    sampler=json.dumps(s["sampler"]), seed=int(s["seed"]))
+    return ds
+
+
+def write_stages(tdir: Path, lab, cl, by):
+    files = []
+
+    def put(name, ds):
+        p = tdir / f"{name}.nc"
+        ds = ds.copy()
+        for k, v in list(ds.attrs.items()):
+            if isinstance(v, (bool, np.bool_)):
+                ds.attrs[k] = int(v)
+            elif v is None:
+                ds.attrs[k] = "none"
+            elif not isinstance(v, (str, int, float, np.integer, np.floating, list, tuple, np.ndarray)):
+                ds.attrs[k] = str(v)
+        ds.to_netcdf(p)
+        files.append(p)
+
+    put("lab", lab)
+    for k, v in cl.stages.items():
+        put(f"classical_{k}", v)
+    for k, v in by.stages.items():
+        put(f"{k}", v)
+    for k, p in by.ppc.items():
+        put(f"bayes_ppc_{k.replace('+', '_')}", p)
+    for k, c in by.calibrations.items():
+        p = tdir / f"bayes_posterior_{k.replace('+', '_')}.nc"
+        c.to_netcdf(p)
+        files.append(p)
+    return files
+
+
+def make_plots(tdir: Path, truth, lab, cl, by, s):
+    from inference.virtual import plots
+
+    files = []
+    ca, cj = by.calibrations["angle"], by.calibrations["angle+density"]
+    files.append(plots.corner_plot(ca, tdir / "corner.png", truth.values, cl.solution.best, cl.solution.iso_points,
+                                   overlay=cj, title=f"{truth.label}: posteriors (PB box), truth, RSM optimum and "
+                                                     "solution set"))
+    files.append(plots.ascent_plot(cl.stages["ascent"], tdir / "ascent.png", float(lab["repose_angle_mean"]),
+                                   float(lab["repose_angle_sd"])))
+    files.append(plots.history_plot(by.active.history, tdir / "active_history.png", s["replicates"]))
+    entries = {"lab (truth)": lab["repose_angle"].values,
+               "classical: RSM optimum": cl.stages["verification"][L.ANGLE].values[0],
+               "Bayes angle: MAP": by.ppc["angle"]["map_repose_angle"].values,
+               "Bayes angle: draws": by.ppc["angle"]["repose_angle"].values,
+               "Bayes angle+density: MAP": by.ppc["angle+density"]["map_repose_angle"].values,
+               "Bayes angle+density: draws": by.ppc["angle+density"]["repose_angle"].values}
+    files.append(plots.check_plot(entries, tdir / "check_angle.png", float(lab["repose_angle_mean"]),
+                                  float(lab["repose_angle_sd"])))
+    dens = {"lab (truth)": lab[L.DENSITY].values,
+            "classical: RSM optimum": cl.stages["verification"][L.DENSITY].values[0],
+            "Bayes angle: draws": by.ppc["angle"][L.DENSITY].values,
+            "Bayes angle+density: draws": by.ppc["angle+density"][L.DENSITY].values}
+    files.append(plots.check_plot(dens, tdir / "check_density.png", float(lab["bulk_density_mean"]),
+                                  float(lab["bulk_density_sd"]), quantity="bulk density of the settled fill",
+                                  units="kg m$^{-3}$"))
+    return files
+
+
+def run_truth(i, truth, s, out: Path, report_only: bool, log=print):
+    tdir = out / truth.label
+    tdir.mkdir(parents=True, exist_ok=True)
+    runner = L.DemRunner(tdir / "dem", preset=s["preset"], config=s["config"], batch_size=s["batch_size"],
+                         seeds=L.StageSeeds(s["seed"]), truth_index=i, simulate=not report_only, log=log,
+                         packing=s["packing"])
+    t0 = time.perf_counter()
+    log(f"{truth.label}: " + ", ".join(f"{n}={v:.4g}" for n, v in truth.values.items()))
+    lab = L.lab_observation(runner, truth, s["lab_replicates"])
+    log(f"  lab: angle {float(lab['repose_angle_mean']):.2f} +- {float(lab['repose_angle_sd']):.2f} deg, bulk density "
+        f"{float(lab['bulk_density_mean']):.1f} +- {float(lab['bulk_density_sd']):.1f} kg/m3 (n={int(lab['repose_angle_n'])})")
+    obs = float(lab["repose_angle_mean"])
+    log("  classical procedure")
+    cl = classical_procedure(runner, obs, replicates=s["replicates"], verify_replicates=s["verify_replicates"],
+                             levels=s["levels"], seed=s["seed"] + i, n_starts=s["n_starts"], n_iso=s["n_iso"], log=log)
+    log("  Bayesian procedure")
+    by = bayesian_procedure(runner, lab, replicates=s["replicates"], n_initial=s["n_initial"],
+                            max_points=s["max_points"], ppc_draws=s["ppc_draws"],
+                            verify_replicates=s["verify_replicates"], seed=s["seed"] + i, sampler=s["sampler"],
+                            levels=s["levels"], log=log)
+    summ = summarise(truth, lab, cl, by, s)
+    with xr.open_dataset(runner.store("lab")) as lab_store:
+        summ.attrs["lab_dem_wall_seconds"] = float(np.nansum(lab_store["wall_seconds"].values))
+    files = write_stages(tdir, lab, cl, by)
+    summ.to_netcdf(tdir / "summary.nc")
+    files += make_plots(tdir, truth, lab, cl, by, s)
+    return dict(truth=truth, lab=lab, cl=cl, by=by, summary=summ, files=files, seconds=time.perf_counter() - t0)
+
+
+# ---------------------------------------------------------------------------------------------------
+# report
+# ---------------------------------------------------------------------------------------------------
+
+def _f(v, d=4):
+    return "-" if v is None or not np.isfinite(v) else f"{v:.{d}g}"
+
+
+def identifiability_lines(r) -> list:
+    cl, by, summ = r["cl"], r["by"], r["summary"]
+    out = []
+    pb = cl.screening.effects
+    for n in L.PARAMETER_NAMES:
+        p = float(pb.loc[n, "p"])
+        j = list(summ.parameter.values).index(n)
+        w = [(float(summ.uncertainty_high[m, j] - summ.uncertainty_low[m, j]) /
+              float(summ.box_high[j] - summ.box_low[j])) for m in (1, 2)]
+        if n in by.names:
+            verdict = ("NOT identifiable from the angle at this scale" if w[0] > 0.6 else
+                       "weakly identified" if w[0] > 0.3 else "identified")
+            out.append(f"| {n} | {p:.3g} | {w[0]:.2f} | {w[1]:.2f} | {verdict} |")
+        else:
+            out.append(f"| {n} | {p:.3g} | fixed | fixed | {'PB: no significant effect' if p >= 0.05 else 'PB: SIGNIFICANT but held fixed by the Bayesian procedure'} |")
+    return out
+
+
+def truth_section(r, s) -> list:
+    truth, lab, cl, by, summ = r["truth"], r["lab"], r["cl"], r["by"], r["summary"]
+    L_ = [f"## {truth.label}", "", f"theta*: {truth.how}.", "",
+          f"Lab ({s['lab_replicates']} packings of its own): silhouette angle **{float(lab['repose_angle_mean']):.2f} +- "
+          f"{float(lab['repose_angle_sd']):.2f} deg** (mean +- s.d. of one pile), bulk density of the settled fill "
+          f"**{float(lab['bulk_density_mean']):.1f} +- {float(lab['bulk_density_sd']):.1f} kg/m^3**.", "",
+          "| method | DEM piles | DEM wall (s) | simulated angle at the estimate (deg) | vs observed (deg) | "
+          "theta* in joint 94 % HPD |", "|---|---|---|---|---|---|"]
+    obs = float(lab["repose_angle_mean"])
+    for m, key in enumerate(METHODS):
+        sim = float(summ.simulated_angle_at_estimate[m])
+        hp = float(summ.truth_in_joint_hpd[m])
+        L_.append(f"| {METHOD_LABEL[key]} | {int(summ.dem_runs[m])} | {float(summ.dem_wall_seconds[m]):.0f} | "
+                  f"{sim:.2f} | {sim - obs:+.2f} | {'-' if not np.isfinite(hp) else ('yes' if hp else 'NO')} |")
+    L_ += ["", "The two Bayesian rows share one set of DEM runs (the loop is driven by the angle; the second "
+           "posterior adds the bulk density of the same piles); the MAP and draw checks are run for each.", "",
+           "Estimates (classical: RSM optimum, non-significant parameters at the PB centre; Bayes: posterior median) "
+           "and stated uncertainty (classical: range of the RSM solution set; Bayes: 94 % HDI); `in` = theta* inside it:",
+           "", "| parameter | theta* | " + " | ".join(f"{METHOD_LABEL[k]}" for k in METHODS) + " |",
+           "|---|---|" + "---|" * len(METHODS)]
+    for j, n in enumerate(summ.parameter.values):
+        cells = []
+        for m in range(len(METHODS)):
+            if not summ.calibrated[m, j]:
+                cells.append(f"{_f(float(summ.estimate[m, j]))} (fixed)")
+                continue
+            ins = float(summ.truth_inside[m, j])
+            cells.append(f"{_f(float(summ.estimate[m, j]))} [{_f(float(summ.uncertainty_low[m, j]))}, "
+                         f"{_f(float(summ.uncertainty_high[m, j]))}], err {float(summ.error[m, j]):+.3g}, "
+                         f"{'in' if ins else '**OUT**'}")
+        L_.append(f"| {n} | {_f(float(summ.truth[j]))} | " + " | ".join(cells) + " |")
+    # classical details
+    scr = cl.screening
+    L_ += ["", "### Classical procedure", "",
+           f"- PB screening ({cl.runs['plackett_burman']} piles): significant at p < 0.05: "
+           f"{', '.join(cl.significant) or 'none'}; curvature test p = {scr.curvature['p']:.3g}; "
+           f"factors carried on: {', '.join(f.name for f in cl.bbd_factors)}.",
+           "- steepest ascent: " + ", ".join(f"step {int(rn)} {float(a):.2f}" for rn, a in
+                                             zip(cl.stages['ascent'].run.values, cl.stages['ascent'].repose_angle.values))
+           + f" deg; closest step {int(np.flatnonzero(cl.stages['ascent'].best.values)[0]) + 1}.",
+           "- Box-Behnken box: " + ", ".join(f"{f.name} [{f.low:.4g}, {f.high:.4g}]" for f in cl.bbd_factors)
+           + f"; RSM R^2 {cl.rsm.r2:.3f}, adj. {cl.rsm.adj_r2:.3f}, lack of fit p {cl.rsm.lack_of_fit.get('p', float('nan')):.3g}, "
+           f"residual s.d. {cl.rsm.std_dev:.2f} deg.",
+           "- target optimisation: optimum " + ", ".join(f"{n} {v:.4g}" for n, v in cl.solution.best.items())
+           + ("" if cl.solution.reachable else " (target NOT reachable: closest approach)") + "; solution set "
+           + ", ".join(f"{n} [{a:.4g}, {b:.4g}]" for n, (a, b) in cl.solution.ranges.items()) + ".",
+           f"- verification ({cl.verification['angle_n']} packings): {cl.verification['angle_mean']:.2f} deg "
+           f"(RSM predicted {cl.verification['rsm_predicted']:.2f}); the paper's relative error "
+           f"{cl.verification['relative_error_percent']:.1f} %."]
+    L_ += [f"- note: {n}" for n in cl.notes]
+    ca, cj = by.calibrations["angle"], by.calibrations["angle+density"]
+    h = by.active.history
+    L_ += ["", "### Bayesian procedure", "",
+           f"- active loop: {int(h.n_runs.values[0])} start points, then batches of "
+           f"{h.attrs['batch_size']} points; {len(by.active.y)} points x {s['replicates']} packings; stopping rule "
+           + (f"met after {by.active.n_runs_needed} points" if by.active.stopped else "NOT met") + ".",
+           f"- GP noise s.d. (fitted to every pile): angle {np.sqrt(by.gps['repose_angle'].noise_variance):.2f} deg "
+           f"(pooled replicate s.d. {by.pooled_sd['repose_angle']:.2f}), bulk density "
+           f"{np.sqrt(by.gps[L.DENSITY].noise_variance):.2f} kg/m^3 (pooled {by.pooled_sd[L.DENSITY]:.2f}).",
+           f"- sampler: angle {'converged' if ca.converged else 'NOT converged (' + '; '.join(ca.messages) + ')'}; "
+           f"angle + density {'converged' if cj.converged else 'NOT converged (' + '; '.join(cj.messages) + ')'}."]
+    for key in ("angle", "angle+density"):
+        p = by.ppc[key].attrs
+        L_.append(f"- posterior predictive check ({key}): {p['fraction_angle_within_2sd']:.2f} of "
+                  f"{by.ppc[key].sizes['draw']} posterior draws give an angle within the observed mean +- 2 s.d., "
+                  f"{p['fraction_density_within_2sd']:.2f} a bulk density within it; MAP: {p['map_angle_mean']:.2f} deg, "
+                  f"{p['map_density_mean']:.1f} kg/m^3.")
+    L_ += [f"- note: {n}" for n in by.notes]
+    L_ += ["", "How much the bulk density narrows each parameter (94 % HDI width / PB range; 1 = the whole box):", "",
+           "| parameter | PB p | HDI width, angle | HDI width, angle + density | verdict (angle) |", "|---|---|---|---|---|"]
+    L_ += identifiability_lines(r)
+    L_ += ["", "Figures: `corner.png` (posteriors, theta*, RSM optimum and solution set), `ascent.png`, "
+           "`active_history.png`, `check_angle.png`, `check_density.png`.", ""]
+    return L_
+
+
+def coverage_lines(results) -> list:
+    if len(results) < 2:
+        return []
+    S = xr.concat([r["summary"] for r in results], dim="case")
+    out = ["## Coverage over the truths", "",
+           f"{len(results)} truths; per method the fraction of calibrated parameters whose truth lies inside the stated "
+           "uncertainty, the joint HPD coverage, the mean absolute error / PB range, and runs used.", "",
+           "| method | marginal coverage | joint HPD coverage | mean abs. error / PB range | DEM piles (mean) |",
+           "|---|---|---|---|---|"]
+    for m, key in enumerate(METHODS):
+        ins = S.truth_inside.isel(method=m).values
+        cal = S.calibrated.isel(method=m).values.astype(bool)
+        err = np.abs(S.relative_error_of_box.isel(method=m).values)[cal]
+        jh = S.truth_in_joint_hpd.isel(method=m).values
+        out.append(f"| {METHOD_LABEL[key]} | {np.nanmean(ins[cal]):.2f} | "
+                   f"{'-' if not np.isfinite(jh).any() else f'{np.nanmean(jh):.2f}'} | {np.mean(err):.3f} | "
+                   f"{float(S.dem_runs.isel(method=m).mean()):.0f} |")
+    return out + [""]
+
+
+def write_report(out: Path, results, s, missing, argv, t0) -> Path:
+    lines = ["# Virtual calibration: classical vs Bayesian with jaxdem in the loop", "",
+             f"Preset `{s['preset']}`" + (f" with {s['config']}" if s["config"] else "") + f"; lab {s['lab_replicates']} "
+             f"packings; {s['replicates']} packings per design point; {s['verify_replicates']} at each estimate; DEM "
+             f"batches of {s['batch_size']} piles; PB levels {s['levels']}; seed {s['seed']}. Angles: whole-pile "
+             "silhouette (photo routine). Published numbers used as references only: the paper's optimum (the default "
+             "truth), Table 1/2 PB levels, Table 5 relative BBD widths.", ""]
+    if s["preset"] == "tiny":
+        lines += ["**tiny preset (`--quick`): machinery check only, the numbers mean nothing.**", ""]
+    if s["packing"] == "shared":
+        lines += ["**Shared packings (`--quick`): every stage, the lab included, used the same packings; the lab is "
+                  "not independent of the procedures.**", ""]
+    lines += ["Expected DEM piles per truth (upper bounds where the procedure may stop early): "
+              + ", ".join(f"{k} {v}" for k, v in expected_runs(s).items()) + f"; total at most {sum(expected_runs(s).values())}.", ""]
+    for m in missing:
+        lines += [f"**{m}**", ""]
+    for r in results:
+        lines += truth_section(r, s)
+    lines += coverage_lines(results)
+    lines += [f"Run time of this invocation {time.time() - t0:.0f} s. Command: `python studies/virtual_calibration.py "
+              + " ".join(argv) + "`.", ""]
+    p = out / "report.md"
+    p.write_text("\n".join(lines))
+    return p
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--preset", default="reduced")
+    ap.add_argument("--config", action="append", default=[], metavar="FIELD=VALUE",
+                    help="change a preset field (jaxdem.presets.ReposeConfig), repeatable")
+    ap.add_argument("--lab-replicates", type=int, default=DEFAULTS["lab_replicates"])
+    ap.add_argument("--replicates", type=int, default=DEFAULTS["replicates"], help="packings per design point")
+    ap.add_argument("--verify-replicates", type=int, default=DEFAULTS["verify_replicates"],
+                    help="packings at the RSM optimum and at each MAP")
+    ap.add_argument("--batch-size", type=int, default=DEFAULTS["batch_size"],
+                    help="DEM piles per batched call (points x replicates)")
+    ap.add_argument("--ppc-draws", type=int, default=DEFAULTS["ppc_draws"])
+    ap.add_argument("--initial", type=int, default=DEFAULTS["n_initial"], help="Bayesian start points (LHS)")
+    ap.add_argument("--max-points", type=int, default=DEFAULTS["max_points"], help="Bayesian loop: at most this many points")
+    ap.add_argument("--truth", action="append", default=[], metavar="NAME=VALUE", help="change theta* (SI units)")
+    ap.add_argument("--truths", type=int, default=1, help="K truths (K-1 drawn in the PB box): coverage")
+    ap.add_argument("--levels", choices=("table2", "table1"), default="table2",
+                    help="PB levels: as used in the paper's Table 2 (default) or as printed in Table 1")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--out", default=str(ROOT / "studies" / "out" / "virtual_calibration"))
+    ap.add_argument("--report-only", action="store_true", help="simulate nothing; report what the stores hold")
+    ap.add_argument("--quick", action="store_true", help="tiny preset, whole chain, machinery only (tests)")
+    a = ap.parse_args(argv)
+    warnings.filterwarnings("ignore", category=FutureWarning)
+    warnings.filterwarnings("ignore", category=UserWarning)
+    argv = sys.argv[1:] if argv is None else list(argv)
+    s = settings_from_args(a)
+    out = Path(a.out)
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.time()
+    exp = expected_runs(s)
+    print(f"expected DEM piles per truth (at most): {sum(exp.values())} ("
+          + ", ".join(f"{k} {v}" for k, v in exp.items()) + f"); {s['truths']} truth(s): at most "
+          f"{s['truths'] * sum(exp.values())} piles; preset {s['preset']}", flush=True)
+    truths = L.draw_truths(s["truths"], seed=s["seed"], overrides=s["truth"], levels=s["levels"])
+    results, missing = [], []
+    for i, t in enumerate(truths):
+        try:
+            results.append(run_truth(i, t, s, out, a.report_only))
+        except L.MissingRuns as exc:
+            if not a.report_only:
+                raise
+            missing.append(f"{t.label}: incomplete ({exc})")
+            print(f"{t.label}: incomplete, not reported ({exc})")
+    if results:
+        xr.concat([r["summary"] for r in results], dim="case").assign_coords(
+            case=[r["truth"].label for r in results]).to_netcdf(out / "summary.nc")
+    p = write_report(out, results, s, missing, argv, t0)
+    print(f"report: {p} ({time.time() - t0:.0f} s)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

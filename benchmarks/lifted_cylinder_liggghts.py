@@ -60,8 +60,8 @@ LIGGGHTS_DIR = HERE / "liggghts"
 INPUT = LIGGGHTS_DIR / "lifted_cylinder.in"
 DEFAULT_OUT = HERE / "out" / "lifted_cylinder_liggghts"
 NCLASSES = 5  # size classes in lifted_cylinder.in (scale1..5, w1..5)
-CYL_SEGMENTS = 96  # facets around the mesh cylinder
-CYL_ROW = 2e-3  # m, height of one row of facets
+CYL_SEGMENTS = 48  # facets around the mesh cylinder (vertices 13 um outside the radius at 12.3 mm)
+CYL_ROW = 10e-3  # m, height of one row of facets (the moving mesh costs per triangle: 96 x 2 mm rows made lift steps 1.4x slower)
 PAPER_OPTIMUM = {"friction_pw": 0.31, "friction_pp": 0.424, "rolling_friction_pp": 0.085}
 DEFAULT_SETTINGS = [dict(PAPER_OPTIMUM), {**PAPER_OPTIMUM, "rolling_friction_pp": 0.05},
                     {**PAPER_OPTIMUM, "rolling_friction_pp": 0.12}]
@@ -376,18 +376,20 @@ def run_liggghts_pile(exe, scn: dict, params: dict, replicate: int, folder: Path
             res = subprocess.run(cmd, stdout=f, stderr=subprocess.STDOUT, cwd=ROOT, timeout=timeout)
         wall = time.perf_counter() - t0
         text = (folder / f"{stem}.log").read_text(errors="replace")
-        if res.returncode != 0 or "ERROR" in text or "DONE" not in text:
+        short = "INSERTION_SHORT" in text
+        if res.returncode != 0 or "ERROR" in text or ("DONE" not in text and not short):
             err = [ln for ln in text.splitlines() if "ERROR" in ln]
             raise RuntimeError(f"LIGGGHTS pile {stem} (np={ranks}) failed: {err[-1] if err else res.returncode} "
                                f"(log {folder / (stem + '.log')})")
         info = parse_log(text)
-        if info.get("seeds_inserted", scn["n_seeds"]) >= scn["n_seeds"] - 0.5:
+        if not short and info.get("seeds_inserted", scn["n_seeds"]) >= scn["n_seeds"] - 0.5:
             break
         log(f"[liggghts] {stem}: insert/pack placed only {info['seeds_inserted']:.0f} of {scn['n_seeds']} seeds in "
             f"{scn['insert_height'] * 1e3:.1f} mm: again with a 1.5x taller region")
         scn = with_insert_height(scn, 1.5 * scn["insert_height"])
     else:
-        raise RuntimeError(f"LIGGGHTS pile {stem}: insert/pack could not place {scn['n_seeds']} seeds")
+        raise RuntimeError(f"LIGGGHTS pile {stem}: insert/pack could not place {scn['n_seeds']} seeds (with {ranks} "
+                           "ranks each rank places only seeds whose bounding sphere fits its part of the cylinder)")
     info["insert_height"] = scn["insert_height"]
     info["cylinder_height"] = scn["cylinder_height"]
     at_rest = info["phases"].get("rest", {}).get("ke", np.inf) < scn["ke_rest"]
@@ -602,7 +604,9 @@ def main(argv=None):
             _pool(exe, scn, todo, lig_dir, 1, a.ranks, "mpi")
         else:
             _pool(exe, scn, todo, lig_dir, a.jobs, 1, "jobs")
-        if a.liggghts_mode == "both" and a.mpi_piles > 0:
+        if a.liggghts_mode == "both" and a.mpi_piles > 0 and a.ranks < 2:
+            log("[liggghts] one usable core: no mpirun comparison (--ranks 1)")
+        elif a.liggghts_mode == "both" and a.mpi_piles > 0:
             p = full_params(settings[0])
             mtodo = [(0, r, p) for r in range(a.mpi_piles) if not (mpi_dir / f"s0_r{r}.dump").exists()]
             _pool(exe, scn, mtodo, mpi_dir, 1, a.ranks, "mpi")

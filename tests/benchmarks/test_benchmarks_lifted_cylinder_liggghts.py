@@ -71,6 +71,7 @@ def test_input_declares_exactly_the_variables_the_script_passes(reduced):
     assert len(re.findall(r"particletemplate/multisphere", text)) == LC.NCLASSES
     assert "rolling_friction ${rolling}" in text and "move/mesh mesh cyl linear 0. 0. ${vlift}" in text
     assert "zplane 0.0" in text and "mesh n_meshes 1 meshes cyl" in text
+    assert "INSERTION_SHORT" in text and text.rstrip().endswith("label the_end")  # short insertion: stop early
     cmd = LC.liggghts_command("liggghts", v)
     assert cmd[:3] == ["liggghts", "-in", str(LC.INPUT)] and cmd.count("-var") == len(v)
 

@@ -434,14 +434,50 @@ def measure_pile(xyz, radius, scn: dict, measure_image: bool = True) -> dict:
 
 # ---- jaxdem --------------------------------------------------------------------------------------
 
-def jaxdem_piles(cfg, scn, settings, replicates, folder: Path, batch: int, run: bool = True) -> list:
-    """Run the missing (setting, replicate) piles with jaxdem in batches of ``batch``; one netCDF per pile."""
+def jaxdem_pool(argv, todo, folder: Path, processes: int):
+    """The piles ``todo`` [(setting, replicate)] in ``processes`` concurrent jaxdem processes (this script
+    with ``--jaxdem-subset``), each pinned to its share of the cores with a single-threaded XLA; records
+    the pool's wall time in ``folder/pools.jsonl`` (seconds per angle = wall / piles)."""
+    import subprocess
+
+    if not todo:
+        return
+    groups = [g for g in (todo[k::processes] for k in range(processes)) if g]
+    cores = sorted(os.sched_getaffinity(0))
+    per = max(len(cores) // len(groups), 1)
+    base = [a for a in argv if a != "--json"]
+    log(f"[jaxdem] {len(todo)} piles in {len(groups)} processes: {groups}")
+    t0 = time.perf_counter()
+    procs = []
+    for k, g in enumerate(groups):
+        env = dict(os.environ, OMP_NUM_THREADS="1", XLA_FLAGS=(os.environ.get("XLA_FLAGS", "") +
+                   " --xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1").strip())
+        sub = ";".join(f"{i}:{r}" for i, r in g)
+        cmd = ["taskset", "-c", ",".join(str(c) for c in cores[k * per:(k + 1) * per] or cores),
+               sys.executable, str(Path(__file__).resolve()), *base, "--no-liggghts", "--jaxdem-processes", "1",
+               "--jaxdem-subset", sub]
+        procs.append(subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL))
+    for pr in procs:
+        if pr.wait() != 0:
+            raise RuntimeError(f"jaxdem process failed (exit {pr.returncode})")
+    wall = time.perf_counter() - t0
+    with open(folder / "pools.jsonl", "a") as f:
+        f.write(json.dumps(dict(mode=f"{len(groups)} processes", processes=len(groups), piles=len(todo),
+                                wall_s=wall)) + "\n")
+    log(f"[jaxdem] pool done in {wall:.0f} s ({wall / len(todo):.1f} s per angle, whole machine)")
+
+
+def jaxdem_piles(cfg, scn, settings, replicates, folder: Path, batch: int, run: bool = True, subset=None) -> list:
+    """Run the missing (setting, replicate) piles with jaxdem in batches of ``batch``; one netCDF per pile.
+    ``subset``: only these (setting, replicate) piles."""
     from jaxdem.repose import simulate_repose
 
     folder.mkdir(parents=True, exist_ok=True)
     todo = [(i, r) for i, s in enumerate(settings) for r in range(replicates)
             if not (folder / f"s{i}_r{r}.nc").exists() or
             json.loads(_nc_attr(folder / f"s{i}_r{r}.nc", "benchmark_setting")) != full_params(s)]
+    if subset is not None:
+        todo = [t for t in todo if t in subset]
     if run:
         for b0 in range(0, len(todo), batch):
             chunk = todo[b0:b0 + batch]
@@ -551,6 +587,11 @@ def main(argv=None):
     ap.add_argument("--insert-fraction", type=float, default=0.25,
                     help="solid fraction of the LIGGGHTS insertion region (sets its height; default 0.25; a pile "
                          "whose insertion falls short is rerun with a 1.5x taller region, up to 3 times)")
+    ap.add_argument("--jaxdem-processes", type=int, default=1,
+                    help="concurrent jaxdem processes, each pinned to its share of the cores with a single-threaded "
+                         "XLA (default 1: one process using the machine as XLA likes); seconds per angle = wall of "
+                         "the pool / piles")
+    ap.add_argument("--jaxdem-subset", default=None, help=argparse.SUPPRESS)
     ap.add_argument("--no-jaxdem", action="store_true")
     ap.add_argument("--no-liggghts", action="store_true")
     ap.add_argument("--no-image", action="store_true", help="skip the image/silhouette angles (faster report)")
@@ -612,7 +653,14 @@ def main(argv=None):
             _pool(exe, scn, mtodo, mpi_dir, 1, a.ranks, "mpi")
 
     # jaxdem piles
-    if not a.no_jaxdem:
+    if not a.no_jaxdem and a.jaxdem_subset is not None:  # a worker of jaxdem_pool
+        subset = [tuple(int(v) for v in t.split(":")) for t in a.jaxdem_subset.split(";")]
+        jaxdem_piles(cfg, scn, settings, a.replicates, jax_dir, a.batch, subset=subset)
+        return
+    if not a.no_jaxdem and a.jaxdem_processes > 1 and not a.report_only:
+        todo = jaxdem_piles(cfg, scn, settings, a.replicates, jax_dir, a.batch, run=False)
+        jaxdem_pool(argv if argv is not None else sys.argv[1:], todo, jax_dir, a.jaxdem_processes)
+    elif not a.no_jaxdem:
         jaxdem_piles(cfg, scn, settings, a.replicates, jax_dir, a.batch, run=not a.report_only)
 
     # measure everything stored
@@ -657,6 +705,10 @@ def main(argv=None):
                 for k, v in pools.items()}
     lig_best = min(((v, k) for k, v in per_mode.items() if v is not None), default=(None, None))
     jax_spa = float(np.mean(jax_walls)) if jax_walls else None
+    jpools = _pools(jax_dir)  # multi-process pools: wall of the pool / piles (whole machine)
+    if jpools and not a.no_jaxdem:
+        jax_spa = sum(p["wall_s"] for p in jpools) / sum(p["piles"] for p in jpools)
+        report["jaxdem_pools"] = jpools
     report.update(
         jaxdem_seconds_per_angle=jax_spa,
         liggghts_seconds_per_angle=lig_best[0],

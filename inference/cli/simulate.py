@@ -5,8 +5,9 @@ Without ``--design`` one parameter set is run (the ``--set`` values, the rest at
 with ``--design CSV`` every row is a run (``--set`` fills columns the CSV lacks).  With ``--out`` the
 runs go through a resumable campaign: each finished batch is appended to the netCDF file atomically and
 a re-run of the same command skips the finished runs (``--out`` is checked before anything is simulated).
-A design may carry named extra columns (``--carry repose_angle``): they are checked, not simulated, and
-echoed in the output; any other unknown column is refused.  The contact model is configuration:
+A design may carry named extra columns (``--carry repose_angle``): they are checked, not simulated,
+echoed in the output and stored as run variables (attrs ``carried="true"``; named ``COL_carried`` where a
+simulated variable has the name, e.g. ``repose_angle_carried``); any other unknown column is refused.  The contact model is configuration:
 ``--config rolling_model=cdt`` (edem, cdt, epsd, none), ``--config limit_normal_force=true``.
 ``--workers N`` runs the batches on an embedded Dask LocalCluster of N worker processes,
 ``--scheduler ADDRESS`` on an existing Dask cluster (only this process writes the store; with either,
@@ -16,7 +17,8 @@ echoed in the output; any other unknown column is refused.  The contact model is
 ``{"repose_angle": [...], "repose_angle_image": [...], "runs": N, "replicates": R, "wall_seconds": S}``
 (angles per run, mean over replicates, degrees; plus ``repose_angle_silhouette`` (whole-pile view),
 ``repose_angle_sd``, ``run``, ``parameters`` {NAME: [value per run]} (SI units), ``rolling_model``,
-``limit_normal_force``, ``carried`` {COL: [...]}, ``preset``, ``out``).  A run that goes unstable is a
+``limit_normal_force``, ``carried`` {COL: [...]}, ``carried_variables`` {COL: name in the Dataset},
+``preset``, ``out``).  A run that goes unstable is a
 one-line error naming the run, the step and the likely cause (exit 2).
 """
 from __future__ import annotations
@@ -46,7 +48,7 @@ def register(subparsers):
                    help="change a preset field, e.g. cylinder_diameter=0.1 or rest_time=1.5 (repeatable)")
     p.add_argument("--design", default=None, metavar="CSV", help="design CSV: one run per row, parameter columns")
     p.add_argument("--carry", action="append", default=[], metavar="COL[,COL...]",
-                   help="design columns that are not parameters, kept and echoed (e.g. repose_angle of a paper table)")
+                   help="design columns that are not parameters, kept, echoed and stored as run variables (e.g. repose_angle of a paper table, stored as repose_angle_carried)")
     p.add_argument("--replicates", type=int, default=1, metavar="N", help="random packings per run (default 1)")
     p.add_argument("--seed", type=int, default=0, help="random seed of replicate 0 (default 0)")
     p.add_argument("--packing", default="shared", choices=["shared", "per_run"],
@@ -123,6 +125,55 @@ def _read_design(args, parameters):
     return df.drop(columns=carry), carried
 
 
+def carried_name(column: str, simulated) -> str:
+    """Name of a carried design column in the runs Dataset: its own, or ``COL_carried`` where a simulated
+    variable has that name (``repose_angle`` of a paper table beside the simulated ``repose_angle``)."""
+    return f"{column}_carried" if column in simulated else column
+
+
+def _carried_variable(values, run_ids, all_runs, column: str):
+    """One carried column as a run variable over ``all_runs`` (NaN, or "" for text, where not in the design)."""
+    import numpy as np
+    import xarray as xr
+
+    values = np.asarray(values)
+    numeric = values.dtype.kind in "biuf"
+    full = np.full(len(all_runs), np.nan) if numeric else np.full(len(all_runs), "", dtype=object)
+    where = {int(r): i for i, r in enumerate(all_runs)}
+    for r, v in zip(run_ids, values):
+        full[where[int(r)]] = float(v) if numeric else str(v)
+    return xr.DataArray(full, dims=("run",), coords={"run": all_runs},
+                        attrs={"carried": "true", "design_column": column,
+                               "long_name": f"design column {column!r}, carried (not simulated)"})
+
+
+def _store_carried(ds, carried: dict, design_df, out):
+    """Add the carried columns to ``ds`` and, with ``--out``, to the store (rewritten atomically; its other
+    runs keep what they had).  Returns (ds, {column: variable name})."""
+    import numpy as np
+
+    from jaxdem.campaign import write_atomic
+
+    run_ids = design_df["run"].to_numpy() if "run" in design_df else np.arange(len(design_df))
+    simulated = [v for v in ds.data_vars if ds[v].attrs.get("carried") != "true"]
+    names = {c: carried_name(c, simulated) for c in carried}
+    for c, name in names.items():
+        ds[name] = _carried_variable(carried[c], run_ids, ds["run"].values, c)
+    if out is not None:
+        from inference.cli._common import open_netcdf
+
+        store = open_netcdf(out, "runs store")
+        for c, name in names.items():
+            old = store[name] if name in store else None
+            new = _carried_variable(carried[c], run_ids, store["run"].values, c)
+            if old is not None:  # runs of the store that are not in this design keep their values
+                new = new.where(new["run"].isin(run_ids), old)
+                new.attrs = dict(ds[name].attrs)
+            store[name] = new
+        write_atomic(store, out)
+    return ds, names
+
+
 def _modulus_hint(values) -> str:
     low = [float(v) for v in values if float(v) < MODULUS_HINT_BELOW]
     if not low:
@@ -183,6 +234,9 @@ def run(args) -> int:
                              progress=not args.quiet, measure_image=not args.no_image, packing=args.packing,
                              **configs)
     wall = time.perf_counter() - t0
+    stored_as = {}
+    if carried:
+        ds, stored_as = _store_carried(ds, carried, design_df, args.out)
 
     def listify(name):
         a = ds[name].mean("replicate").values if name in ds else np.full(ds.sizes["run"], np.nan)
@@ -204,6 +258,7 @@ def run(args) -> int:
         "rolling_model": ds.attrs.get("rolling_model", "edem"),
         "limit_normal_force": bool(int(ds.attrs.get("limit_normal_force", 0))),
         "carried": carried,
+        "carried_variables": stored_as,
     }
     if "campaign_status" in ds.attrs:  # per-worker status of the campaign (Dask or this process)
         status = json.loads(ds.attrs["campaign_status"])

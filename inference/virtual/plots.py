@@ -90,9 +90,9 @@ def corner_plot(cal, path, truth: dict, rsm_optimum: dict | None = None, solutio
         if overlay is not None:
             from matplotlib.lines import Line2D
             handles[f"posterior ({labels[1]}), 10/50 % contours"] = Line2D([], [], color="tab:blue")
-        fig.legend(handles.values(), handles.keys(), loc="upper right", bbox_to_anchor=(0.98, 0.98), frameon=False)
         fig.suptitle(title or "Posterior of the contact parameters (box: PB levels)", x=0.02, ha="left")
-        fig.tight_layout()
+        fig.tight_layout(rect=(0, 0, 1, 0.97))
+        fig.legend(handles.values(), handles.keys(), loc="upper right", bbox_to_anchor=(0.98, 0.93), frameon=False)
         fig.savefig(path)
         plt.close(fig)
     return str(path)

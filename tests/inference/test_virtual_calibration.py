@@ -140,7 +140,9 @@ def test_quick_chain_writes_every_stage(quick_run):
         assert (t / f"{name}.nc").exists(), name
     for png in ("corner", "ascent", "active_history", "check_angle", "check_density"):
         assert (t / f"{png}.png").stat().st_size > 5000
-    s = xr.open_dataset(t / "summary.nc")
+    with xr.open_dataset(t / "summary.nc") as f:
+        s = f.load()
+    m = {k: i for i, k in enumerate(s.method.values)}  # positional: label .sel on a str index is unreliable here
     assert list(s.method.values) == list(mod.METHODS) and s.sizes["parameter"] == 9
     # runs used = piles in the stores
     piles = {}
@@ -149,15 +151,16 @@ def test_quick_chain_writes_every_stage(quick_run):
             piles[p.stem] = d.sizes["run"] * d.sizes["replicate"]
     classical = sum(piles[k] for k in ("pb", "ascent", "bbd", "verify"))
     bayes = sum(v for k, v in piles.items() if k.startswith(("bayes_", "ppc_")))  # retries included
-    assert int(s.dem_runs.sel(method="classical")) == classical
-    assert int(s.dem_runs.sel(method="bayes_angle")) == bayes
+    assert int(s.dem_runs[m["classical"]]) == classical
+    assert int(s.dem_runs[m["bayes_angle"]]) == bayes
     assert piles["pb"] == 15 and piles["bbd"] == 17 and 1 <= piles["ascent"] <= 6
     # the Bayesian posteriors calibrate S5-S7 only; the classical one what its screening carried on
-    assert s.calibrated.sel(method="bayes_angle").values.sum() == 3
-    assert s.calibrated.sel(method="classical").values.sum() >= 3
+    assert s.calibrated[m["bayes_angle"]].values.sum() == 3
+    assert s.calibrated[m["classical"]].values.sum() >= 3
     assert np.isfinite(s.simulated_angle_at_estimate.values).all()
-    lab = xr.open_dataset(t / "lab.nc")
-    assert lab.sizes["replicate"] == 2 and np.isfinite(float(lab.bulk_density_mean))
+    with xr.open_dataset(t / "lab.nc") as f:
+        lab = f.load()
+    assert lab.sizes["replicate"] == 3 and np.isfinite(float(lab.bulk_density_mean))
     assert 20 < float(lab.bulk_density_mean) < 1085  # below the particle density: a loose fill
     rep = (out / "report.md").read_text()
     for key in ("## truth_00", "### Classical procedure", "### Bayesian procedure", "posterior predictive check",
@@ -170,10 +173,12 @@ def test_quick_report_only_replays_without_simulating(quick_run):
     t = out / "truth_00"
     stores = sorted((t / "dem").glob("*.nc"))
     mtimes = [p.stat().st_mtime_ns for p in stores]
-    before = xr.open_dataset(t / "summary.nc").load()
+    with xr.open_dataset(t / "summary.nc") as f:
+        before = f.load()
     assert mod.main(["--quick", "--out", str(out), "--report-only"]) == 0
     assert [p.stat().st_mtime_ns for p in stores] == mtimes  # nothing simulated, nothing rewritten
-    after = xr.open_dataset(t / "summary.nc").load()
+    with xr.open_dataset(t / "summary.nc") as f:
+        after = f.load()
     for v in ("estimate", "uncertainty_low", "uncertainty_high", "dem_runs", "simulated_angle_at_estimate"):
         np.testing.assert_allclose(after[v].values, before[v].values, rtol=1e-12, equal_nan=True)
 

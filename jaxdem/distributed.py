@@ -108,7 +108,10 @@ class WorkerSetup(WorkerPlugin):
             cores = self.core_sets[slot % len(self.core_sets)]
             _pin_process(cores)
         os.environ["JAXDEM_WORKER_SLOT"] = str(slot)
-        worker.jaxdem_setup = {"slot": slot, "cores": cores}
+        from .compile_cache import enable_compilation_cache
+
+        # workers share compiled simulations on disk (JAXDEM_COMPILATION_CACHE=off: each compiles)
+        worker.jaxdem_setup = {"slot": slot, "cores": cores, "compilation_cache": enable_compilation_cache()}
 
     def teardown(self, worker):  # pragma: no cover - nothing to undo
         pass

@@ -330,7 +330,12 @@ def _cached(key, make, keep: int = 6):
 
 
 def _new_sim(Simulation, bodies, dt, domain, cfg: ReposeConfig):
-    kw = {"skin": cfg.skin_fraction * float(np.max(np.asarray(bodies.sphere_radius)))}
+    # skin from the largest sphere the preset allows (not this packing's largest): the same Config,
+    # hence the same compiled program, for every packing
+    r_max = float(np.max(_template(cfg).radii)) * float(cfg.size_range[1])
+    from .simulate import CONTACT_SKIN_FRACTION
+
+    kw = {"skin": cfg.skin_fraction * r_max, "contact_skin": min(CONTACT_SKIN_FRACTION, cfg.skin_fraction) * r_max}
     import dataclasses
 
     from .simulate import Config
@@ -543,9 +548,11 @@ def _batched_bodies(template, pack_of, copy_seeds):
 
 def _grid_domain(cfg, bodies, top):
     """Wall height of the cylinder and the cell-grid box: the cylinder, or the base of a 15-degree cone
-    of the loose bulk volume, whichever is wider."""
-    col_height = max(top + 5e-3, cfg.generation_height)
-    bulk = float(np.sum(np.asarray(bodies.volume)[0])) / SETTLED_PACKING
+    of the loose bulk volume, whichever is wider.  Both follow the preset, not the packing (the wall
+    height is rounded up to 5 mm, the bulk is that of seeds of nominal size), so batches of other
+    packings get the same grid and share the compiled program."""
+    col_height = max(math.ceil((top + 5e-3) / 5e-3) * 5e-3, cfg.generation_height)
+    bulk = cfg.n_seeds * float(_template(cfg).volume) / SETTLED_PACKING
     reach = 1.3 * max(0.5 * cfg.cylinder_diameter,
                       (3.0 * bulk / (math.pi * math.tan(math.radians(15.0)))) ** (1.0 / 3.0)) + 5e-3
     return col_height, reach, ((-reach, -reach, -2e-3), (reach, reach, col_height + 5e-3))

@@ -450,10 +450,10 @@ class Simulation:
                 # the kernel runs over the near contacts only, an unused Verlet slot costs a distance
                 # at each refresh: room for a settled bed from the start (a regrowth recompiles)
                 cap = max(cap, int(NEAR_PAIR_SLOTS_PER_SPHERE * xs.shape[1]))
-            cfg = dataclasses.replace(cfg, pair_capacity=cap)
+            cfg = dataclasses.replace(cfg, pair_capacity=-(-cap // 256) * 256)  # rounded: fewer distinct programs
         if cfg.max_per_cell == 0:
             occ = max(max_cell_numpy(x, cfg.grid_lower, cfg.cell_size, cfg.grid_shape) for x in xs)
-            cfg = dataclasses.replace(cfg, max_per_cell=int(1.5 * occ) + 4)
+            cfg = dataclasses.replace(cfg, max_per_cell=-(-(int(1.5 * occ) + 4) // 4) * 4)
         if cfg.wall_capacity == 0:
             from .walls import wall_geometry
 

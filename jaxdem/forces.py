@@ -127,9 +127,32 @@ def wall_contacts(cfg, table, idx, h_t, h_r, state, params, dt):
     return rows, bw.reshape(W * K), jnp.where(mw1, wxi, 0.0), jnp.where(mw1, whr, 0.0), listed
 
 
-def _wall_rows(idx):
-    W, K = idx.shape
-    return jnp.broadcast_to(jnp.arange(W, dtype=jnp.int32)[:, None], (W, K))
+def contact_block_size(cfg, n):
+    """Entries per kernel block for a list of ``n`` slots (at least 1, at most ``n``)."""
+    return int(max(min(cfg.contact_block, n), 1))
+
+
+def _wall_forces(cfg, state, table, params, dt, N, ft_b, n_blocks, blk):
+    """Add the sphere-wall contacts of the first ``n_blocks`` blocks of ``blk`` columns of each wall's
+    list to ``ft_b``; returns (ft_b, wall_hist_t, wall_hist_r) (the wall histories stay per sphere)."""
+    wall_hist_t, wall_hist_r = state.wall_hist_t, state.wall_hist_r
+    if not wall_hist_t.shape[0]:
+        return ft_b, wall_hist_t, wall_hist_r
+    S = table.shape[0]
+    W, K = state.nbr.wall_idx.shape
+    idx_all = jnp.pad(state.nbr.wall_idx, ((0, 0), (0, (-K) % blk)), constant_values=S)
+    rw_ = jnp.broadcast_to(jnp.arange(W, dtype=jnp.int32)[:, None], (W, blk))
+
+    def wall_block(k, carry):
+        ft_b, wht, whr = carry
+        idx = jax.lax.dynamic_slice(idx_all, (jnp.int32(0), (k * blk).astype(jnp.int32)), (W, blk))
+        idc = jnp.minimum(idx, S - 1)
+        rows, seg, wht_new, whr_new, _ = wall_contacts(cfg, table, idx, wht[rw_, idc], whr[rw_, idc],
+                                                       state, params, dt)
+        return (ft_b + jax.ops.segment_sum(rows, seg, N), wht.at[rw_, idx].set(wht_new, mode="drop"),
+                whr.at[rw_, idx].set(whr_new, mode="drop"))
+
+    return jax.lax.fori_loop(0, n_blocks, wall_block, (ft_b, wall_hist_t, wall_hist_r))
 
 
 def _dense_contacts(cfg, state, table, params, dt, N, blocks=None):
@@ -140,16 +163,8 @@ def _dense_contacts(cfg, state, table, params, dt, N, blocks=None):
     valid = jnp.arange(P) < jnp.minimum(nbr.n_pairs, P)
     rows, seg, hist_t, hist_r = pair_contacts(cfg, table, nbr.i, nbr.j, valid, state.hist_t, state.hist_r, params, dt)
     ft_b = jax.ops.segment_sum(rows, seg, N)
-    wall_hist_t, wall_hist_r = state.wall_hist_t, state.wall_hist_r
-    if state.wall_hist_t.shape[0]:
-        S = table.shape[0]
-        idx = nbr.wall_idx
-        rw_, idc = _wall_rows(idx), jnp.minimum(idx, S - 1)
-        wrows, wseg, wht, whr, _ = wall_contacts(cfg, table, idx, wall_hist_t[rw_, idc], wall_hist_r[rw_, idc],
-                                                 state, params, dt)
-        ft_b = ft_b + jax.ops.segment_sum(wrows, wseg, N)
-        wall_hist_t = wall_hist_t.at[rw_, idx].set(wht, mode="drop")
-        wall_hist_r = wall_hist_r.at[rw_, idx].set(whr, mode="drop")
+    K = nbr.wall_idx.shape[-1]
+    ft_b, wall_hist_t, wall_hist_r = _wall_forces(cfg, state, table, params, dt, N, ft_b, 1, max(K, 1))
     return ft_b, hist_t, hist_r, wall_hist_t, wall_hist_r
 
 
@@ -158,10 +173,10 @@ def contact_blocks(cfg, nbr):
     (a batch axis allowed: then the largest over the batch, so a vmapped loop has ONE trip count and
     no per-copy masking of its carry)."""
     P = nbr.i.shape[-1]
-    blk = int(min(cfg.contact_block, max(P, 1)))
+    blk = contact_block_size(cfg, P)
     n_c = jnp.max(jnp.minimum(nbr.n_c, P))
     K = nbr.wall_idx.shape[-1]
-    wblk = int(max(min(cfg.contact_block, K), 1))
+    wblk = contact_block_size(cfg, K)
     n_w = jnp.max(jnp.minimum(nbr.wall_n, K)) if nbr.wall_n.size else jnp.int32(0)
     return ((n_c + blk - 1) // blk).astype(jnp.int32), ((n_w + wblk - 1) // wblk).astype(jnp.int32)
 
@@ -175,7 +190,7 @@ def _blocked_contacts(cfg, state, table, params, dt, N, blocks=None):
     n_blocks, n_wblocks = contact_blocks(cfg, state.nbr) if blocks is None else blocks
     nbr = state.nbr
     P = nbr.i.shape[0]
-    blk = int(min(cfg.contact_block, max(P, 1)))
+    blk = contact_block_size(cfg, P)
     lane = jnp.arange(blk, dtype=jnp.int32)
     n_c = jnp.minimum(nbr.n_c, P)
 
@@ -190,25 +205,8 @@ def _blocked_contacts(cfg, state, table, params, dt, N, blocks=None):
 
     ft0 = jnp.zeros((N, 6), table.dtype)
     ft_b, hist_t, hist_r = jax.lax.fori_loop(0, n_blocks, pair_block, (ft0, state.hist_t, state.hist_r))
-    wall_hist_t, wall_hist_r = state.wall_hist_t, state.wall_hist_r
-    if state.wall_hist_t.shape[0]:
-        S = table.shape[0]
-        W, K = nbr.wall_idx.shape
-        wblk = int(min(cfg.contact_block, K))
-        idx_all = jnp.pad(nbr.wall_idx, ((0, 0), (0, (-K) % wblk)), constant_values=S)
-        rw_ = jnp.broadcast_to(jnp.arange(W, dtype=jnp.int32)[:, None], (W, wblk))
-
-        def wall_block(k, carry):
-            ft_b, wht, whr = carry
-            idx = jax.lax.dynamic_slice(idx_all, (jnp.int32(0), (k * wblk).astype(jnp.int32)), (W, wblk))
-            idc = jnp.minimum(idx, S - 1)
-            rows, seg, wht_new, whr_new, _ = wall_contacts(cfg, table, idx, wht[rw_, idc], whr[rw_, idc],
-                                                           state, params, dt)
-            return (ft_b + jax.ops.segment_sum(rows, seg, N), wht.at[rw_, idx].set(wht_new, mode="drop"),
-                    whr.at[rw_, idx].set(whr_new, mode="drop"))
-
-        ft_b, wall_hist_t, wall_hist_r = jax.lax.fori_loop(0, n_wblocks, wall_block,
-                                                           (ft_b, wall_hist_t, wall_hist_r))
+    ft_b, wall_hist_t, wall_hist_r = _wall_forces(cfg, state, table, params, dt, N, ft_b, n_wblocks,
+                                                  contact_block_size(cfg, nbr.wall_idx.shape[-1]))
     return ft_b, hist_t, hist_r, wall_hist_t, wall_hist_r
 
 

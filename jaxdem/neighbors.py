@@ -153,7 +153,7 @@ def contact_list(x, radius, i, j, n_pairs, contact_skin):
 
     The Verlet list (skin) says which pairs may touch before the next build; this list says which
     may touch before the next refresh (when a sphere has moved contact_skin / 2), so the contact
-    kernel runs over it instead of every Verlet slot. Also returns ``near`` (P,) bool.
+    kernel runs over it instead of every Verlet slot.
     """
     P = i.shape[0]
     valid = jnp.arange(P) < n_pairs
@@ -161,7 +161,7 @@ def contact_list(x, radius, i, j, n_pairs, contact_skin):
     cut = radius[i] + radius[j] + contact_skin
     near = valid & (dot3(d, d) < cut * cut)
     (c,) = jnp.nonzero(near, size=P, fill_value=P)
-    return c.astype(jnp.int32), jnp.sum(near, dtype=jnp.int32), near
+    return c.astype(jnp.int32), jnp.sum(near, dtype=jnp.int32)
 
 
 def pair_keys(i, j, n_pairs, n_spheres):

@@ -21,7 +21,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ._pytree import pytree_dataclass
-from .forces import compute_forces, contact_blocks, energies, sphere_positions
+from .forces import compute_forces, contact_block_size, contact_blocks, energies, sphere_positions
 from .integrate import angular_velocity, drift, kick
 from .materials import ContactPair, Material, rayleigh_time_step
 from .neighbors import build_pairs, build_wall_lists, contact_list, grid_for_box, pair_keys, remap_history
@@ -224,7 +224,7 @@ def _select_near_one(cfg: Config, state: State, xs, bodies: Bodies, params: Para
     gathered into near order, and the wall lists rebuilt with contact_skin."""
     nbr = state.nbr
     P, Pn = nbr.i.shape[0], state.hist_t.shape[0]
-    c, n_c, _ = contact_list(xs, bodies.sphere_radius, nbr.i, nbr.j, nbr.n_pairs, cfg.contact_skin)
+    c, n_c = contact_list(xs, bodies.sphere_radius, nbr.i, nbr.j, nbr.n_pairs, cfg.contact_skin)
     c = jnp.pad(c, (0, Pn - P), constant_values=P)  # near arrays: a whole number of kernel blocks
     valid = jnp.arange(Pn) < n_c
     s = jnp.minimum(c, P - 1)
@@ -595,7 +595,7 @@ def near_length(cfg: Config) -> int:
     P = cfg.pair_capacity
     if cfg.contact_skin <= 0:
         return P
-    blk = int(min(cfg.contact_block, max(P, 1)))
+    blk = contact_block_size(cfg, P)
     return -(-P // blk) * blk
 
 

@@ -117,14 +117,7 @@ def check_writable_file(path, option: str = "--out"):
     p = Path(path)
     if p.exists() and p.is_dir():
         raise CLIError(f"{option} {path}: is a directory, expected a file")
-    parent = p.parent if str(p.parent) else Path(".")
-    for a in [parent, *parent.parents]:
-        if a.exists():
-            if not a.is_dir():
-                raise CLIError(f"{option} {path}: {a} is a file, not a folder")
-            if not os.access(a, os.W_OK | os.X_OK):
-                raise CLIError(f"{option} {path}: no permission to write in {a}")
-            break
+    _check_nearest_folder(p.parent if str(p.parent) else Path("."), path, option)
     if p.exists() and not os.access(p, os.W_OK):
         raise CLIError(f"{option} {path}: no permission to write the file")
 
@@ -136,7 +129,12 @@ def check_writable_dir(path, option: str = "--out"):
     p = Path(path)
     if p.exists() and not p.is_dir():
         raise CLIError(f"{option} {path}: is a file, expected a folder")
-    for a in [p, *p.parents]:
+    _check_nearest_folder(p, path, option)
+
+
+def _check_nearest_folder(start: Path, path, option: str):
+    """The nearest existing one of ``start`` and its parents must be a folder we may write in."""
+    for a in [start, *start.parents]:
         if a.exists():
             if not a.is_dir():
                 raise CLIError(f"{option} {path}: {a} is a file, not a folder")

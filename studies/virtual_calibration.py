@@ -3,7 +3,7 @@ Bayesian procedure calibrating the same virtual seed, run for run.
 
     python studies/virtual_calibration.py [--preset reduced] [--lab-replicates 6] [--replicates 2]
         [--batch-size 8] [--truth NAME=VALUE ...] [--truths 1] [--seed 0] [--out studies/out/virtual_calibration]
-        [--report-only] [--quick]
+        [--workers N] [--report-only] [--quick]
 
 A hidden truth theta* (the paper's optimum for S5-S7, the PB centre for the rest; ``--truth`` changes
 it) is simulated on ``--lab-replicates`` packings of its own: the "lab" measures the whole-pile
@@ -17,6 +17,10 @@ predictive check).  Every DEM run goes through a resumable campaign store under
 ``<out>/truth_NN/dem/``: re-run the same command after an interruption and only missing runs are
 simulated.  ``--report-only`` simulates nothing and reports what is on disk.  ``--truths K`` repeats
 with K-1 more truths drawn inside the PB box (coverage of the stated uncertainties).
+
+``--workers N`` (default: one per core, 1 with ``--quick``) runs the DEM batches on an embedded Dask
+``LocalCluster`` of N pinned worker processes (:mod:`jaxdem.distributed`), kept for the whole study;
+each stage batch of ``--batch-size`` piles is cut into N Dask tasks.  The stores are the same whatever N.
 
 ``--quick`` runs the whole chain on the ``tiny`` preset with short times, one replicate and a small
 MCMC: it checks the machinery (tests), its numbers mean nothing.
@@ -71,7 +75,7 @@ def settings_from_args(a) -> dict:
              verify_replicates=a.verify_replicates, ppc_draws=a.ppc_draws, n_initial=a.initial,
              max_points=a.max_points, seed=a.seed, truths=a.truths, config=parse_assign(a.config),
              truth=parse_assign(a.truth), levels=a.levels, sampler=DEFAULT_SAMPLER, n_iso=2000, n_starts=50,
-             packing="per_run")
+             packing="per_run", workers=a.workers)
     if a.quick:
         # machinery only: one shared set of packings and one pile per DEM call, so that the DEM's compiled
         # programs are reused across calls (a new packing or batch size costs a full XLA compile)
@@ -81,6 +85,12 @@ def settings_from_args(a) -> dict:
                          max_points=7, batch_size=1).items():
             if getattr(a, {"n_initial": "initial"}.get(k, k)) == DEFAULTS[k]:
                 s[k] = v
+    if s["workers"] is None:
+        from jaxdem.distributed import usable_cores
+
+        s["workers"] = 1 if a.quick else len(usable_cores())
+    if int(s["workers"]) < 1:
+        raise SystemExit(f"error: --workers must be >= 1, got {s['workers']}")
     for k in ("config",):
         for n, v in s[k].items():
             if isinstance(v, float) and v.is_integer() and n in ("n_seeds", "chunk_steps", "n_slices", "n_views"):
@@ -165,7 +175,8 @@ def summarise(truth, lab, cl, by, s) -> xr.Dataset:
          "truth_in_joint_hpd": ("method", np.array(joint_in), {"long_name": "theta* inside the joint 94 % HPD region"}),
          "dem_runs": ("method", np.array(runs), {"long_name": "DEM piles simulated by the method (the Bayesian "
                                                                "posteriors share their runs)"}),
-         "dem_wall_seconds": ("method", np.array(dem_s), {"units": "s", "long_name": "DEM wall time (from the stores)"}),
+         "dem_wall_seconds": ("method", np.array(dem_s), {"units": "s", "long_name": "DEM batch wall time summed over "
+                                                           "the batches (from the stores; with N workers ~N x elapsed)"}),
          "simulated_angle_at_estimate": ("method", np.array(sim_at), {"units": "degree"}),
          "observed_angle": ((), float(lab["repose_angle_mean"]), {"units": "degree"}),
          "observed_angle_sd": ((), float(lab["repose_angle_sd"]), {"units": "degree"}),
@@ -239,12 +250,13 @@ def make_plots(tdir: Path, truth, lab, cl, by, s):
     return files
 
 
-def run_truth(i, truth, s, out: Path, report_only: bool, log=print):
+def run_truth(i, truth, s, out: Path, report_only: bool, log=print, client=None):
     tdir = out / truth.label
     tdir.mkdir(parents=True, exist_ok=True)
     runner = L.DemRunner(tdir / "dem", preset=s["preset"], config=s["config"], batch_size=s["batch_size"],
                          seeds=L.StageSeeds(s["seed"]), truth_index=i, simulate=not report_only, log=log,
-                         packing=s["packing"])
+                         packing=s["packing"], workers=s["workers"] if client is not None else 1,
+                         campaign_kwargs={"client": client} if client is not None else {})
     t0 = time.perf_counter()
     log(f"{truth.label}: " + ", ".join(f"{n}={v:.4g}" for n, v in truth.values.items()))
     lab = L.lab_observation(runner, truth, s["lab_replicates"])
@@ -300,7 +312,7 @@ def truth_section(r, s) -> list:
           f"Lab ({s['lab_replicates']} packings of its own): silhouette angle **{float(lab['repose_angle_mean']):.2f} +- "
           f"{float(lab['repose_angle_sd']):.2f} deg** (mean +- s.d. of one pile), bulk density of the settled fill "
           f"**{float(lab['bulk_density_mean']):.1f} +- {float(lab['bulk_density_sd']):.1f} kg/m^3**.", "",
-          "| method | DEM piles | DEM wall (s) | simulated angle at the estimate (deg) | vs observed (deg) | "
+          "| method | DEM piles | DEM batch time (s, summed over workers) | simulated angle at the estimate (deg) | vs observed (deg) | "
           "theta* in joint 94 % HPD |", "|---|---|---|---|---|---|"]
     obs = float(lab["repose_angle_mean"])
     for m, key in enumerate(METHODS):
@@ -394,7 +406,8 @@ def write_report(out: Path, results, s, missing, argv, t0) -> Path:
     lines = ["# Virtual calibration: classical vs Bayesian with jaxdem in the loop", "",
              f"Preset `{s['preset']}`" + (f" with {s['config']}" if s["config"] else "") + f"; lab {s['lab_replicates']} "
              f"packings; {s['replicates']} packings per design point; {s['verify_replicates']} at each estimate; DEM "
-             f"batches of {s['batch_size']} piles; PB levels {s['levels']}; seed {s['seed']}. Angles: whole-pile "
+             f"batches of {s['batch_size']} piles" + (f" cut over {s['workers']} Dask workers" if s["workers"] > 1 else "")
+             + f"; PB levels {s['levels']}; seed {s['seed']}. Angles: whole-pile "
              "silhouette (photo routine). Published numbers used as references only: the paper's optimum (the default "
              "truth), Table 1/2 PB levels, Table 5 relative BBD widths.", ""]
     if s["preset"] == "tiny":
@@ -414,6 +427,18 @@ def write_report(out: Path, results, s, missing, argv, t0) -> Path:
     p = out / "report.md"
     p.write_text("\n".join(lines))
     return p
+
+
+def _dem_client(workers: int, report_only: bool):
+    """One embedded Dask cluster for the whole study (``workers`` > 1 and something to simulate)."""
+    import contextlib
+
+    if int(workers) <= 1 or report_only:
+        return contextlib.nullcontext(None)
+    from jaxdem.distributed import resolve_client
+
+    print(f"DEM on an embedded Dask LocalCluster of {workers} pinned worker processes", flush=True)
+    return resolve_client("local", int(workers))
 
 
 def main(argv=None) -> int:
@@ -436,6 +461,8 @@ def main(argv=None) -> int:
                     help="PB levels: as used in the paper's Table 2 (default) or as printed in Table 1")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", default=str(ROOT / "studies" / "out" / "virtual_calibration"))
+    ap.add_argument("--workers", type=int, default=None,
+                    help="Dask worker processes for the DEM (default: one per core; 1 with --quick; 1 = no Dask)")
     ap.add_argument("--report-only", action="store_true", help="simulate nothing; report what the stores hold")
     ap.add_argument("--quick", action="store_true", help="tiny preset, whole chain, machinery only (tests)")
     a = ap.parse_args(argv)
@@ -452,14 +479,15 @@ def main(argv=None) -> int:
           f"{s['truths'] * sum(exp.values())} piles; preset {s['preset']}", flush=True)
     truths = L.draw_truths(s["truths"], seed=s["seed"], overrides=s["truth"], levels=s["levels"])
     results, missing = [], []
-    for i, t in enumerate(truths):
-        try:
-            results.append(run_truth(i, t, s, out, a.report_only))
-        except L.MissingRuns as exc:
-            if not a.report_only:
-                raise
-            missing.append(f"{t.label}: incomplete ({exc})")
-            print(f"{t.label}: incomplete, not reported ({exc})")
+    with _dem_client(s["workers"], a.report_only) as client:
+        for i, t in enumerate(truths):
+            try:
+                results.append(run_truth(i, t, s, out, a.report_only, client=client))
+            except L.MissingRuns as exc:
+                if not a.report_only:
+                    raise
+                missing.append(f"{t.label}: incomplete ({exc})")
+                print(f"{t.label}: incomplete, not reported ({exc})")
     if results:
         xr.concat([r["summary"] for r in results], dim="case").assign_coords(
             case=[r["truth"].label for r in results]).to_netcdf(out / "summary.nc")

@@ -236,6 +236,8 @@ class DemRunner:
     ``batch_size``: DEM copies (points x replicates) per batched call; the campaign batch is
     ``max(1, batch_size // replicates)`` points.  ``config``: :class:`~jaxdem.presets.ReposeConfig` changes.
     ``campaign_kwargs``: passed on to :func:`~jaxdem.repose.run_repose_campaign` (e.g. ``client=``).
+    ``workers``: Dask workers behind ``campaign_kwargs["client"]``; a stage's batch of points is then cut
+    into ``workers`` campaign batches (one Dask task each) so that every worker has one at a time.
     ``packing="shared"`` (``--quick`` only): every stage uses the same packings (seed ``seeds.base``,
     replicate r -> ``base + r``), so the DEM's compiled programs are reused across batches of equal
     size; the lab is then NOT independent of the procedures: machinery checks only."""
@@ -251,12 +253,21 @@ class DemRunner:
     measure_image: bool = True
     packing: str = "per_run"
     campaign_kwargs: dict = field(default_factory=dict)
+    workers: int = 1
     log: Callable = print
 
     def __post_init__(self):
         self.root = Path(self.root)
         if int(self.batch_size) < 1:
             raise ValueError(f"batch_size must be >= 1, got {self.batch_size}")
+        if int(self.workers) < 1:
+            raise ValueError(f"workers must be >= 1, got {self.workers}")
+
+    def campaign_batch(self, replicates: int) -> int:
+        """Points per campaign batch (one batched DEM call / one Dask task): the ``batch_size // replicates``
+        points of one stage batch, shared out over the ``workers``."""
+        points = max(1, int(self.batch_size) // int(replicates))
+        return max(1, -(-points // int(self.workers)))
 
     def _seed(self, kind: str) -> int:
         if self.packing == "shared":
@@ -295,7 +306,7 @@ class DemRunner:
             self.log(f"  DEM {stage}: {len(todo)} new runs x {replicates} packings -> {self.store(stage)}")
         ds = run_repose_campaign(design, self.store(stage), preset=self.preset, replicates=int(replicates),
                                  seed=self._seed(kind), packing=self.packing,
-                                 batch_size=max(1, int(self.batch_size) // int(replicates)), quiet=self.quiet,
+                                 batch_size=self.campaign_batch(replicates), quiet=self.quiet,
                                  measure_image=self.measure_image, **self.campaign_kwargs, **self.config)
         ds = stage_observables(ds.load())
         ds.attrs.update(stage=stage, stage_kind=kind, truth_index=int(self.truth_index))

@@ -20,7 +20,7 @@ from .priors import Prior, make_prior
 from .sampling import EmceeRun, run_emcee
 from .surrogates import Surrogate, as_surrogate
 
-__all__ = ["Calibration", "calibrate", "hdi"]
+__all__ = ["Calibration", "calibrate", "calibrate_likelihood", "hdi"]
 
 HDI_PROB = 0.94
 
@@ -231,13 +231,6 @@ def calibrate(
     seed: int = 0,
     response: str = "repose_angle",
     units: str = "degree",
-    n_walkers: int | None = None,
-    n_ensembles: int = 4,
-    max_steps: int = 20000,
-    tau_factor: float = 50.0,
-    check_every: int = 200,
-    min_steps: int = 200,
-    n_predictive: int = 4000,
     **sampler_kwargs,
 ) -> Calibration:
     """Posterior of the surrogate's parameters given one observed response value.
@@ -247,21 +240,9 @@ def calibrate(
     a number, or ``"surrogate"`` to use the surrogate's own estimate (GP white noise, RSM pure error).
     ``priors``: a :class:`Prior`, or ``{name: (mu, sd)}`` normals truncated to the box (others uniform).
     ``fixed``: ``{name: value}`` parameters held fixed (natural units); the rest are calibrated.
+    ``sampler_kwargs``: see :func:`calibrate_likelihood` (``n_walkers``, ``max_steps``, ...).
     """
     sur: Surrogate = as_surrogate(surrogate)
-    names_all = tuple(sur.names)
-    fixed = dict(fixed or {})
-    for n, v in fixed.items():
-        if n not in names_all:
-            raise ValueError(f"fixed parameter {n!r} is not a surrogate parameter {list(names_all)}")
-        j = names_all.index(n)
-        if not sur.lower[j] <= float(v) <= sur.upper[j]:
-            raise ValueError(f"fixed {n}={v} is outside the design box [{sur.lower[j]:g}, {sur.upper[j]:g}]")
-    free = tuple(n for n in names_all if n not in fixed)
-    if not free:
-        raise ValueError("no free parameters left to calibrate")
-    idx = [names_all.index(n) for n in free]
-
     if obs_variance is None:
         if observation_sd is None or not np.isfinite(observation_sd):
             raise ValueError("an observation sd (or obs_variance) is needed: the likelihood's width is not known")
@@ -272,13 +253,41 @@ def calibrate(
         simulation_variance = float(sur.scatter_variance or 0.0)
     lik = GaussianLikelihood(sur, float(observed), float(obs_variance), float(simulation_variance),
                              include_surrogate_variance, response, units)
-    if isinstance(priors, Prior):
-        prior = priors
-        if tuple(prior.names) != free:
-            raise ValueError(f"prior parameters {prior.names} differ from the free parameters {free}")
-    else:
-        prior = make_prior(free, sur.lower[idx], sur.upper[idx], priors)
+    return calibrate_likelihood(lik, priors=priors, fixed=fixed, seed=seed,
+                                created_by="inference.calibration.calibrate", **sampler_kwargs)
 
+
+def calibrate_likelihood(
+    likelihood,
+    *,
+    priors: dict | Prior | None = None,
+    fixed: dict | None = None,
+    seed: int = 0,
+    n_walkers: int | None = None,
+    n_ensembles: int = 4,
+    max_steps: int = 20000,
+    tau_factor: float = 50.0,
+    check_every: int = 200,
+    min_steps: int = 200,
+    n_predictive: int = 4000,
+    created_by: str = "inference.calibration.calibrate_likelihood",
+    **sampler_kwargs,
+) -> Calibration:
+    """Posterior for any likelihood over a surrogate's parameters (the engine of :func:`calibrate`).
+
+    ``likelihood``: a :class:`GaussianLikelihood` or an object with the same interface (``surrogate``,
+    ``loglike``, ``predictive``, ``mean_variance``, ``describe``, ``observation_variance``); one with
+    ``components`` (e.g. :class:`inference.virtual.joint.JointGaussianLikelihood`) gets a predictive
+    variable per component.  Steps: the free parameters and the prior over the box, emcee
+    (:func:`run_emcee`), the MAP by bounded optimisation from the best draws, then the InferenceData.
+    """
+    sur = likelihood.surrogate
+    names_all = tuple(sur.names)
+    fixed = _check_fixed(sur, fixed)
+    free = tuple(n for n in names_all if n not in fixed)
+    if not free:
+        raise ValueError("no free parameters left to calibrate")
+    prior = _free_prior(sur, free, priors)
     full = _Full(names_all, free, fixed)
 
     def log_post(x):
@@ -287,35 +296,61 @@ def calibrate(
         out = np.full(len(x), -np.inf)
         ok = np.isfinite(lp)
         if ok.any():
-            out[ok] = lp[ok] + lik.loglike(full(x[ok]))
+            out[ok] = lp[ok] + likelihood.loglike(full(x[ok]))
         return out
 
     run = run_emcee(log_post, prior.sample, free, n_walkers=n_walkers, n_ensembles=n_ensembles, seed=seed,
                     tau_factor=tau_factor, max_steps=max_steps, check_every=check_every, min_steps=min_steps,
                     **sampler_kwargs)
+    best_x, best_f = _map_estimate(log_post, run, prior)
+    rng = np.random.default_rng(np.random.SeedSequence([int(seed), 1]))
+    prior_draws = prior.sample(rng, n_predictive)
+    groups = _posterior_groups(likelihood, run, prior, full, free, fixed, best_x, prior_draws, rng, seed, created_by)
+    return Calibration(free, likelihood, prior, run, fixed, np.asarray(best_x, float), best_f,
+                       _to_inference_data(groups), int(seed), prior_draws)
 
-    # MAP: bounded optimisation from the best draws
+
+def _check_fixed(sur, fixed) -> dict:
+    fixed = dict(fixed or {})
+    names_all = tuple(sur.names)
+    for n, v in fixed.items():
+        if n not in names_all:
+            raise ValueError(f"fixed parameter {n!r} is not a surrogate parameter {list(names_all)}")
+        j = names_all.index(n)
+        if not sur.lower[j] <= float(v) <= sur.upper[j]:
+            raise ValueError(f"fixed {n}={v} is outside the design box [{sur.lower[j]:g}, {sur.upper[j]:g}]")
+    return fixed
+
+
+def _free_prior(sur, free, priors) -> Prior:
+    if isinstance(priors, Prior):
+        if tuple(priors.names) != free:
+            raise ValueError(f"prior parameters {priors.names} differ from the free parameters {free}")
+        return priors
+    idx = [tuple(sur.names).index(n) for n in free]
+    return make_prior(free, sur.lower[idx], sur.upper[idx], priors)
+
+
+def _map_estimate(log_post, run, prior):
+    """MAP: bounded L-BFGS-B from the five best draws (the best draw if no optimisation improves it)."""
     flat, flat_lp = run.flat(), run.log_prob.reshape(-1)
     starts = flat[np.argsort(flat_lp)[-5:]]
-    lo, hi = prior.lower, prior.upper
     best_x, best_f = starts[-1], float(np.max(flat_lp))
     for x0 in starts:
         res = optimize.minimize(lambda z: -log_post(z[None])[0], x0, method="L-BFGS-B",
-                                bounds=list(zip(lo, hi)))
-        if res.success or np.isfinite(res.fun):
-            if -res.fun > best_f:
-                best_x, best_f = res.x, -float(res.fun)
+                                bounds=list(zip(prior.lower, prior.upper)))
+        if np.isfinite(res.fun) and -res.fun > best_f:
+            best_x, best_f = res.x, -float(res.fun)
+    return best_x, best_f
 
-    rng = np.random.default_rng(np.random.SeedSequence([int(seed), 1]))
-    prior_draws = prior.sample(rng, n_predictive)
+
+def _posterior_groups(lik, run, prior, full, free, fixed, best_x, prior_draws, rng, seed, created_by) -> dict:
+    """The InferenceData groups: posterior (with the sampler's diagnostics in attrs), sample_stats,
+    posterior and prior predictive (one variable per likelihood component), prior, observed_data."""
     post_ds = run.as_dataset()
     E, ND = post_ds.sizes["chain"], post_ds.sizes["draw"]
-    mu, sd = lik.predictive(full(flat))
-    mu_mean, _ = lik.mean_variance(full(flat))
-    y_rep = mu + sd * rng.standard_normal(len(mu))
-    pmu, psd = lik.predictive(full(prior_draws))
-    seeds = {"seed": int(seed), "ensemble_seeds": json.dumps(run.ensemble_seeds)}
-    common = {"created_by": "inference.calibration.calibrate", **seeds, **_versions()}
+    common = {"created_by": created_by, "seed": int(seed), "ensemble_seeds": json.dumps(run.ensemble_seeds),
+              **_versions()}
     for n in free:
         post_ds[n].attrs["units"] = "-"
     post_ds.attrs.update(common)
@@ -330,24 +365,26 @@ def calibrate(
         "prior": json.dumps(prior.describe()), "fixed": json.dumps(fixed),
         "likelihood": json.dumps(lik.describe()),
     })
-    resp_units = {"units": units}
-    groups = {
+    flat = run.flat()
+    pp, prp, obs = {}, {}, {}
+    for c in getattr(lik, "components", [lik]):
+        u = {"units": c.units}
+        mu, sd = c.predictive(full(flat))
+        mu_mean, _ = c.mean_variance(full(flat))
+        pp[c.response] = (("chain", "draw"), (mu + sd * rng.standard_normal(len(mu))).reshape(E, ND), u)
+        pp[f"{c.response}_mean"] = (("chain", "draw"), mu_mean.reshape(E, ND), {**u, "long_name": "surrogate mean response"})
+        pmu, psd = c.predictive(full(prior_draws))
+        prp[c.response] = (("chain", "draw"), (pmu + psd * rng.standard_normal(len(pmu)))[None], u)
+        obs[c.response] = ((f"{c.response}_dim_0",), [float(c.observed)],
+                           {**u, "observation_variance": c.observation_variance})
+    chains = {"chain": post_ds.chain, "draw": post_ds.draw}
+    prior_coords = {"chain": [0], "draw": np.arange(len(prior_draws))}
+    return {
         "posterior": post_ds,
-        "sample_stats": xr.Dataset({"lp": (("chain", "draw"), run.log_prob.reshape(E, ND))},
-                                   coords={"chain": post_ds.chain, "draw": post_ds.draw}, attrs=common),
-        "posterior_predictive": xr.Dataset(
-            {response: (("chain", "draw"), y_rep.reshape(E, ND), resp_units),
-             f"{response}_mean": (("chain", "draw"), mu_mean.reshape(E, ND),
-                                  {**resp_units, "long_name": "surrogate mean response"})},
-            coords={"chain": post_ds.chain, "draw": post_ds.draw}, attrs=common),
+        "sample_stats": xr.Dataset({"lp": (("chain", "draw"), run.log_prob.reshape(E, ND))}, coords=chains, attrs=common),
+        "posterior_predictive": xr.Dataset(pp, coords=chains, attrs=common),
         "prior": xr.Dataset({n: (("chain", "draw"), prior_draws[None, :, j]) for j, n in enumerate(free)},
-                            coords={"chain": [0], "draw": np.arange(n_predictive)}, attrs=common),
-        "prior_predictive": xr.Dataset(
-            {response: (("chain", "draw"), (pmu + psd * rng.standard_normal(len(pmu)))[None], resp_units)},
-            coords={"chain": [0], "draw": np.arange(n_predictive)}, attrs=common),
-        "observed_data": xr.Dataset({response: ((f"{response}_dim_0",), [float(observed)], resp_units)},
-                                    attrs={"observation_variance": lik.observation_variance, **common}),
+                            coords=prior_coords, attrs=common),
+        "prior_predictive": xr.Dataset(prp, coords=prior_coords, attrs=common),
+        "observed_data": xr.Dataset(obs, attrs={"observation_variance": lik.observation_variance, **common}),
     }
-    idata = _to_inference_data(groups)
-    return Calibration(free, lik, prior, run, fixed, np.asarray(best_x, float), best_f, idata, int(seed),
-                       prior_draws)

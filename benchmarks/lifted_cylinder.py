@@ -30,13 +30,12 @@ from pathlib import Path
 import numpy as np
 
 HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
+from pinned import core_share, single_thread_env  # noqa: E402
 
 
 def _single_thread_env(cores):
-    env = dict(os.environ)
-    env["XLA_FLAGS"] = (env.get("XLA_FLAGS", "") + " --xla_cpu_multi_thread_eigen=false"
-                        " intra_op_parallelism_threads=1").strip()
-    env["OMP_NUM_THREADS"] = env["OPENBLAS_NUM_THREADS"] = env["MKL_NUM_THREADS"] = "1"
+    env = single_thread_env()
     env["JAXDEM_BENCH_CORES"] = ",".join(str(c) for c in cores)
     return env
 
@@ -67,14 +66,12 @@ def child(preset: str, runs: list[int], batch_total: int, out: str):
 
 def run_mode(preset: str, n_proc: int, batch_total: int, cache: str) -> dict:
     """All ``batch_total`` runs split over ``n_proc`` concurrent processes; wall time to the last one."""
-    ncores = len(os.sched_getaffinity(0))
     runs = np.array_split(np.arange(batch_total), n_proc)
-    per = max(ncores // n_proc, 1)
     with tempfile.TemporaryDirectory() as tmp:
         procs = []
         t0 = time.perf_counter()
         for k, rr in enumerate(runs):
-            env = _single_thread_env(range(k * per, (k + 1) * per)) if n_proc > 1 else dict(os.environ)
+            env = _single_thread_env(core_share(k, n_proc)) if n_proc > 1 else dict(os.environ)
             env["JAXDEM_BENCH_CACHE"] = cache
             out = os.path.join(tmp, f"p{k}.json")
             cmd = [sys.executable, str(Path(__file__)), "--child", "--preset", preset, "--batch", str(batch_total),

@@ -56,6 +56,8 @@ import numpy as np
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
+sys.path.insert(0, str(HERE))
+from pinned import core_share, single_thread_env  # noqa: E402
 LIGGGHTS_DIR = HERE / "liggghts"
 INPUT = LIGGGHTS_DIR / "lifted_cylinder.in"
 DEFAULT_OUT = HERE / "out" / "lifted_cylinder_liggghts"
@@ -443,17 +445,14 @@ def jaxdem_pool(argv, todo, folder: Path, processes: int):
     if not todo:
         return
     groups = [g for g in (todo[k::processes] for k in range(processes)) if g]
-    cores = sorted(os.sched_getaffinity(0))
-    per = max(len(cores) // len(groups), 1)
     base = [a for a in argv if a != "--json"]
     log(f"[jaxdem] {len(todo)} piles in {len(groups)} processes: {groups}")
     t0 = time.perf_counter()
     procs = []
     for k, g in enumerate(groups):
-        env = dict(os.environ, OMP_NUM_THREADS="1", XLA_FLAGS=(os.environ.get("XLA_FLAGS", "") +
-                   " --xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1").strip())
+        env = single_thread_env()  # OpenBLAS/MKL threads now 1 as well (were left at the default)
         sub = ";".join(f"{i}:{r}" for i, r in g)
-        cmd = ["taskset", "-c", ",".join(str(c) for c in cores[k * per:(k + 1) * per] or cores),
+        cmd = ["taskset", "-c", ",".join(str(c) for c in core_share(k, len(groups))),
                sys.executable, str(Path(__file__).resolve()), *base, "--no-liggghts", "--jaxdem-processes", "1",
                "--jaxdem-subset", sub]
         procs.append(subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL))

@@ -28,6 +28,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 __all__ = [
+    "fill_level",
     "FlankFit",
     "ReposeAngle",
     "surface_profile",
@@ -129,6 +130,29 @@ def _pile_spheres(pos, rad, plate_z, plate_radius, center, purpose):
     if not keep.any():
         raise ValueError(f"no sphere rests on the plate: {purpose}")
     return pos[keep], rad[keep], center
+
+
+def fill_level(positions, radii, *, container_radius: float, cell: float, center=(0.0, 0.0),
+               inner_fraction: float = 0.8, base_z: float = 0.0) -> float:
+    """Height (m above ``base_z``) of the levelled top of a fill of spheres in a vertical cylinder, as a
+    strickle levels a cup: the median over square ``cell`` x ``cell`` columns (m) of the highest sphere
+    top in each column, over the columns whose centres lie within ``inner_fraction`` of the container
+    radius (the wall ring, where seeds stand on edge, is left out).  A lone seed standing proud changes
+    one column, not the height, unlike the top of the highest seed."""
+    pos, rad = _check_spheres(positions, radii)
+    if not (container_radius > 0 and cell > 0 and 0 < inner_fraction <= 1):
+        raise ValueError(f"need container_radius > 0 m, cell > 0 m and 0 < inner_fraction <= 1, got "
+                         f"{container_radius}, {cell}, {inner_fraction}")
+    x, y = pos[:, 0] - center[0], pos[:, 1] - center[1]
+    ix, iy = np.floor(x / cell).astype(np.int64), np.floor(y / cell).astype(np.int64)
+    inner = np.hypot((ix + 0.5) * cell, (iy + 0.5) * cell) <= inner_fraction * container_radius
+    if not inner.any():
+        return float(np.max(pos[:, 2] + rad) - base_z)
+    key = (ix[inner] - ix.min()) * (int(iy.max() - iy.min()) + 1) + (iy[inner] - iy.min())
+    top = pos[inner, 2] + rad[inner]
+    order = np.lexsort((top, key))  # by column, then height: the last of each column is its top
+    last = np.r_[np.flatnonzero(np.diff(key[order])), len(order) - 1]
+    return float(np.median(top[order][last]) - base_z)
 
 
 def surface_profile(

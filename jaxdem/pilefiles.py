@@ -49,24 +49,30 @@ def _last_snapshot(lines, path):
     return lines[i].split()[2:], lines[i + 1:i + 1 + n], n
 
 
-def read_liggghts_dump(path, length_scale: float = 1.0):
-    """Sphere centres and radii (m) of the last snapshot of a LIGGGHTS text dump."""
+def read_dump_table(path):
+    """``(columns, rows (n, k))`` of the last snapshot of a LIGGGHTS/LAMMPS text ``dump custom`` file."""
     try:
         lines = Path(path).read_text().splitlines()
     except UnicodeDecodeError:
         raise ValueError(f"{path}: not a text file (a LIGGGHTS text dump is expected)") from None
     cols, rows, n = _last_snapshot(lines, path)
-    need = ["x", "y", "z"]
-    if not set(need) <= set(cols) or not ({"radius", "diameter"} & set(cols)):
-        raise ValueError(f"{path}: the dump needs columns x y z and radius (or diameter), has {cols}")
     if len(rows) < n:
         raise ValueError(f"{path}: the last snapshot is cut short ({len(rows)} of {n} atoms)")
     try:
-        a = np.array([[float(v) for v in r.split()] for r in rows])
+        a = np.array([[float(v) for v in r.split()] for r in rows]).reshape(n, -1)
     except ValueError:
-        raise ValueError(f"{path}: non-numeric values in the atom rows") from None
-    if a.ndim != 2 or a.shape[1] != len(cols):
+        raise ValueError(f"{path}: non-numeric values in the atom rows, or not {len(cols)} columns {cols}") from None
+    if a.shape[1] != len(cols):
         raise ValueError(f"{path}: atom rows do not have the {len(cols)} columns {cols}")
+    return cols, a
+
+
+def read_liggghts_dump(path, length_scale: float = 1.0):
+    """Sphere centres and radii (m) of the last snapshot of a LIGGGHTS text dump."""
+    cols, a = read_dump_table(path)
+    need = ["x", "y", "z"]
+    if not set(need) <= set(cols) or not ({"radius", "diameter"} & set(cols)):
+        raise ValueError(f"{path}: the dump needs columns x y z and radius (or diameter), has {cols}")
     pos = a[:, [cols.index(c) for c in need]] * length_scale
     rad = (a[:, cols.index("radius")] if "radius" in cols else 0.5 * a[:, cols.index("diameter")]) * length_scale
     return _check(path, pos, rad)

@@ -615,12 +615,25 @@ def _fill_top(scn: Scenario, state) -> np.ndarray:
     return np.max(xs[..., 2] + np.asarray(scn.bodies.sphere_radius), axis=1)
 
 
+def _fill_levels(scn: Scenario, state) -> np.ndarray:
+    """(B,) levelled top of the settled fill (m; :func:`jaxdem.measure.fill_level`, columns one seed
+    bounding radius wide): the height a lab reads after levelling the cup."""
+    from .measure import fill_level
+
+    xs = np.asarray(scn.sim.sphere_positions(state))
+    rad = np.asarray(scn.bodies.sphere_radius)
+    cell = float(scn.template.bounding_radius)
+    return np.array([fill_level(xs[b], rad[b] if rad.ndim == 2 else rad, container_radius=0.5 * scn.cfg.cylinder_diameter,
+                                cell=cell) for b in range(xs.shape[0])])
+
+
 def run_protocol(scn: Scenario, phases, progress=True):
     """Run the ``phases`` (:func:`phase_protocol`) on the scenario; check stability every chunk.
 
     Returns ``(state, ke, end_times, fill)``: final state, final kinetic energy (B,) J, the simulated
-    time at the end of each phase (name -> s) and the top of the fill before the first moving-cylinder
-    phase (B,) m.  Raises :class:`jaxdem.campaign.SimulationUnstable` naming the run, the step and the phase.
+    time at the end of each phase (name -> s) and the fill before the first moving-cylinder phase:
+    ``{"top": (B,) m, "level": (B,) m}`` (top of the highest seed; levelled top, :func:`_fill_levels`).
+    Raises :class:`jaxdem.campaign.SimulationUnstable` naming the run, the step and the phase.
     """
     from .campaign import SimulationUnstable
 
@@ -646,8 +659,8 @@ def run_protocol(scn: Scenario, phases, progress=True):
     try:
         for ph in phases:
             if fill is None and (ph.cylinder_speed != 0 or ph.duration is None):
-                fill = _fill_top(scn, state)
-            duration = ph.duration if ph.duration is not None else (float(np.max(fill)) + cfg.lift_clearance) / ph.cylinder_speed
+                fill = {"top": _fill_top(scn, state), "level": _fill_levels(scn, state)}
+            duration = ph.duration if ph.duration is not None else (float(np.max(fill["top"])) + cfg.lift_clearance) / ph.cylinder_speed
             params_b = scn.params.with_wall_velocity(cylinder=0, velocity=(0.0, 0.0, ph.cylinder_speed))
             n_total, done = int(math.ceil(duration / scn.dt)), 0
             while done < n_total:
@@ -662,7 +675,9 @@ def run_protocol(scn: Scenario, phases, progress=True):
         bar.close()
         raise
     bar.close("done")
-    return state, ke, ends, (fill if fill is not None else _fill_top(scn, state))
+    if fill is None:
+        fill = {"top": _fill_top(scn, state), "level": _fill_levels(scn, state)}
+    return state, ke, ends, fill
 
 
 def _angle_variables(res: dict) -> dict:
@@ -695,7 +710,8 @@ def _repose_dataset(scn: Scenario, state, ke, ends, fill, res, wall, store_posit
         "at_rest": (("run", "replicate"), per_copy(np.asarray(ke) < scn.ke_rest)),
         "seeds_on_plate": (("run", "replicate"), per_copy(on_plate).astype(np.int64)),
         "simulated_time": (("run",), np.full(n_runs, t_sim), {"units": "s"}),
-        "fill_height": (("run", "replicate"), per_copy(fill), {"units": "m", "long_name": "top of the settled fill in the cylinder"}),
+        "fill_height": (("run", "replicate"), per_copy(fill["top"]), {"units": "m", "long_name": "top of the highest seed of the settled fill in the cylinder"}),
+        "fill_level": (("run", "replicate"), per_copy(fill["level"]), {"units": "m", "long_name": "levelled top of the settled fill (median column top inside 0.8 of the cylinder radius, jaxdem.measure.fill_level)"}),
         **{f"{name}_end_time": (("run",), np.full(n_runs, t), {"units": "s"}) for name, t in ends.items() if name != "rest"},
         "wall_seconds": (("run",), np.full(n_runs, wall / n_runs), {"units": "s", "long_name": "batch wall time / runs in batch"}),
         "packing_seed": (("run", "replicate"), per_copy(np.asarray(scn.copy_seeds, np.int64)),
@@ -785,7 +801,7 @@ def simulate_repose(
     state, ke, ends, fill = run_protocol(scn, phase_protocol(cfg), progress)
     xs = scn.sim.sphere_positions(state)
     res = _measure_piles(xs, np.asarray(scn.bodies.sphere_radius), cfg, scn.n_runs, scn.replicates, measure_image)
-    ds = _repose_dataset(scn, state, ke, ends, fill.reshape(-1), res, time.perf_counter() - t_wall0,
+    ds = _repose_dataset(scn, state, ke, ends, {k: np.asarray(v).reshape(-1) for k, v in fill.items()}, res, time.perf_counter() - t_wall0,
                          store_positions, packing)
     if return_state:
         return ds, (scn.sim, state, scn.params)

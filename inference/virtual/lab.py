@@ -166,15 +166,24 @@ def _template_from_config(cfg: dict):
     raise ValueError(f"unknown seed template {name!r}")
 
 
-def settled_bulk_density(ds: xr.Dataset) -> xr.DataArray:
+def settled_bulk_density(ds: xr.Dataset, height: str = "auto") -> xr.DataArray:
     """Bulk density (kg m-3) of the settled fill of every pile of a :func:`simulate_repose` Dataset:
-    seed mass / (pi D^2 / 4 x fill height), D the cylinder's inner diameter (attrs ``config``), the fill
-    height the top of the settled seeds before the lift (``fill_height``).
+    seed mass / (pi D^2 / 4 x fill height), D the cylinder's inner diameter (attrs ``config``).
+
+    ``height``: ``"level"`` the levelled top of the fill (``fill_level``, what a lab reads after levelling
+    the cup with a strickle), ``"top"`` the top of the highest seed (``fill_height``; a seed standing proud
+    lowers the density), ``"auto"`` (default) ``fill_level`` where every pile has it (stores written since
+    it exists), else ``fill_height`` for all; the choice is in the result's attrs ``fill_height_used``.
 
     The seed mass is density x solid volume; the solid volume of a pile is
     ``V_template * sum(r^3) / sum(r_template^3)`` over its stored sub-sphere radii, exact for seeds that
     are the template scaled by a per-seed size factor (volume ~ factor^3), whatever the sphere order."""
-    for v in ("sphere_radius", "fill_height", "density"):
+    if height not in ("auto", "level", "top"):
+        raise ValueError(f"height must be 'auto', 'level' or 'top', got {height!r}")
+    if height == "auto":
+        height = "level" if "fill_level" in ds and bool(np.isfinite(ds["fill_level"].values).all()) else "top"
+    h_var = {"level": "fill_level", "top": "fill_height"}[height]
+    for v in ("sphere_radius", h_var, "density"):
         if v not in ds:
             raise ValueError(f"the dataset has no {v!r}: cannot compute the settled bulk density")
     cfg = json.loads(ds.attrs["config"])
@@ -182,8 +191,9 @@ def settled_bulk_density(ds: xr.Dataset) -> xr.DataArray:
     r3 = (ds["sphere_radius"].astype(float) ** 3).sum("sphere")
     solid = t.volume * r3 / float(np.sum(np.asarray(t.radii, float) ** 3))  # m^3, (run, replicate)
     area = math.pi * float(cfg["cylinder_diameter"]) ** 2 / 4.0
-    rho = ds["density"] * solid / (area * ds["fill_height"])
-    rho.attrs.update(units="kg m-3", long_name="bulk density of the settled fill (seed mass / cylinder area x fill height)")
+    rho = ds["density"] * solid / (area * ds[h_var])
+    rho.attrs.update(units="kg m-3", long_name=f"bulk density of the settled fill (seed mass / cylinder area x {h_var})",
+                     fill_height_used=h_var)
     return rho
 
 

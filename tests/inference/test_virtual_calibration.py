@@ -79,6 +79,17 @@ def test_settled_bulk_density_from_sphere_radii():
     want = rho * t.volume * (scales**3).sum(1) / (math.pi * D**2 / 4 * h)
     np.testing.assert_allclose(got, want, rtol=1e-5)
     assert L.settled_bulk_density(ds).attrs["units"] == "kg m-3"
+    assert L.settled_bulk_density(ds).attrs["fill_height_used"] == "fill_height"
+    # the levelled fill height is used where every pile has it, else the highest-seed top for all
+    level = h - 0.001
+    ds["fill_level"] = (("run", "replicate"), level[None])
+    np.testing.assert_allclose(L.settled_bulk_density(ds).values[0], want * h / level, rtol=1e-5)
+    assert L.settled_bulk_density(ds).attrs["fill_height_used"] == "fill_level"
+    np.testing.assert_allclose(L.settled_bulk_density(ds, height="top").values[0], want, rtol=1e-5)
+    ds["fill_level"][0, 1] = np.nan
+    np.testing.assert_allclose(L.settled_bulk_density(ds).values[0], want, rtol=1e-5)
+    with pytest.raises(ValueError, match="height"):
+        L.settled_bulk_density(ds, height="median")
 
 
 def test_bbd_widths_are_the_papers():

@@ -179,3 +179,24 @@ def test_image_angle_skips_unmeasurable_views(cone_factory):
 
     with pytest.raises(ValueError, match="3 of 4 views|4 of 4 views"):
         image_repose_angle(pos, rad, n_views=4, measure=broken)
+
+
+def test_fill_level_is_the_levelled_top_not_the_highest_seed():
+    """A flat layer of spheres (radius r, centres at z0) in a cylinder: the level is z0 + r exactly; one
+    sphere standing proud moves the highest top, not the level; columns outside 0.8 R are ignored."""
+    from jaxdem.measure import fill_level
+
+    r, z0, R = 0.5e-3, 4e-3, 6e-3
+    g = np.arange(-R, R + 1e-12, 2 * r)
+    x, y = [a.ravel() for a in np.meshgrid(g, g)]
+    inside = np.hypot(x, y) <= R - r
+    pos = np.c_[x[inside], y[inside], np.full(inside.sum(), z0)]
+    rad = np.full(len(pos), r)
+    assert fill_level(pos, rad, container_radius=R, cell=2 * r) == pytest.approx(z0 + r, abs=1e-12)
+    proud = np.r_[pos, [[0.0, 0.0, z0 + 5 * r]]]
+    wall = np.r_[proud, [[0.95 * R * np.cos(a), 0.95 * R * np.sin(a), z0 + 8 * r] for a in np.linspace(0, 6, 12)]]
+    rad2 = np.full(len(wall), r)
+    assert fill_level(wall, rad2, container_radius=R, cell=2 * r) == pytest.approx(z0 + r, abs=1e-12)
+    assert np.max(wall[:, 2] + rad2) > z0 + 8 * r
+    with pytest.raises(ValueError, match="cell"):
+        fill_level(pos, rad, container_radius=R, cell=0.0)

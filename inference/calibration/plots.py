@@ -7,17 +7,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from inference.figures import RC, corner_grid, pyplot
+
 __all__ = ["pair_plot", "marginals_plot", "predictive_plot", "gp_surface_plot"]
 
-_RC = {"font.size": 9, "axes.titlesize": 9, "axes.labelsize": 9, "xtick.labelsize": 8, "ytick.labelsize": 8,
-       "legend.fontsize": 8, "savefig.dpi": 150, "figure.dpi": 100}
-
-
-def _plt():
-    import matplotlib
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
-    return plt
 
 
 def _kde(x, grid):
@@ -27,52 +20,40 @@ def _kde(x, grid):
 
 def pair_plot(cal, path, optimum=None, measured=None, solution_set=None, max_points=4000, title=None):
     """Corner plot of the posterior: marginal histograms on the diagonal, 2-D density below."""
-    plt = _plt()
+    plt = pyplot()
     names, s = list(cal.names), cal.samples
     k = len(names)
-    rng = np.random.default_rng(0)
-    sub = s[rng.choice(len(s), min(max_points, len(s)), replace=False)]
     lo, hi = cal.prior.lower, cal.prior.upper
     measured = measured or {}
-    with plt.rc_context(_RC):
-        fig, axes = plt.subplots(k, k, figsize=(2.3 * k, 2.3 * k), squeeze=False)
-        for i in range(k):
-            for j in range(k):
-                ax = axes[i, j]
-                if j > i:
-                    ax.axis("off")
-                    continue
-                lim_x = _limits(lo[j], hi[j], measured.get(names[j]))
-                if i == j:
-                    ax.hist(s[:, j], bins=40, range=(lo[j], hi[j]), density=True, color="0.55", histtype="stepfilled")
-                    ax.set_yticks([])
-                    if optimum is not None:
-                        ax.axvline(optimum[names[j]], color="tab:red", lw=1.5)
-                else:
-                    lim_y = _limits(lo[i], hi[i], measured.get(names[i]))
-                    h, xe, ye = np.histogram2d(s[:, j], s[:, i], bins=30, range=[[lo[j], hi[j]], [lo[i], hi[i]]])
-                    ax.pcolormesh(xe, ye, h.T, cmap="Greys", shading="flat", rasterized=True)
-                    if solution_set is not None:
-                        ax.plot(solution_set[names[j]], solution_set[names[i]], ".", ms=1.2, color="tab:orange",
-                                alpha=0.5, label="RSM solution set" if (i, j) == (1, 0) else None)
-                    if optimum is not None:
-                        ax.plot(optimum[names[j]], optimum[names[i]], "*", color="tab:red", ms=10, mec="k", mew=0.5,
-                                label="RSM optimum" if (i, j) == (1, 0) else None)
-                    if names[i] in measured:
-                        ax.axhline(measured[names[i]], color="tab:blue", ls="--", lw=1)
-                    ax.set_ylim(*lim_y)
-                    if j == 0:
-                        ax.set_ylabel(names[i])
-                    else:
-                        ax.set_yticklabels([])
-                if names[j] in measured:
-                    ax.axvline(measured[names[j]], color="tab:blue", ls="--", lw=1,
-                               label="measured (inclined plane)" if (i, j) == (1, 0) else None)
-                ax.set_xlim(*lim_x)
-                if i == k - 1:
-                    ax.set_xlabel(names[j])
-                else:
-                    ax.set_xticklabels([])
+
+    def diagonal(ax, j):
+        ax.hist(s[:, j], bins=40, range=(lo[j], hi[j]), density=True, color="0.55", histtype="stepfilled")
+        if optimum is not None:
+            ax.axvline(optimum[names[j]], color="tab:red", lw=1.5)
+        _measured_line(ax, j, j)
+
+    def pair(ax, i, j):
+        first = (i, j) == (1, 0)
+        h, xe, ye = np.histogram2d(s[:, j], s[:, i], bins=30, range=[[lo[j], hi[j]], [lo[i], hi[i]]])
+        ax.pcolormesh(xe, ye, h.T, cmap="Greys", shading="flat", rasterized=True)
+        if solution_set is not None:
+            ax.plot(solution_set[names[j]], solution_set[names[i]], ".", ms=1.2, color="tab:orange",
+                    alpha=0.5, label="RSM solution set" if first else None)
+        if optimum is not None:
+            ax.plot(optimum[names[j]], optimum[names[i]], "*", color="tab:red", ms=10, mec="k", mew=0.5,
+                    label="RSM optimum" if first else None)
+        if names[i] in measured:
+            ax.axhline(measured[names[i]], color="tab:blue", ls="--", lw=1)
+        _measured_line(ax, i, j)
+
+    def _measured_line(ax, i, j):
+        if names[j] in measured:
+            ax.axvline(measured[names[j]], color="tab:blue", ls="--", lw=1,
+                       label="measured (inclined plane)" if (i, j) == (1, 0) else None)
+
+    limits = [_limits(lo[j], hi[j], measured.get(n)) for j, n in enumerate(names)]
+    with plt.rc_context(RC):
+        fig, axes = corner_grid(plt, names, limits, diagonal, pair, size=2.3)
         if k > 1:
             h, l = axes[1, 0].get_legend_handles_labels()
             if h:
@@ -94,11 +75,11 @@ def _limits(lo, hi, meas):
 
 def marginals_plot(cal, path, optimum=None, measured=None):
     """Each parameter's posterior density over its prior density."""
-    plt = _plt()
+    plt = pyplot()
     names, s, p = list(cal.names), cal.samples, cal.prior_samples
     k = len(names)
     measured = measured or {}
-    with plt.rc_context(_RC):
+    with plt.rc_context(RC):
         fig, axes = plt.subplots(1, k, figsize=(2.6 * k, 2.3), squeeze=False)
         for j, ax in enumerate(axes[0]):
             lo, hi = cal.prior.lower[j], cal.prior.upper[j]
@@ -128,11 +109,11 @@ def marginals_plot(cal, path, optimum=None, measured=None):
 
 def predictive_plot(cal, path, comparison=None):
     """Posterior predictive distribution of a new observed value against the observation."""
-    plt = _plt()
+    plt = pyplot()
     lik = cal.likelihood
     pp = cal.predictive_samples
     pr = cal.idata.prior_predictive[lik.response].values.ravel()
-    with plt.rc_context(_RC):
+    with plt.rc_context(RC):
         fig, ax = plt.subplots(figsize=(4.2, 2.8))
         lo, hi = np.percentile(np.concatenate([pp, pr]), [0.5, 99.5])
         ax.hist(pr, bins=60, range=(lo, hi), density=True, color="tab:blue", alpha=0.25, label="prior predictive")
@@ -164,11 +145,11 @@ def gp_surface_plot(surrogate, path, at: dict, observed: float | None = None, n:
 
     from .surrogates import predict_natural
 
-    plt = _plt()
+    plt = pyplot()
     names = list(surrogate.names)
     pairs = list(combinations(range(len(names)), 2))
     base = np.array([float(at[nm]) for nm in names])
-    with plt.rc_context(_RC):
+    with plt.rc_context(RC):
         fig, axes = plt.subplots(2, len(pairs), figsize=(3.0 * len(pairs), 5.2), squeeze=False)
         for c, (a, b) in enumerate(pairs):
             ga = np.linspace(surrogate.lower[a], surrogate.upper[a], n)

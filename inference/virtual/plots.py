@@ -5,10 +5,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from inference.figures import RC, corner_grid, pyplot
+
 __all__ = ["corner_plot", "ascent_plot", "history_plot", "check_plot"]
 
-_RC = {"font.size": 9, "axes.titlesize": 9, "axes.labelsize": 9, "xtick.labelsize": 8, "ytick.labelsize": 8,
-       "legend.fontsize": 8, "savefig.dpi": 150, "figure.dpi": 100}
 LABEL = {"friction_pw": r"$\mu_s$ seed-steel (S5, -)", "friction_pp": r"$\mu_s$ seed-seed (S6, -)",
          "rolling_friction_pp": r"$\mu_r$ seed-seed (S7, -)", "rolling_friction_pw": r"$\mu_r$ seed-steel (S9, -)",
          "restitution_pp": "e seed-seed (S4, -)", "restitution_pw": "e seed-steel (S8, -)",
@@ -16,73 +16,51 @@ LABEL = {"friction_pw": r"$\mu_s$ seed-steel (S5, -)", "friction_pp": r"$\mu_s$ 
          "youngs_modulus": "Young's modulus (S3, Pa)"}
 
 
-def _plt():
-    import matplotlib
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
-    return plt
-
 
 def corner_plot(cal, path, truth: dict, rsm_optimum: dict | None = None, solution_set=None, overlay=None,
                 labels=("angle", "angle + bulk density"), title=None, max_points=3000):
     """Corner plot of ``cal`` (grey), optionally ``overlay`` (a second posterior, blue contours), with
     the truth (black cross / lines), the RSM optimum (red star) and its solution set (orange points);
     RSM entries are drawn only for parameters the RSM has."""
-    plt = _plt()
+    plt = pyplot()
     names = list(cal.names)
-    k = len(names)
     s = cal.samples
     lo, hi = cal.prior.lower, cal.prior.upper
     rng = np.random.default_rng(0)
     if solution_set is not None and len(solution_set) > max_points:
         solution_set = solution_set.iloc[rng.choice(len(solution_set), max_points, replace=False)]
-    with plt.rc_context(_RC):
-        fig, axes = plt.subplots(k, k, figsize=(2.4 * k + 0.6, 2.4 * k), squeeze=False)
-        for i in range(k):
-            for j in range(k):
-                ax = axes[i, j]
-                if j > i:
-                    ax.axis("off")
-                    continue
-                if i == j:
-                    ax.hist(s[:, j], bins=40, range=(lo[j], hi[j]), density=True, color="0.6", histtype="stepfilled",
-                            label=f"posterior ({labels[0]})")
-                    if overlay is not None:
-                        ax.hist(overlay.samples[:, j], bins=40, range=(lo[j], hi[j]), density=True, color="tab:blue",
-                                histtype="step", lw=1.2, label=f"posterior ({labels[1]})")
-                    ax.axvline(truth[names[j]], color="k", lw=1.3, ls="--", label=r"truth $\theta^*$")
-                    if rsm_optimum is not None and names[j] in rsm_optimum:
-                        ax.axvline(rsm_optimum[names[j]], color="tab:red", lw=1.3, label="RSM optimum")
-                    ax.set_yticks([])
-                else:
-                    h, xe, ye = np.histogram2d(s[:, j], s[:, i], bins=30, range=[[lo[j], hi[j]], [lo[i], hi[i]]])
-                    ax.pcolormesh(xe, ye, h.T, cmap="Greys", shading="flat", rasterized=True)
-                    if overlay is not None:
-                        h2, xe2, ye2 = np.histogram2d(overlay.samples[:, j], overlay.samples[:, i], bins=30,
-                                                      range=[[lo[j], hi[j]], [lo[i], hi[i]]])
-                        xc, yc = 0.5 * (xe2[1:] + xe2[:-1]), 0.5 * (ye2[1:] + ye2[:-1])
-                        if h2.max() > 0:
-                            ax.contour(xc, yc, h2.T, levels=np.array([0.1, 0.5]) * h2.max(), colors="tab:blue",
-                                       linewidths=0.9)
-                    both = rsm_optimum is not None and names[i] in rsm_optimum and names[j] in rsm_optimum
-                    if solution_set is not None and both and len(solution_set):
-                        ax.plot(solution_set[names[j]], solution_set[names[i]], ".", ms=1.0, color="tab:orange",
-                                alpha=0.5, label="RSM solution set")
-                    if both:
-                        ax.plot(rsm_optimum[names[j]], rsm_optimum[names[i]], "*", color="tab:red", ms=10, mec="k",
-                                mew=0.5, label="RSM optimum")
-                    ax.plot(truth[names[j]], truth[names[i]], "X", color="k", ms=8, mec="w", mew=0.8,
-                            label=r"truth $\theta^*$")
-                    ax.set_ylim(lo[i], hi[i])
-                    if j == 0:
-                        ax.set_ylabel(LABEL.get(names[i], names[i]))
-                    else:
-                        ax.set_yticklabels([])
-                ax.set_xlim(lo[j], hi[j])
-                if i == k - 1:
-                    ax.set_xlabel(LABEL.get(names[j], names[j]))
-                else:
-                    ax.set_xticklabels([])
+
+    def diagonal(ax, j):
+        ax.hist(s[:, j], bins=40, range=(lo[j], hi[j]), density=True, color="0.6", histtype="stepfilled",
+                label=f"posterior ({labels[0]})")
+        if overlay is not None:
+            ax.hist(overlay.samples[:, j], bins=40, range=(lo[j], hi[j]), density=True, color="tab:blue",
+                    histtype="step", lw=1.2, label=f"posterior ({labels[1]})")
+        ax.axvline(truth[names[j]], color="k", lw=1.3, ls="--", label=r"truth $\theta^*$")
+        if rsm_optimum is not None and names[j] in rsm_optimum:
+            ax.axvline(rsm_optimum[names[j]], color="tab:red", lw=1.3, label="RSM optimum")
+
+    def pair(ax, i, j):
+        h, xe, ye = np.histogram2d(s[:, j], s[:, i], bins=30, range=[[lo[j], hi[j]], [lo[i], hi[i]]])
+        ax.pcolormesh(xe, ye, h.T, cmap="Greys", shading="flat", rasterized=True)
+        if overlay is not None:
+            h2, xe2, ye2 = np.histogram2d(overlay.samples[:, j], overlay.samples[:, i], bins=30,
+                                          range=[[lo[j], hi[j]], [lo[i], hi[i]]])
+            xc, yc = 0.5 * (xe2[1:] + xe2[:-1]), 0.5 * (ye2[1:] + ye2[:-1])
+            if h2.max() > 0:
+                ax.contour(xc, yc, h2.T, levels=np.array([0.1, 0.5]) * h2.max(), colors="tab:blue", linewidths=0.9)
+        both = rsm_optimum is not None and names[i] in rsm_optimum and names[j] in rsm_optimum
+        if solution_set is not None and both and len(solution_set):
+            ax.plot(solution_set[names[j]], solution_set[names[i]], ".", ms=1.0, color="tab:orange", alpha=0.5,
+                    label="RSM solution set")
+        if both:
+            ax.plot(rsm_optimum[names[j]], rsm_optimum[names[i]], "*", color="tab:red", ms=10, mec="k", mew=0.5,
+                    label="RSM optimum")
+        ax.plot(truth[names[j]], truth[names[i]], "X", color="k", ms=8, mec="w", mew=0.8, label=r"truth $\theta^*$")
+
+    with plt.rc_context(RC):
+        fig, axes = corner_grid(plt, names, list(zip(lo, hi)), diagonal, pair, size=2.4, extra_width=0.6,
+                                label=lambda n: LABEL.get(n, n))
         handles = {}
         for ax in axes.ravel():
             for hd, lb in zip(*ax.get_legend_handles_labels()):
@@ -100,8 +78,8 @@ def corner_plot(cal, path, truth: dict, rsm_optimum: dict | None = None, solutio
 
 def ascent_plot(ascent_ds, path, observed, observed_sd=None):
     """Silhouette angle along the steepest-ascent path against the observation."""
-    plt = _plt()
-    with plt.rc_context(_RC):
+    plt = pyplot()
+    with plt.rc_context(RC):
         fig, ax = plt.subplots(figsize=(4.2, 3.0))
         st = ascent_ds["run"].values
         ax.plot(st, ascent_ds["repose_angle"].values, "o-", color="k", label="DEM (replicate mean)")
@@ -121,8 +99,8 @@ def ascent_plot(ascent_ds, path, observed, observed_sd=None):
 
 def history_plot(history, path, replicates: int = 1):
     """94 % HDI width of each parameter (relative to the box) over the active loop's iterations."""
-    plt = _plt()
-    with plt.rc_context(_RC):
+    plt = pyplot()
+    with plt.rc_context(RC):
         fig, ax = plt.subplots(figsize=(4.4, 3.0))
         n = history["n_runs"].values * replicates
         for p in history.parameter.values:
@@ -139,8 +117,8 @@ def history_plot(history, path, replicates: int = 1):
 def check_plot(entries, path, observed, observed_sd, quantity="silhouette repose angle", units="deg"):
     """Simulated piles at each method's estimate (``entries``: label -> values) against the observation
     mean +- 2 lab s.d."""
-    plt = _plt()
-    with plt.rc_context(_RC):
+    plt = pyplot()
+    with plt.rc_context(RC):
         fig, ax = plt.subplots(figsize=(5.2, 0.5 * len(entries) + 1.6))
         for i, (lab, v) in enumerate(entries.items()):
             v = np.asarray(v, float)

@@ -403,13 +403,10 @@ def run_liggghts_pile(exe, scn: dict, params: dict, replicate: int, folder: Path
 
 
 def read_dump(path: Path):
-    """(columns, data (n, k)) of a LIGGGHTS custom dump (one snapshot)."""
-    with open(path) as f:
-        lines = f.readlines()
-    k = next(i for i, ln in enumerate(lines) if ln.startswith("ITEM: ATOMS"))
-    cols = lines[k].split()[2:]
-    data = np.loadtxt(lines[k + 1:], ndmin=2).reshape(-1, len(cols))
-    return cols, data
+    """(columns, data (n, k)) of the last snapshot of a LIGGGHTS custom dump."""
+    from jaxdem.pilefiles import read_dump_table
+
+    return read_dump_table(path)
 
 
 def pile_from_dump(path: Path, seed_type: int = 1):

@@ -202,13 +202,10 @@ def time_liggghts(exe, kind, ranks, steps, warmup, blocks):
 # ---- the bed -----------------------------------------------------------------------------------
 
 def read_dump(path: Path):
-    """(columns, data) of a LIGGGHTS custom dump (one snapshot)."""
-    with open(path) as f:
-        lines = f.readlines()
-    k = next(i for i, ln in enumerate(lines) if ln.startswith("ITEM: ATOMS"))
-    cols = lines[k].split()[2:]
-    data = np.loadtxt(lines[k + 1:])
-    return cols, data
+    """(columns, data (n, k)) of the last snapshot of a LIGGGHTS custom dump."""
+    from jaxdem.pilefiles import read_dump_table
+
+    return read_dump_table(path)
 
 
 def kabsch(body_pts, world_pts):

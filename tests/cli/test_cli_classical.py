@@ -10,16 +10,10 @@ import xarray as xr
 
 from inference.cli import main
 
-DATA = Path(__file__).resolve().parents[2] / "surrogate" / "data"
-BBD = str(DATA / "tao2023_table5_bbd.csv")
-PB = str(DATA / "tao2023_table2_pb.csv")
-BBD_F = ["--factor", "friction_pw:0.30:0.34", "--factor", "friction_pp:0.36:0.48",
-         "--factor", "rolling_friction_pp:0.074:0.122"]
-PB_F = [a for n, lo, hi in [("poisson_ratio", 0.28, 0.48), ("density", 885, 1285), ("youngs_modulus", 9.88, 49.80),
-                             ("restitution_pp", 0.05, 0.20), ("friction_pw", 0.28, 0.38), ("friction_pp", 0.30, 0.60),
-                             ("rolling_friction_pp", 0.05, 0.17), ("restitution_pw", 0.29, 0.49),
-                             ("rolling_friction_pw", 0.05, 0.20), ("dummy_1", -1, 1), ("dummy_2", -1, 1)]
-        for a in ("--factor", f"{n}:{lo}:{hi}")]
+from paper_factors import BBD_F, PB, PB_F  # noqa: E402
+from paper_factors import BBD as _BBD  # noqa: E402
+
+BBD = str(_BBD)
 
 
 def run_json(capsys, argv):

@@ -1,7 +1,6 @@
 """demcal design: designs as CSVs that simulate takes; the paper's chain on the bundled tables
 (screen -> ascent -> Box-Behnken around the best step -> rsm -> calibrate --observations)."""
 import json
-from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -9,12 +8,8 @@ import pytest
 
 from inference.cli import main
 
-DATA = Path(__file__).resolve().parents[2] / "surrogate" / "data"
-PB = str(DATA / "tao2023_table2_pb.csv")
-PB_F = [a for n, lo, hi in [("poisson_ratio", 0.28, 0.48), ("density", 885, 1285), ("youngs_modulus", 9.88, 49.80),
-                             ("restitution_pp", 0.05, 0.20), ("friction_pw", 0.28, 0.38), ("friction_pp", 0.30, 0.60),
-                             ("rolling_friction_pp", 0.05, 0.17), ("restitution_pw", 0.29, 0.49),
-                             ("rolling_friction_pw", 0.05, 0.20)] for a in ("--factor", f"{n}:{lo}:{hi}")]
+from paper_factors import PB  # noqa: E402
+from paper_factors import PB9_F as PB_F  # noqa: E402
 F3 = ["--factor", "friction_pw:0.28:0.38", "--factor", "friction_pp:0.30:0.60", "--factor", "rolling_friction_pp:0.05:0.17"]
 
 

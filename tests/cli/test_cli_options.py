@@ -21,17 +21,7 @@ import xarray as xr
 
 from inference.cli import main
 
-DATA = Path(__file__).resolve().parents[2] / "surrogate" / "data"
-BBD = DATA / "tao2023_table5_bbd.csv"
-PB = str(DATA / "tao2023_table2_pb.csv")
-ASCENT = DATA / "tao2023_table4_ascent.csv"
-BBD_F = ["--factor", "friction_pw:0.30:0.34", "--factor", "friction_pp:0.36:0.48",
-         "--factor", "rolling_friction_pp:0.074:0.122"]
-PB_F = [a for n, lo, hi in [("poisson_ratio", 0.28, 0.48), ("density", 885, 1285), ("youngs_modulus", 9.88, 49.80),
-                             ("restitution_pp", 0.05, 0.20), ("friction_pw", 0.28, 0.38), ("friction_pp", 0.30, 0.60),
-                             ("rolling_friction_pp", 0.05, 0.17), ("restitution_pw", 0.29, 0.49),
-                             ("rolling_friction_pw", 0.05, 0.20), ("dummy_1", -1, 1), ("dummy_2", -1, 1)]
-        for a in ("--factor", f"{n}:{lo}:{hi}")]
+from paper_factors import ASCENT, BBD, BBD_F, PB, PB_F  # noqa: E402
 # the cut-down tiny DEM of tests/repose/test_repose_distributed.py: machinery, not physics
 TINY = ["--preset", "tiny", "--no-image", *(f"--config={k}={v}" for k, v in
                                             dict(n_seeds=6, settle_time=0.004, rest_time=0.004, lift_speed=2.0,

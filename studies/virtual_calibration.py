@@ -61,7 +61,7 @@ def parse_assign(items, what="NAME=VALUE"):
     out = {}
     for s in items or []:
         if "=" not in s:
-            raise SystemExit(f"error: expected {what}, got {s!r}")
+            raise ValueError(f"expected {what}, got {s!r}")
         k, v = s.split("=", 1)
         try:
             out[k.strip()] = float(v) if k.strip() != "template" else v
@@ -90,7 +90,7 @@ def settings_from_args(a) -> dict:
 
         s["workers"] = 1 if a.quick else len(usable_cores())
     if int(s["workers"]) < 1:
-        raise SystemExit(f"error: --workers must be >= 1, got {s['workers']}")
+        raise ValueError(f"--workers {s['workers']} is out of range: allowed >= 1")
     for k in ("config",):
         for n, v in s[k].items():
             if isinstance(v, float) and v.is_integer() and n in ("n_seeds", "chunk_steps", "n_slices", "n_views"):
@@ -469,7 +469,11 @@ def main(argv=None) -> int:
     warnings.filterwarnings("ignore", category=FutureWarning)
     warnings.filterwarnings("ignore", category=UserWarning)
     argv = sys.argv[1:] if argv is None else list(argv)
-    s = settings_from_args(a)
+    try:
+        s = settings_from_args(a)
+    except ValueError as exc:  # bad input: one line, exit 2, nothing written
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.time()

@@ -122,17 +122,19 @@ def check_plot(entries, path, observed, observed_sd, quantity="silhouette repose
         fig, ax = plt.subplots(figsize=(5.2, 0.5 * len(entries) + 1.6))
         for i, (lab, v) in enumerate(entries.items()):
             v = np.asarray(v, float)
-            ax.plot(v, np.full(v.size, i), "o", color="k", ms=4)
+            ax.plot(v, np.full(v.size, i), "o", color="k", ms=4, label="one pile" if i == 0 else None)
             if np.isfinite(v).any():
-                ax.plot(np.nanmean(v), i, "|", color="tab:red", ms=16, mew=2)
+                ax.plot(np.nanmean(v), i, "|", color="tab:red", ms=16, mew=2, label="mean" if i == 0 else None)
         ax.axvline(observed, color="tab:green")
         ax.axvspan(observed - 2 * observed_sd, observed + 2 * observed_sd, color="tab:green", alpha=0.15,
                    label="observed mean +- 2 s.d.")
         ax.set_yticks(range(len(entries)))
         ax.set_yticklabels(list(entries))
+        ax.set_ylim(-0.6, len(entries) - 0.4)
         ax.set_xlabel(f"{quantity} ({units})")
-        ax.legend(frameon=False, loc="lower right")
-        fig.tight_layout()
+        # one row above the axes, clear of the piles
+        fig.legend(*ax.get_legend_handles_labels(), frameon=False, loc="upper center", ncol=3)
+        fig.tight_layout(rect=(0, 0, 1, 1 - 0.35 / fig.get_figheight()))
         fig.savefig(path)
         plt.close(fig)
     return str(path)

@@ -198,3 +198,21 @@ def test_report_only_on_empty_folder_reports_missing(tmp_path):
     mod = _study()
     assert mod.main(["--quick", "--out", str(tmp_path), "--report-only"]) == 0
     assert "incomplete" in (tmp_path / "report.md").read_text()
+
+
+def test_runner_cuts_each_stage_batch_over_the_workers(tmp_path):
+    """batch_size piles per stage batch = batch_size // replicates points, shared out over the workers."""
+    one, two = L.DemRunner(tmp_path, batch_size=8), L.DemRunner(tmp_path, batch_size=8, workers=2)
+    assert [one.campaign_batch(r) for r in (1, 2, 3, 6, 9)] == [8, 4, 2, 1, 1]
+    assert [two.campaign_batch(r) for r in (1, 2, 3, 6, 9)] == [4, 2, 1, 1, 1]
+    with pytest.raises(ValueError, match="workers"):
+        L.DemRunner(tmp_path, workers=0)
+
+
+@pytest.mark.parametrize("argv, word", [(["--workers", "0"], "--workers 0"), (["--truth", "friction_pp"], "NAME=VALUE")])
+def test_bad_study_arguments_one_line_exit_2_nothing_written(tmp_path, capsys, argv, word):
+    out = tmp_path / "out"
+    assert _study().main(["--quick", "--out", str(out), *argv]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("error:") and word in err and len(err.splitlines()) == 1
+    assert not out.exists()

@@ -121,6 +121,9 @@ def test_tiny_end_to_end_dataset(tiny_ds):
     assert ds.attrs["rolling_model"] == "edem" and ds.attrs["limit_normal_force"] == 0
     assert [p["name"] for p in json.loads(ds.attrs["phases"])] == ["settle", "lift", "rest"]
     assert 0 < float(ds["settle_end_time"][0]) < float(ds["lift_end_time"][0]) < float(ds["simulated_time"][0])
+    # the levelled fill is below the highest seed's top, and more than a seed layer high
+    top, level = float(ds["fill_height"][0, 0]), float(ds["fill_level"][0, 0])
+    assert 0.5 * top < level <= top and ds["fill_level"].attrs["units"] == "m"
 
 
 def test_tiny_cli_json_reproduces_the_api(tiny_ds, capsys, tmp_path):

@@ -609,22 +609,17 @@ def build_scenario(cfg: ReposeConfig, params: dict | None = None, *, replicates:
                     ke_max=10.0 * m_tot * 9.81 * col_height + 1e-12)  # more than all the potential energy
 
 
-def _fill_top(scn: Scenario, state) -> np.ndarray:
-    """(B,) top of the seeds (m): the settled fill inside the cylinder."""
-    xs = scn.sim.sphere_positions(state)
-    return np.max(xs[..., 2] + np.asarray(scn.bodies.sphere_radius), axis=1)
-
-
-def _fill_levels(scn: Scenario, state) -> np.ndarray:
-    """(B,) levelled top of the settled fill (m; :func:`jaxdem.measure.fill_level`, columns one seed
-    bounding radius wide): the height a lab reads after levelling the cup."""
+def _fill(scn: Scenario, state) -> dict:
+    """The settled fill inside the cylinder, per copy (B,) m: ``top``, the top of the highest seed, and
+    ``level``, its levelled top (:func:`jaxdem.measure.fill_level`, columns one seed bounding radius wide:
+    the height a lab reads after levelling the cup)."""
     from .measure import fill_level
 
     xs = np.asarray(scn.sim.sphere_positions(state))
-    rad = np.asarray(scn.bodies.sphere_radius)
-    cell = float(scn.template.bounding_radius)
-    return np.array([fill_level(xs[b], rad[b] if rad.ndim == 2 else rad, container_radius=0.5 * scn.cfg.cylinder_diameter,
-                                cell=cell) for b in range(xs.shape[0])])
+    rad = np.broadcast_to(np.asarray(scn.bodies.sphere_radius), xs.shape[:2])
+    level = [fill_level(xs[b], rad[b], container_radius=0.5 * scn.cfg.cylinder_diameter,
+                        cell=float(scn.template.bounding_radius)) for b in range(xs.shape[0])]
+    return {"top": np.max(xs[..., 2] + rad, axis=1), "level": np.array(level)}
 
 
 def run_protocol(scn: Scenario, phases, progress=True):
@@ -632,7 +627,7 @@ def run_protocol(scn: Scenario, phases, progress=True):
 
     Returns ``(state, ke, end_times, fill)``: final state, final kinetic energy (B,) J, the simulated
     time at the end of each phase (name -> s) and the fill before the first moving-cylinder phase:
-    ``{"top": (B,) m, "level": (B,) m}`` (top of the highest seed; levelled top, :func:`_fill_levels`).
+    ``{"top": (B,) m, "level": (B,) m}`` (:func:`_fill`).
     Raises :class:`jaxdem.campaign.SimulationUnstable` naming the run, the step and the phase.
     """
     from .campaign import SimulationUnstable
@@ -659,7 +654,7 @@ def run_protocol(scn: Scenario, phases, progress=True):
     try:
         for ph in phases:
             if fill is None and (ph.cylinder_speed != 0 or ph.duration is None):
-                fill = {"top": _fill_top(scn, state), "level": _fill_levels(scn, state)}
+                fill = _fill(scn, state)
             duration = ph.duration if ph.duration is not None else (float(np.max(fill["top"])) + cfg.lift_clearance) / ph.cylinder_speed
             params_b = scn.params.with_wall_velocity(cylinder=0, velocity=(0.0, 0.0, ph.cylinder_speed))
             n_total, done = int(math.ceil(duration / scn.dt)), 0
@@ -675,9 +670,7 @@ def run_protocol(scn: Scenario, phases, progress=True):
         bar.close()
         raise
     bar.close("done")
-    if fill is None:
-        fill = {"top": _fill_top(scn, state), "level": _fill_levels(scn, state)}
-    return state, ke, ends, fill
+    return state, ke, ends, (fill if fill is not None else _fill(scn, state))
 
 
 def _angle_variables(res: dict) -> dict:

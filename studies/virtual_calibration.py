@@ -43,6 +43,8 @@ import xarray as xr
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from inference.cli import CLIError  # noqa: E402
+from inference.cli._common import parse_assignments, parse_config_assignments  # noqa: E402
 from inference.virtual import lab as L  # noqa: E402
 from inference.virtual.bayesian import (DEFAULT_SAMPLER, QUICK_SAMPLER, bayesian_procedure,  # noqa: E402
                                         expected_bayesian_runs)
@@ -57,24 +59,11 @@ METHOD_LABEL = {"classical": "classical (PB, ascent, BBD, RSM)", "bayes_angle": 
                 "bayes_angle_density": "Bayesian, angle + bulk density"}
 
 
-def parse_assign(items, what="NAME=VALUE"):
-    out = {}
-    for s in items or []:
-        if "=" not in s:
-            raise ValueError(f"expected {what}, got {s!r}")
-        k, v = s.split("=", 1)
-        try:
-            out[k.strip()] = float(v) if k.strip() != "template" else v
-        except ValueError:
-            out[k.strip()] = v
-    return out
-
-
 def settings_from_args(a) -> dict:
     s = dict(preset=a.preset, lab_replicates=a.lab_replicates, replicates=a.replicates, batch_size=a.batch_size,
              verify_replicates=a.verify_replicates, ppc_draws=a.ppc_draws, n_initial=a.initial,
-             max_points=a.max_points, seed=a.seed, truths=a.truths, config=parse_assign(a.config),
-             truth=parse_assign(a.truth), levels=a.levels, sampler=DEFAULT_SAMPLER, n_iso=2000, n_starts=50,
+             max_points=a.max_points, seed=a.seed, truths=a.truths, config=parse_config_assignments(a.config),
+             truth=parse_assignments(a.truth, "--truth"), levels=a.levels, sampler=DEFAULT_SAMPLER, n_iso=2000, n_starts=50,
              packing="per_run", workers=a.workers)
     if a.quick:
         # machinery only: one shared set of packings and one pile per DEM call, so that the DEM's compiled
@@ -90,11 +79,7 @@ def settings_from_args(a) -> dict:
 
         s["workers"] = 1 if a.quick else len(usable_cores())
     if int(s["workers"]) < 1:
-        raise ValueError(f"--workers {s['workers']} is out of range: allowed >= 1")
-    for k in ("config",):
-        for n, v in s[k].items():
-            if isinstance(v, float) and v.is_integer() and n in ("n_seeds", "chunk_steps", "n_slices", "n_views"):
-                s[k][n] = int(v)
+        raise CLIError(f"--workers {s['workers']} is out of range: allowed >= 1")
     return s
 
 
@@ -471,7 +456,7 @@ def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     try:
         s = settings_from_args(a)
-    except ValueError as exc:  # bad input: one line, exit 2, nothing written
+    except CLIError as exc:  # bad input: one line, exit 2, nothing written
         print(f"error: {exc}", file=sys.stderr)
         return 2
     out = Path(a.out)

@@ -110,6 +110,41 @@ def parse_assignments(items, what: str) -> dict:
     return out
 
 
+def parse_config_assignments(items, option: str = "--config") -> dict:
+    """``["FIELD=VALUE", ...]`` -> {field: value} converted to the type of the
+    :class:`~jaxdem.presets.ReposeConfig` field, or raise CLIError naming the bad item."""
+    import dataclasses
+
+    from jaxdem.presets import ReposeConfig
+
+    types = {f.name: str(f.type) for f in dataclasses.fields(ReposeConfig) if f.name != "name"}
+    out = {}
+    for item in items:
+        if "=" not in item:
+            raise CLIError(f"{option} {item!r} is not FIELD=VALUE")
+        k, v = (s.strip() for s in item.split("=", 1))
+        if k not in types:
+            raise CLIError(f"{option} {k!r} is not a preset field; allowed: {sorted(types)}")
+        t = types[k]
+        try:
+            if t == "bool":
+                if v.lower() not in ("true", "false", "1", "0"):
+                    raise ValueError
+                out[k] = v.lower() in ("true", "1")
+            elif "int" in t:
+                out[k] = int(v)
+            elif "float" in t:
+                out[k] = float(v)
+            elif "tuple" in t:
+                out[k] = tuple(float(x) for x in v.split(","))
+            else:
+                out[k] = v
+        except ValueError:
+            allowed = "true or false" if t == "bool" else t
+            raise CLIError(f"{option} {k}={v!r}: cannot convert to {allowed}") from None
+    return out
+
+
 def check_writable_file(path, option: str = "--out"):
     """Raise CLIError now (before any long work) if the file ``path`` could not be written."""
     if path is None:

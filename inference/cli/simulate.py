@@ -29,7 +29,8 @@ import sys
 import time
 
 from inference.cli import CLIError
-from inference.cli._common import check_writable_file, parse_assignments, print_json, read_runs_csv
+from inference.cli._common import (check_writable_file, parse_assignments, parse_config_assignments, print_json,
+                                  read_runs_csv)
 
 #: a seed modulus below this (Pa) is almost surely given in MPa (the unit printed in the paper's tables)
 MODULUS_HINT_BELOW = 1e5
@@ -70,40 +71,6 @@ def register(subparsers):
 
 def _parse_sets(items, what):
     return parse_assignments(items, what)
-
-
-def _parse_configs(items):
-    """``--config FIELD=VALUE`` -> {field: value} converted to the ReposeConfig field's type."""
-    import dataclasses
-
-    from jaxdem.presets import ReposeConfig
-
-    types = {f.name: str(f.type) for f in dataclasses.fields(ReposeConfig) if f.name != "name"}
-    out = {}
-    for item in items:
-        if "=" not in item:
-            raise CLIError(f"--config {item!r} is not FIELD=VALUE")
-        k, v = (s.strip() for s in item.split("=", 1))
-        if k not in types:
-            raise CLIError(f"--config {k!r} is not a preset field; allowed: {sorted(types)}")
-        t = types[k]
-        try:
-            if t == "bool":
-                if v.lower() not in ("true", "false", "1", "0"):
-                    raise ValueError
-                out[k] = v.lower() in ("true", "1")
-            elif "int" in t:
-                out[k] = int(v)
-            elif "float" in t:
-                out[k] = float(v)
-            elif "tuple" in t:
-                out[k] = tuple(float(x) for x in v.split(","))
-            else:
-                out[k] = v
-        except ValueError:
-            allowed = "true or false" if t == "bool" else t
-            raise CLIError(f"--config {k}={v!r}: cannot convert to {allowed}") from None
-    return out
 
 
 def _read_design(args, parameters):
@@ -208,7 +175,7 @@ def run(args) -> int:
     if bad:
         raise CLIError(f"--set {bad[0]!r} is not a parameter; allowed: {', '.join(PARAMETERS)}")
     validate_parameters(sets)  # range errors name the value
-    configs = _parse_configs(args.configs)
+    configs = parse_config_assignments(args.configs)
     check_writable_file(args.out)
     design_df, carried = _read_design(args, PARAMETERS)
     moduli = [sets.get("youngs_modulus", PARAMETERS["youngs_modulus"].default)]

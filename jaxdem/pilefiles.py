@@ -3,9 +3,12 @@
 * LIGGGHTS/LAMMPS text dump (``dump ... custom ... id type radius x y z``): the LAST snapshot of the
   file; the ``ITEM: ATOMS`` header names the columns (any order, extra columns ignored; ``x y z`` or
   ``xs ys zs`` are not accepted: scaled coordinates need the box), ``radius`` or ``diameter`` required.
-* CSV with a header: columns ``x``, ``y``, ``z`` and ``radius`` (or ``diameter``); case, spaces, a
-  ``position`` prefix and a unit suffix in brackets are ignored (``Position X [m]``, ``Radius (m)``);
-  ``#`` comment lines are allowed.  Lengths in metres (``length_scale`` converts, e.g. 1e-3 for mm).
+* CSV with a header: columns ``x``, ``y``, ``z`` and ``radius`` (or ``diameter``); case, spaces and a
+  ``position`` prefix are ignored; ``#`` comment lines are allowed.  A unit in brackets after the name
+  (``Position X [mm]``, ``Radius (m)``) is read and the column converted to metres (:data:`LENGTH_UNITS`:
+  m, cm, mm, um; another unit is refused naming it); a column without a unit is in metres.
+  ``length_scale`` (e.g. 1e-3 for mm) is for files without units: with a unit in the header it is
+  refused, as it would convert twice.
 
 Both return ``(positions (N, 3), radii (N,))`` and raise ``ValueError`` naming the file and what is wrong.
 """
@@ -16,9 +19,12 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["read_liggghts_dump", "read_pile_csv", "read_pile", "PILE_FORMATS"]
+__all__ = ["read_liggghts_dump", "read_pile_csv", "read_pile", "PILE_FORMATS", "LENGTH_UNITS"]
 
 PILE_FORMATS = ("liggghts", "csv")
+
+#: length units a CSV header may give (``Position X [mm]``) and their factor to metres
+LENGTH_UNITS = {"m": 1.0, "cm": 1e-2, "mm": 1e-3, "um": 1e-6, "\u00b5m": 1e-6, "\u03bcm": 1e-6}
 
 
 def _check(path, pos, rad):
@@ -84,8 +90,30 @@ def _column_key(name: str) -> str:
     return k.replace(" ", "")
 
 
+def _column_unit(name: str):
+    """The unit in brackets of a column name (``Position X [mm]`` -> ``"mm"``), or None."""
+    m = re.search(r"[\[(]\s*([^\])]*?)\s*[\])]", str(name))
+    return m.group(1) if m and m.group(1) else None
+
+
+def _metres_per_unit(path, column: str, length_scale: float) -> float:
+    """The factor that converts the values of a length ``column`` to metres (its unit, else ``length_scale``)."""
+    unit = _column_unit(column)
+    if unit is None:
+        return length_scale
+    factor = LENGTH_UNITS.get(unit.lower())
+    if factor is None:
+        raise ValueError(f"{path}: column {column!r}: unknown length unit {unit!r}; allowed: m, cm, mm, um "
+                         "(no unit: m)")
+    if length_scale != 1.0:
+        raise ValueError(f"{path}: column {column!r} gives its unit ({unit}), so a length scale of {length_scale:g} "
+                         "would convert twice: leave the length scale (--length-scale) out")
+    return factor
+
+
 def read_pile_csv(path, length_scale: float = 1.0):
-    """Sphere centres and radii (m) from a CSV with x, y, z and radius (or diameter) columns."""
+    """Sphere centres and radii (m) from a CSV with x, y, z and radius (or diameter) columns, each
+    converted to metres from the unit in its header (see the module docstring)."""
     import pandas as pd
 
     try:
@@ -97,13 +125,14 @@ def read_pile_csv(path, length_scale: float = 1.0):
     keys = {_column_key(c): c for c in df.columns}
     if not {"x", "y", "z"} <= set(keys) or not ({"radius", "diameter", "r"} & set(keys)):
         raise ValueError(f"{path}: the CSV needs columns x, y, z and radius (or diameter), has {list(df.columns)}")
+    rcol = keys.get("radius") or keys.get("r")
+    cols = [keys["x"], keys["y"], keys["z"], rcol or keys["diameter"]]
+    scale = np.array([_metres_per_unit(path, c, length_scale) for c in cols])
     try:
-        pos = df[[keys["x"], keys["y"], keys["z"]]].to_numpy(dtype=float) * length_scale
-        rcol = keys.get("radius") or keys.get("r")
-        rad = (df[rcol].to_numpy(dtype=float) if rcol else 0.5 * df[keys["diameter"]].to_numpy(dtype=float))
+        a = df[cols].to_numpy(dtype=float) * scale
     except ValueError:
         raise ValueError(f"{path}: non-numeric values in the x, y, z or radius columns") from None
-    return _check(path, pos, rad * length_scale)
+    return _check(path, a[:, :3], a[:, 3] if rcol else 0.5 * a[:, 3])
 
 
 def read_pile(path, fmt: str | None = None, length_scale: float = 1.0):

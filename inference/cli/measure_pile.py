@@ -8,7 +8,9 @@ the last snapshot) or a CSV of sphere centres and radii (what EDEM exports; see
 :mod:`jaxdem.pilefiles`); the format follows the file name (``.csv``) unless ``--format`` says.  The
 plate is at ``--plate-z`` (default: the bottom of the lowest sphere); the pile axis through
 ``--center X,Y`` (default: the centroid of the spheres on the plate); spheres further than
-``--plate-radius`` from it are ignored.  Lengths in metres (``--length-scale 1e-3`` for mm).  Every file
+``--plate-radius`` from it are ignored.  Lengths in metres: a CSV header's units (``Position X [mm]``;
+m, cm, mm, um) are read and converted, a file without units is in m unless ``--length-scale S`` says
+(``1e-3`` for mm; refused with a unit header, which would convert twice).  Every file
 is read before anything is measured: a bad file is a one-line error naming it (exit 2), nothing written.
 ``--json`` prints ``{"piles": [{"file", "spheres", "repose_angle", "repose_angle_image",
 "repose_angle_silhouette", ...}], "summary": {ANGLE: {"mean", "sd", "n"}}, "settings": {...}}`` (degrees);
@@ -21,7 +23,7 @@ import math
 import numpy as np
 
 from inference.cli import CLIError
-from inference.cli._common import check_writable_file, print_json
+from inference.cli._common import check_writable_file, print_json, text_table
 
 ANGLES = ("repose_angle", "repose_angle_image", "repose_angle_silhouette")
 
@@ -40,7 +42,8 @@ def register(subparsers):
     p.add_argument("--slice-width", type=float, default=3e-3, metavar="W", help="slab thickness (m; default 0.003)")
     p.add_argument("--views", type=int, default=24, metavar="N", help="rendered views (default 24)")
     p.add_argument("--no-image", action="store_true", help="geometric angle only (no rendering)")
-    p.add_argument("--length-scale", type=float, default=1.0, metavar="S", help="multiply lengths by S to get m")
+    p.add_argument("--length-scale", type=float, default=1.0, metavar="S", help="multiply lengths by S to get m (files without units; a CSV header's unit, "
+                        "e.g. [mm], is read without it)")
     p.add_argument("--out", metavar="FILE.nc", help="write the angles as a netCDF Dataset")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=run)
@@ -122,11 +125,12 @@ def run(args) -> int:
     if args.json:
         print_json(out)
     else:
-        print(f"{'file':<32} {'spheres':>8} {'geometric':>10} {'image':>8} {'silhouette':>11}  (deg)")
-        for r in records:
-            name = r["file"] if len(r["file"]) <= 32 else "..." + r["file"][-29:]
-            print(f"{name:<32} {r['spheres']:>8d} {r['repose_angle']:>10.2f} {r['repose_angle_image']:>8.2f} "
-                  f"{r['repose_angle_silhouette']:>11.2f}")
+        rows = [{**r, "name": r["file"] if len(r["file"]) <= 32 else "..." + r["file"][-29:]} for r in records]
+        # the image columns of a --no-image run are all NaN: left out of the table (kept in --out and --json)
+        print("\n".join(text_table(rows, [("name", "file", 32, "s"), ("spheres", "spheres", 8, "d"),
+                                          ("repose_angle", "geometric", 10, ".2f"),
+                                          ("repose_angle_image", "image", 8, ".2f"),
+                                          ("repose_angle_silhouette", "silhouette", 11, ".2f")], "(deg)")))
         if len(records) > 1:
             s = out["summary"]["repose_angle"]
             print(f"geometric: mean {s['mean']:.2f} deg over {s['n']} piles")

@@ -1,5 +1,6 @@
 """demcal measure-pile: piles of other DEM codes (LIGGGHTS dump, CSV of spheres) measured as our own."""
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -33,7 +34,8 @@ def test_readers_give_the_spheres(cone, tmp_path):
     write_dump(tmp_path / "pile.dump", pos, rad)
     p, r = read_liggghts_dump(tmp_path / "pile.dump")
     np.testing.assert_allclose(p, pos, rtol=1e-8) and np.testing.assert_allclose(r, rad, rtol=1e-8)
-    (tmp_path / "pile.csv").write_text("Position X [m],Position Y [m],Position Z [m],Radius [m]\n" + "\n".join(
+    # a header without units: the length scale converts (mm -> m)
+    (tmp_path / "pile.csv").write_text("Position X,Position Y,Position Z,Radius\n" + "\n".join(
         f"{a},{b},{c},{d}" for (a, b, c), d in zip(pos * 1e3, rad * 1e3)))
     p, r = read_pile_csv(tmp_path / "pile.csv", length_scale=1e-3)
     np.testing.assert_allclose(p, pos, rtol=1e-8) and np.testing.assert_allclose(r, rad, rtol=1e-8)
@@ -85,4 +87,52 @@ def test_measure_pile_bad_input(tmp_path, capsys, content, extra, msg):
     assert main(["measure-pile", str(f), *extra, "--out", str(out)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and msg in err[0], err
+    assert not out.exists()
+
+
+def _unit_csv(path, pos, rad, unit, scale, diameter=False):
+    """An EDEM-style CSV of the pile with ``unit`` in every header (values multiplied by ``scale``)."""
+    size = "Diameter" if diameter else "Radius"
+    head = ",".join(f"Position {c} [{unit}]" for c in "XYZ") + f",{size} [{unit}]"
+    d = 2 * rad if diameter else rad
+    path.write_text(head + "\n" + "\n".join(f"{a!r},{b!r},{c!r},{e!r}" for (a, b, c), e in
+                                            zip((pos * scale).tolist(), (d * scale).tolist())))
+    return path
+
+
+@pytest.mark.parametrize("unit, scale", [("mm", 1e3), ("cm", 1e2), ("um", 1e6), ("\u00b5m", 1e6)])
+def test_the_csv_header_unit_is_read(cone, tmp_path, unit, scale):
+    pos, rad = cone
+    p, r = read_pile_csv(_unit_csv(tmp_path / "p.csv", pos, rad, unit, scale, diameter=unit == "cm"))
+    np.testing.assert_allclose(p, pos, rtol=1e-12) and np.testing.assert_allclose(r, rad, rtol=1e-12)
+
+
+def test_the_same_pile_in_m_and_in_mm_gives_the_same_angle(tmp_path, capsys):
+    piles = np.load(Path(__file__).resolve().parent / "data" / "reduced_piles.npz")
+    pos, rad = piles["positions"][0].astype(float), piles["radii"][0].astype(float)
+    fast = [*FAST, "--no-image", "--json"]
+    angles = {}
+    for unit, scale in (("m", 1.0), ("mm", 1e3)):
+        assert main(["measure-pile", str(_unit_csv(tmp_path / f"{unit}.csv", pos, rad, unit, scale)), *fast]) == 0
+        angles[unit] = json.loads(capsys.readouterr().out)["piles"][0]
+    assert 12 < angles["m"]["repose_angle"] < 35
+    assert angles["mm"]["repose_angle"] == pytest.approx(angles["m"]["repose_angle"], abs=1e-6)
+    assert angles["mm"]["pile_height"] == pytest.approx(angles["m"]["pile_height"], rel=1e-9)
+    # the text table leaves out the image columns that --no-image leaves NaN
+    assert main(["measure-pile", str(tmp_path / "mm.csv"), *FAST, "--no-image"]) == 0
+    out = capsys.readouterr().out
+    assert "geometric" in out and "image" not in out and "silhouette" not in out and "nan" not in out
+
+
+@pytest.mark.parametrize("unit, extra, msg", [
+    ("ft", [], "unknown length unit 'ft'; allowed: m, cm, mm, um"),
+    ("mm", ["--length-scale", "0.001"], "would convert twice"),
+])
+def test_a_bad_header_unit_is_one_line(cone, tmp_path, capsys, unit, extra, msg):
+    pos, rad = cone
+    f = _unit_csv(tmp_path / "p.csv", pos, rad, unit, 1e3)
+    out = tmp_path / "out.nc"
+    assert main(["measure-pile", str(f), *FAST, "--no-image", *extra, "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and msg in err[0] and "Position X" in err[0], err
     assert not out.exists()

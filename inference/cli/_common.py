@@ -185,6 +185,34 @@ def print_json(obj, **kw):
     print(json.dumps(jsonable(obj), **kw))
 
 
+def _missing_value(v) -> bool:
+    if v is None:
+        return True
+    try:
+        return math.isnan(float(v))
+    except (TypeError, ValueError):  # text (a file name)
+        return False
+
+
+def text_table(rows, columns, note: str = "") -> list:
+    """Lines of a plain-text table: ``rows`` dicts, ``columns`` ``(key, title, width, format)`` (format
+    e.g. ``".2f"``; the first column is left-aligned when its format is ``"s"``).  A column whose every
+    value is None or NaN (the image angles of a ``--no-image`` run) is left out of the printed table
+    (the Datasets keep it); ``note`` ends the title line, e.g. ``"(deg)"``."""
+    keep = [c for c in columns if not all(_missing_value(r.get(c[0])) for r in rows)] or list(columns[:1])
+
+    def cell(v, width, fmt, left):
+        if _missing_value(v):
+            v, fmt = "nan", "s"
+        return f"{v:{'<' if left else '>'}{width}{fmt}}"
+
+    lines = [" ".join(f"{t:{'<' if f == 's' and i == 0 else '>'}{w}}" for i, (_, t, w, f) in enumerate(keep))
+             + (f"  {note}" if note else "")]
+    for r in rows:
+        lines.append(" ".join(cell(r.get(k), w, f, f == "s" and i == 0) for i, (k, _, w, f) in enumerate(keep)))
+    return lines
+
+
 def first_line(exc) -> str:
     text = str(exc).strip()
     return text.splitlines()[0] if text else type(exc).__name__

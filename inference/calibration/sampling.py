@@ -1,17 +1,20 @@
 """Ensemble MCMC with emcee: run length from the integrated autocorrelation time, independent
-ensembles for R-hat, and an honest convergence verdict.
+ensembles for R-hat, and an honest convergence verdict judged on exactly the draws that are kept.
 
-Each of ``n_ensembles`` independent ensembles (own seed from ``numpy.random.SeedSequence(seed)``)
-runs in chunks of ``check_every`` steps until
+``n_ensembles`` independent ensembles (own seed from ``numpy.random.SeedSequence(seed)``) advance
+together, ``check_every`` steps at a time.  After each chunk the draws that would be kept are fixed:
 
-* the kept chain (after a burn-in of ``burn_factor * tau``) is at least ``tau_factor * tau`` long,
-  ``tau`` the largest integrated autocorrelation time over parameters (emcee's estimator), and
-* the tau estimate changed by less than ``tau_rtol`` since the previous check,
+* one burn-in for all ensembles, ``burn_factor * tau`` steps, ``tau`` the largest integrated
+  autocorrelation time (emcee's estimator) over parameters and ensembles of the whole chains;
+* the kept draws are the steps after it, the same number in every ensemble.
 
-or ``max_steps`` is reached.  Across ensembles, the rank-normalised split R-hat and bulk/tail ESS
-(arviz) are computed with ``chain = ensemble`` and ``draw`` = the ensemble's walkers' kept chains
-placed one after another.  The run is *converged* only if every ensemble met the length rule,
-R-hat < ``rhat_max`` and bulk ESS >= ``ess_min`` for every parameter; otherwise ``messages`` say why.
+On those kept draws the rule is judged: every ensemble's kept chain is at least ``tau_factor * tau``
+long (``tau`` re-estimated on the kept chain) with ``tau`` changed by less than ``tau_rtol`` since the
+previous check, the rank-normalised split R-hat (arviz, ``chain = ensemble``) is below ``rhat_max``
+and the bulk ESS at least ``ess_min`` for every parameter.  If it fails, ALL ensembles sample further,
+until it holds or ``max_steps`` is reached.  The run is *converged* only if the rule held on the
+returned draws (and the acceptance fraction is sane); otherwise ``messages`` say what failed and what
+to change.
 """
 from __future__ import annotations
 
@@ -22,7 +25,7 @@ import emcee
 import numpy as np
 import xarray as xr
 
-__all__ = ["EmceeRun", "run_emcee", "rhat_ess"]
+__all__ = ["EmceeRun", "run_emcee", "rhat_ess", "stopping_rule"]
 
 
 @dataclass
@@ -51,12 +54,17 @@ class EmceeRun:
 
     def as_dataset(self) -> xr.Dataset:
         """Posterior draws with dims ``(chain, draw)``: chain = ensemble, draw = walkers one after another."""
-        E, W, D, k = self.samples.shape
-        data = {n: (("chain", "draw"), self.samples[..., j].reshape(E, W * D)) for j, n in enumerate(self.names)}
-        walker = np.repeat(np.arange(W), D)
-        step = np.tile(np.arange(D), W)
-        return xr.Dataset(data, coords={"chain": np.arange(E), "draw": np.arange(W * D),
-                                         "walker": ("draw", walker), "step": ("draw", step)})
+        return _draws_dataset(self.samples, self.names)
+
+
+def _draws_dataset(samples: np.ndarray, names) -> xr.Dataset:
+    """``(ensemble, walker, draw, k)`` -> Dataset ``(chain, draw)``, draw = walkers one after another."""
+    E, W, D, _ = samples.shape
+    data = {n: (("chain", "draw"), samples[..., j].reshape(E, W * D)) for j, n in enumerate(names)}
+    walker = np.repeat(np.arange(W), D)
+    step = np.tile(np.arange(D), W)
+    return xr.Dataset(data, coords={"chain": np.arange(E), "draw": np.arange(W * D),
+                                     "walker": ("draw", walker), "step": ("draw", step)})
 
 
 def rhat_ess(ds: xr.Dataset, names) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -76,6 +84,93 @@ def rhat_ess(ds: xr.Dataset, names) -> tuple[np.ndarray, np.ndarray, np.ndarray]
 def _tau(chain):
     """emcee integrated autocorrelation time, (steps, walkers, k) -> (k,), no tolerance check."""
     return emcee.autocorr.integrated_time(chain, tol=0, quiet=True)
+
+
+def _thin(chain: np.ndarray, thin: int) -> np.ndarray:
+    """Every ``thin``-th step counted back from the last one, walkers first: (steps, W, ...) -> (W, d, ...)."""
+    return np.swapaxes(chain[::-1][::thin][::-1], 0, 1)
+
+
+@dataclass
+class _Kept:
+    """The draws kept after a check and the rule judged on them."""
+    burn: int
+    chains: list                 # per ensemble (steps, walkers, k)
+    log_probs: list              # per ensemble (steps, walkers)
+    tau: np.ndarray              # (ensemble, k) on the kept chains
+    thin: int
+    samples: np.ndarray          # (ensemble, walker, draw, k)
+    logp: np.ndarray
+    rhat: np.ndarray
+    ess_bulk: np.ndarray
+    ess_tail: np.ndarray
+    length_ok: np.ndarray        # (ensemble,)
+    stable: bool
+
+
+def _keep(samplers, names, burn_factor, tau_factor, prev_tau, tau_rtol) -> _Kept:
+    """Fix the kept draws of every ensemble (one burn-in, the same length) and judge the length rule."""
+    full = [s.get_chain() for s in samplers]
+    n = full[0].shape[0]
+    burn = min(int(np.ceil(burn_factor * max(np.max(_tau(c)) for c in full))), n - 10)
+    chains = [c[burn:] for c in full]
+    lps = [s.get_log_prob()[burn:] for s in samplers]
+    taus = np.array([_tau(c) for c in chains])
+    thin = max(1, int(0.5 * np.min(taus)))
+    samples = np.stack([_thin(c, thin) for c in chains])
+    logp = np.stack([_thin(lp, thin) for lp in lps])
+    rhat, ess_b, ess_t = rhat_ess(_draws_dataset(samples, names), names)
+    length_ok = np.array([n - burn >= tau_factor * np.max(t) for t in taus])
+    stable = prev_tau is not None and bool(np.all(np.abs(taus.max(1) - prev_tau) <= tau_rtol * taus.max(1)))
+    return _Kept(burn, chains, lps, taus, thin, samples, logp, rhat, ess_b, ess_t, length_ok, stable)
+
+
+def stopping_rule(kept: _Kept, names, *, tau_factor, rhat_max, ess_min, max_steps, n_steps) -> list[str]:
+    """What fails on the kept draws (empty: the rule holds), each with what to change."""
+    d = kept.chains[0].shape[0]
+    tau = float(np.max(kept.tau))
+    msgs = []
+    if not np.all(kept.length_ok) or not kept.stable:
+        need = int(np.ceil(tau_factor * tau))
+        why = (f"kept {d} steps per walker after a burn-in of {kept.burn}, need {tau_factor:g} x tau "
+               f"= {need} (tau {tau:.1f} steps)" if not np.all(kept.length_ok)
+               else f"tau ({tau:.1f} steps) still changing by more than the tolerance between checks")
+        msgs.append(f"chains too short: {why}")
+    bad_r = [f"{n} {r:.3f}" for n, r in zip(names, kept.rhat) if not (r < rhat_max)]
+    if bad_r:
+        msgs.append(f"R-hat >= {rhat_max}: " + ", ".join(bad_r))
+    bad_e = [f"{n} {v:.0f}" for n, v in zip(names, kept.ess_bulk) if not (v >= ess_min)]
+    if bad_e:
+        msgs.append(f"bulk ESS < {ess_min:g}: " + ", ".join(bad_e))
+    if msgs and n_steps >= max_steps:
+        suggest = max(2 * max_steps, int(np.ceil((kept.burn + tau_factor * tau) / 1000.0)) * 2000)
+        msgs.append(f"stopped at max_steps = {max_steps} steps per ensemble: raise max_steps "
+                    f"(e.g. to {suggest}) or use more walkers")
+    return msgs
+
+
+def _moves(moves: str):
+    if moves == "de":
+        return [(emcee.moves.DEMove(), 0.8), (emcee.moves.DESnookerMove(), 0.2)]
+    if moves == "stretch":
+        return None
+    raise ValueError(f"moves must be 'de' or 'stretch', got {moves!r}")
+
+
+def _samplers(log_prob, initial_sampler, k, n_walkers, ens_seeds, mv):
+    """One emcee sampler and start state per ensemble, each with its own random stream."""
+    samplers, states = [], []
+    for s in ens_seeds:
+        rng = np.random.default_rng(s)
+        p0 = np.asarray(initial_sampler(rng, n_walkers), float)
+        lp0 = log_prob(p0)
+        if not np.all(np.isfinite(lp0)):
+            raise ValueError("some initial walker positions have zero posterior density")
+        sampler = emcee.EnsembleSampler(n_walkers, k, log_prob, vectorize=True, moves=mv)
+        sampler.random_state = np.random.RandomState(s % (2**32)).get_state()
+        samplers.append(sampler)
+        states.append(emcee.State(p0, log_prob=lp0))
+    return samplers, states
 
 
 def run_emcee(
@@ -100,6 +195,8 @@ def run_emcee(
 
     ``initial_sampler(rng, n) -> (n, k)`` draws starting points (e.g. the prior).  ``moves``: ``"de"``
     (differential evolution 80 % + snooker 20 %, good on ridges) or ``"stretch"`` (emcee default).
+    All ensembles advance ``check_every`` steps at a time until :func:`stopping_rule` holds on the
+    kept draws or ``max_steps`` steps per ensemble are reached (see the module docstring).
     """
     names = tuple(names)
     k = len(names)
@@ -110,80 +207,33 @@ def run_emcee(
         raise ValueError(f"n_walkers must be >= {2 * k + 2} for {k} parameters, got {n_walkers}")
     if max_steps < check_every or check_every < 1:
         raise ValueError(f"need 1 <= check_every ({check_every}) <= max_steps ({max_steps})")
-    if moves == "de":
-        mv = [(emcee.moves.DEMove(), 0.8), (emcee.moves.DESnookerMove(), 0.2)]
-    elif moves == "stretch":
-        mv = None
-    else:
-        raise ValueError(f"moves must be 'de' or 'stretch', got {moves!r}")
-
-    ss = np.random.SeedSequence(int(seed))
-    child = ss.spawn(n_ensembles)
-    ens_seeds = [int(c.generate_state(1)[0]) for c in child]
-    chains, lps, accs, nsteps, burns, ok = [], [], [], [], [], []
-    for e in range(n_ensembles):
-        rng = np.random.default_rng(ens_seeds[e])
-        p0 = np.asarray(initial_sampler(rng, n_walkers), float)
-        lp0 = log_prob(p0)
-        if not np.all(np.isfinite(lp0)):
-            raise ValueError("some initial walker positions have zero posterior density")
-        sampler = emcee.EnsembleSampler(n_walkers, k, log_prob, vectorize=True, moves=mv)
-        sampler.random_state = np.random.RandomState(ens_seeds[e] % (2**32)).get_state()
-        state = emcee.State(p0, log_prob=lp0)
-        prev_tau = None
-        n = 0
-        done = False
-        while n < max_steps and not done:
-            state = sampler.run_mcmc(state, check_every, skip_initial_state_check=True)
-            n += check_every
-            chain = sampler.get_chain()
-            tau_all = np.max(_tau(chain))
-            burn = int(np.ceil(burn_factor * tau_all))
-            if n >= min_steps and n - burn > 10:
-                tau_k = np.max(_tau(chain[burn:]))
-                stable = prev_tau is not None and abs(tau_k - prev_tau) <= tau_rtol * tau_k
-                done = (n - burn) >= tau_factor * tau_k and stable
-                prev_tau = tau_k
-        chain = sampler.get_chain()
-        lp = sampler.get_log_prob()
-        tau_all = np.max(_tau(chain))
-        burn = min(int(np.ceil(burn_factor * tau_all)), n - 10)
-        kept = chain[burn:]
-        chains.append(kept); lps.append(lp[burn:])
-        accs.append(sampler.acceptance_fraction.copy())
-        nsteps.append(n); burns.append(burn)
-        ok.append(bool(done))
-
-    d = min(c.shape[0] for c in chains)
-    # all ensembles keep their last d steps; tau and the length rule are judged on exactly those
-    taus = np.array([_tau(c[-d:]) for c in chains])
-    ok = [bool(o and d >= tau_factor * np.max(t)) for o, t in zip(ok, taus)]
-    thin = max(1, int(0.5 * np.min(taus)))
-    # keep the last d steps of each ensemble so all chains have the same length, then thin
-    samples = np.stack([np.swapaxes(c[-d:][::-1][::thin][::-1], 0, 1) for c in chains])  # (E, W, D, k)
-    logp = np.stack([np.swapaxes(l[-d:][::-1][::thin][::-1], 0, 1) for l in lps])
-    run = EmceeRun(names, samples, logp, taus, np.array(accs), np.array(nsteps), np.array(burns), thin,
-                   int(seed), ens_seeds, np.array(ok), np.full(k, np.nan), np.full(k, np.nan),
-                   np.full(k, np.nan), False)
-    run.rhat, run.ess_bulk, run.ess_tail = rhat_ess(run.as_dataset(), names)
-    msgs = []
-    for e in range(n_ensembles):
-        if not ok[e]:
-            msgs.append(f"ensemble {e}: kept {d} steps < {tau_factor:g} x tau "
-                        f"({np.max(taus[e]):.1f}) or tau not yet stable after {nsteps[e]} steps (max_steps {max_steps})")
-    bad_r = [f"{n} {r:.3f}" for n, r in zip(names, run.rhat) if not (r < rhat_max)]
-    if bad_r:
-        msgs.append(f"R-hat >= {rhat_max}: " + ", ".join(bad_r))
-    bad_e = [f"{n} {v:.0f}" for n, v in zip(names, run.ess_bulk) if not (v >= ess_min)]
-    if bad_e:
-        msgs.append(f"bulk ESS < {ess_min:g}: " + ", ".join(bad_e))
-    acc = np.mean(run.acceptance)
-    if not 0.05 <= acc <= 0.9:
-        msgs.append(f"mean acceptance fraction {acc:.3f} outside [0.05, 0.9]")
-    run.converged = not msgs
-    run.messages = msgs
+    mv = _moves(moves)
+    ens_seeds = [int(c.generate_state(1)[0]) for c in np.random.SeedSequence(int(seed)).spawn(n_ensembles)]
+    samplers, states = _samplers(log_prob, initial_sampler, k, n_walkers, ens_seeds, mv)
+    rule = dict(tau_factor=tau_factor, rhat_max=rhat_max, ess_min=ess_min, max_steps=max_steps)
+    n, prev_tau, kept, msgs = 0, None, None, ["not sampled"]
+    while n < max_steps and msgs:
+        step = min(check_every, max_steps - n)
+        states = [s.run_mcmc(st, step, skip_initial_state_check=True) for s, st in zip(samplers, states)]
+        n += step
+        if n < min_steps or n - 10 <= 0:
+            continue
+        kept = _keep(samplers, names, burn_factor, tau_factor, prev_tau, tau_rtol)
+        prev_tau = kept.tau.max(1)
+        msgs = stopping_rule(kept, names, n_steps=n, **rule)
+    if kept is None:  # max_steps < min_steps: judge what there is
+        kept = _keep(samplers, names, burn_factor, tau_factor, None, tau_rtol)
+        msgs = stopping_rule(kept, names, n_steps=n, **rule)
+    acc = np.array([s.acceptance_fraction.copy() for s in samplers])
+    if not 0.05 <= np.mean(acc) <= 0.9:
+        msgs = msgs + [f"mean acceptance fraction {np.mean(acc):.3f} outside [0.05, 0.9]: the posterior may be "
+                       "multimodal or badly scaled; try moves='stretch' or more walkers"]
+    E = n_ensembles
+    run = EmceeRun(names, kept.samples, kept.logp, kept.tau, acc, np.full(E, n), np.full(E, kept.burn),
+                   kept.thin, int(seed), ens_seeds, kept.length_ok & kept.stable, kept.rhat, kept.ess_bulk,
+                   kept.ess_tail, not msgs, list(msgs))
     run.settings = dict(n_walkers=n_walkers, n_ensembles=n_ensembles, tau_factor=tau_factor,
                         burn_factor=burn_factor, check_every=check_every, min_steps=min_steps,
                         max_steps=max_steps, tau_rtol=tau_rtol, rhat_max=rhat_max, ess_min=ess_min,
-                        moves=moves, thin=thin)
+                        moves=moves, thin=kept.thin)
     return run

@@ -66,17 +66,27 @@ def model_matrix(coded) -> np.ndarray:
     return np.stack(cols, axis=-1)
 
 
+def shown_units(units) -> str:
+    """Units as printed in summaries: nothing where unknown (``-``, empty) or dimensionless (``1``)."""
+    u = "" if units is None else str(units).strip()
+    return "" if u in ("-", "1") else u
+
+
+def table_columns(table) -> dict:
+    """``{name: array}`` of a DataFrame, an xarray Dataset (variables and coordinates) or a mapping."""
+    if hasattr(table, "data_vars") and hasattr(table, "dims"):  # xarray Dataset
+        return {v: np.asarray(table[v].values) for v in list(table.data_vars) + list(table.coords)}
+    if isinstance(table, pd.DataFrame):
+        return {c: table[c].to_numpy() for c in table.columns}
+    if isinstance(table, Mapping):
+        return {c: np.asarray(v) for c, v in table.items()}
+    raise TypeError(f"table must be a pandas DataFrame, xarray Dataset or mapping, got {type(table).__name__}")
+
+
 def table_to_arrays(table, factors: Sequence[Factor], response: str):
     """Extract ``(natural (n, k), y (n,))`` from a DataFrame / Dataset / mapping, validating cells."""
     names = [f.name for f in factors]
-    if hasattr(table, "data_vars") and hasattr(table, "dims"):  # xarray Dataset
-        cols = {v: np.asarray(table[v].values) for v in list(table.data_vars) + list(table.coords)}
-    elif isinstance(table, pd.DataFrame):
-        cols = {c: table[c].to_numpy() for c in table.columns}
-    elif isinstance(table, Mapping):
-        cols = {c: np.asarray(v) for c, v in table.items()}
-    else:
-        raise TypeError(f"table must be a pandas DataFrame, xarray Dataset or mapping, got {type(table).__name__}")
+    cols = table_columns(table)
     missing = [c for c in names + [response] if c not in cols]
     if missing:
         raise ValueError(f"column(s) {missing} not found; available columns: {sorted(map(str, cols))}")
@@ -85,9 +95,32 @@ def table_to_arrays(table, factors: Sequence[Factor], response: str):
         v = pd.to_numeric(pd.Series(np.ravel(cols[c])), errors="coerce").to_numpy(dtype=float)
         bad = np.flatnonzero(~np.isfinite(v))
         if bad.size:
-            raise ValueError(f"column {c!r} has missing or non-numeric value(s) in row(s) {[int(i) for i in bad[:5] + 1]}")
+            raise ValueError(f"column {c!r} has missing or non-numeric value(s) in {describe_rows(cols, bad, v.size)}")
         out.append(v)
     return np.column_stack(out[:-1]), out[-1]
+
+
+def row_labels(cols, n: int) -> list:
+    """A name for each of the ``n`` rows of a table of columns (a dict of arrays) for messages: ``run 8``
+    (``run 8 replicate 1`` with a ``replicate`` column) where the table has a ``run`` column of ``n``
+    ids, else ``row 3`` (counted from 1)."""
+    run = np.ravel(cols["run"]) if "run" in cols else None
+    if run is None or run.size != n:
+        return [f"row {i + 1}" for i in range(n)]
+    rep = np.ravel(cols["replicate"]) if "replicate" in cols else None
+    fmt = lambda v: f"{v:g}" if isinstance(v, (float, np.floating)) else str(v)  # noqa: E731
+    if rep is not None and rep.size == n:
+        return [f"run {fmt(r)} replicate {fmt(q)}" for r, q in zip(run.tolist(), rep.tolist())]
+    return [f"run {fmt(r)}" for r in run.tolist()]
+
+
+def describe_rows(cols, rows, n: int, most: int = 5) -> str:
+    """``run 8 replicate 1, run 9 replicate 0``: the rows ``rows`` (indices) of a table of ``n`` rows (the
+    first ``most``; see :func:`row_labels`)."""
+    labels = row_labels(cols, n)
+    rows = [int(i) for i in rows]
+    text = ", ".join(labels[i] for i in rows[:most])
+    return text + (f" and {len(rows) - most} more" if len(rows) > most else "")
 
 
 def _pure_error(coded: np.ndarray, y: np.ndarray, decimals: int = 8):
@@ -186,6 +219,7 @@ class QuadraticRSM:
     _b0: float = field(repr=False, default=0.0)
     _b: np.ndarray = field(repr=False, default=None)
     _B: np.ndarray = field(repr=False, default=None)
+    response_units: str = ""
 
     # ------------------------------------------------------------------ prediction
     @property
@@ -237,15 +271,17 @@ class QuadraticRSM:
 
     def summary(self) -> str:
         """Plain-text summary: ANOVA, fit statistics, coefficients, canonical analysis."""
-        lines = [f"Quadratic response surface for {self.response!r} ({len(self.y)} runs)",
+        ru = shown_units(self.response_units)
+        lines = [f"Quadratic response surface for {self.response!r}{f' ({ru})' if ru else ''}, {len(self.y)} runs",
                  "Factors (coded -1/+1 = natural low/high):"]
         for L, f in zip(_letters(self.k), self.factors):
-            lines.append(f"  {L} = {f.name} [{f.low:g}, {f.high:g}] {f.units}")
+            lines.append(f"  {L} = {f.name} [{f.low:g}, {f.high:g}] {shown_units(f.units)}".rstrip())
         lines.append("")
         lines.append("ANOVA (partial sums of squares)")
         lines.append(self.anova.to_string(float_format=lambda v: f"{v:.4g}"))
         lines.append("")
-        lines.append(f"Std. dev. {self.std_dev:.4g}  Mean {self.mean:.4g}  C.V. % {self.cv_percent:.3g}  PRESS {self.press:.4g}")
+        u = f" {ru}" if ru else ""
+        lines.append(f"Std. dev. {self.std_dev:.4g}{u}  Mean {self.mean:.4g}{u}  C.V. % {self.cv_percent:.3g}  PRESS {self.press:.4g}")
         lines.append(f"R^2 {self.r2:.4f}  Adj R^2 {self.adj_r2:.4f}  Pred R^2 {self.pred_r2:.4f}  Adeq precision {self.adeq_precision:.3f}")
         lines.append("")
         lines.append("Coefficients (coded units)")
@@ -302,7 +338,7 @@ class QuadraticRSM:
         c = self.canonical
         names = self.factor_names
         return jsonable({
-            "response": self.response,
+            "response": self.response, "response_units": self.response_units or None,
             "factors": {L: {"name": f.name, "low": f.low, "high": f.high, "units": f.units}
                         for L, f in zip(_letters(self.k), self.factors)},
             "n_runs": int(len(self.y)),
@@ -369,8 +405,10 @@ def canonical_analysis(b0: float, b, B, factors: Sequence[Factor], threshold: fl
 
 
 def fit_quadratic(natural, y, factors: Sequence[Factor], response: str = "y",
-                  canonical_threshold: float | str = "rsm") -> QuadraticRSM:
+                  canonical_threshold: float | str = "rsm", response_units: str = "") -> QuadraticRSM:
     """Fit the full quadratic model by OLS in coded units; see :class:`QuadraticRSM`.
+
+    ``response_units`` (e.g. ``degree``) are printed by :meth:`QuadraticRSM.summary` (nothing when empty).
 
     ``canonical_threshold``: see :func:`canonical_analysis` (default: R ``rsm``'s rule).
 
@@ -473,7 +511,7 @@ def fit_quadratic(natural, y, factors: Sequence[Factor], response: str = "y",
         lack_of_fit={"ss": ss_lof, "df": int(df_lof), "ms": ms_lof, "F": F_lof, "p": p_lof},
         pure_error={"ss": ss_pe, "df": int(df_pe), "ms": ms_pe},
         canonical=canonical, model_F=float(rows["Model"][3]), model_p=float(rows["Model"][4]),
-        _b0=float(b0), _b=b, _B=B,
+        _b0=float(b0), _b=b, _B=B, response_units=str(response_units or ""),
     )
 
 

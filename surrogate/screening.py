@@ -31,7 +31,7 @@ from scipy import stats
 
 from .coding import Factor, to_coded
 from .jsonable import jsonable
-from .rsm import table_to_arrays
+from .rsm import row_labels, table_columns, table_to_arrays
 
 #: fewer residual degrees of freedom than this and the F tests get a warning
 MIN_RESIDUAL_DF = 3
@@ -142,6 +142,27 @@ class ScreeningResult:
         return "\n".join(lines)
 
 
+def _not_two_level(X, C, factors, bad, tol, labels) -> str:
+    """The one-line message for the runs ``bad`` that are neither factorial nor centre points, naming the
+    factor and value at fault in the first of them."""
+    i = int(bad[0])
+    name = labels[i] if labels is not None else f"run {i + 1}"
+    more = f" (and {bad.size - 1} more run{'s' if bad.size > 2 else ''})" if bad.size > 1 else ""
+    off = np.minimum(np.abs(np.abs(C[i]) - 1), np.abs(C[i]))
+    f = lambda j: f"{factors[j].name} = {X[i, j]:g}"  # noqa: E731
+    if off.max() > tol:  # a value at none of the three levels
+        j = int(np.argmax(off))
+        return (f"{name}{more} is neither a two-level factorial point nor a centre point: {f(j)} is not at its "
+                f"low {factors[j].low:g}, high {factors[j].high:g} or centre {factors[j].centre:g}")
+    # every value at low, high or centre, but centre and low/high mixed in one run: a three-level design
+    at_centre = np.flatnonzero(np.abs(C[i]) <= tol)
+    at_level = np.flatnonzero(np.abs(C[i]) > tol)
+    return (f"{name}{more} has {', '.join(f(j) for j in at_centre[:3])} at the centre while "
+            f"{', '.join(f(j) for j in at_level[:2])} {'is' if at_level.size == 1 else 'are'} at low/high: a "
+            "screening run has every factor at its low or high level (or all at the centre); this does not look "
+            "like a two-level design (a Box-Behnken or other three-level design is analysed with demcal rsm)")
+
+
 def _partial_ss(M, y, cols):
     beta, *_ = np.linalg.lstsq(M, y, rcond=None)
     sse = float(((y - M @ beta) ** 2).sum())
@@ -154,8 +175,9 @@ def _partial_ss(M, y, cols):
 
 
 def analyze_pb(natural, y, factors: Sequence[Factor], *, response: str = "y", curvature: str = "pooled",
-               level_tol: float = 0.05) -> ScreeningResult:
-    """Main-effects analysis of a two-level screening design (see module docstring)."""
+               level_tol: float = 0.05, labels=None) -> ScreeningResult:
+    """Main-effects analysis of a two-level screening design (see module docstring); ``labels``: a name
+    per run for messages (``run 8``; default ``run 1``, ``run 2``, ... in row order)."""
     factors = list(factors)
     if curvature not in ("pooled", "separate"):
         raise ValueError(f"curvature must be 'pooled' or 'separate', got {curvature!r}")
@@ -171,11 +193,7 @@ def analyze_pb(natural, y, factors: Sequence[Factor], *, response: str = "y", cu
     cent = np.all(np.abs(C) <= level_tol, axis=1)
     bad = np.flatnonzero(~(fact | cent))
     if bad.size:
-        i = bad[0]
-        j = int(np.argmax(np.minimum(np.abs(np.abs(C[i]) - 1), np.abs(C[i]))))
-        raise ValueError(f"run {i + 1} is neither a two-level factorial point nor a centre point: factor "
-                         f"{factors[j].name!r} = {X[i, j]:g} is not at {factors[j].low:g}, {factors[j].high:g} "
-                         f"or the centre {factors[j].centre:g}")
+        raise ValueError(_not_two_level(X, C, factors, bad, level_tol, labels))
     Cs = np.where(cent[:, None], 0.0, np.sign(C))
     snapped = float(np.max(np.abs(Cs - C))) if C.size else 0.0
     nF, nC = int(fact.sum()), int(cent.sum())
@@ -284,4 +302,5 @@ def analyze_pb(natural, y, factors: Sequence[Factor], *, response: str = "y", cu
 def analyze_pb_table(table, factors: Sequence[Factor], response: str, **kw) -> ScreeningResult:
     """:func:`analyze_pb` from a DataFrame, an xarray Dataset (dim ``run``) or a mapping of columns."""
     X, y = table_to_arrays(table, factors, response)
+    kw.setdefault("labels", row_labels(table_columns(table), len(y)))
     return analyze_pb(X, y, factors, response=response, **kw)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import sys
 from pathlib import Path
 
 from inference.cli import CLIError
@@ -29,35 +30,96 @@ def read_runs_csv(path: str):
     return df
 
 
-def read_runs(path: str, replicates: str = "stack"):
+def read_runs(path: str, replicates: str = "stack", *, at_rest: str = "all", response: str | None = None,
+              command: str | None = None):
     """Runs as a DataFrame from a CSV or a netCDF runs store (``demcal simulate --out``): replicates
-    stacked as runs or averaged (:func:`surrogate.runs.runs_table`)."""
-    from surrogate.runs import runs_table
+    stacked as runs or averaged, piles not at rest kept or left out (:func:`surrogate.runs.runs_table`).
+
+    For a store, warnings on stderr (``demcal COMMAND: warning: ...``) name the piles that never came to
+    rest, their share per run, and whether they were kept (``at_rest="all"``) or left out (``"only"``),
+    and, with ``replicates="mean"``, the runs whose mean is a single pile (one valid replicate of
+    ``response``).  ``df.attrs``: ``parameters`` (the store's design parameters), ``at_rest`` and
+    ``single_pile_means`` (:func:`surrogate.runs.pile_summary`; None for a CSV), ``units`` {column: units}.
+    """
+    from surrogate.runs import pile_summary, runs_table
 
     p = Path(path)
     if p.suffix.lower() not in NETCDF_SUFFIXES:
-        return read_runs_csv(path)
+        df = read_runs_csv(path)
+        df.attrs.update(at_rest=None, single_pile_means=None, units={})
+        return df
     if not p.is_file():
         raise CLIError(f"runs file not found: {path}")
     ds = open_netcdf(p, "runs store")
     try:
-        df = runs_table(ds, replicates)
+        df = runs_table(ds, replicates, at_rest)
+        piles = pile_summary(ds, response, replicates, at_rest)
     except ValueError as exc:
         raise CLIError(f"{path}: {exc}") from None
+    for line in pile_warnings(piles, path):
+        print(f"demcal{' ' + command if command else ''}: warning: {line}", file=sys.stderr)
+    if df.empty:
+        raise CLIError(f"{path}: no pile came to rest: nothing to analyse with --at-rest only (--at-rest all keeps them)")
     # the design parameters of the store (demcal simulate marks them with their paper symbol)
     df.attrs["parameters"] = [v for v in ds.data_vars if ds[v].dims == ("run",) and "paper_symbol" in ds[v].attrs]
+    df.attrs.update(piles)
+    df.attrs["units"] = {str(v): str(ds[v].attrs["units"]) for v in ds.variables if "units" in ds[v].attrs}
     return df
 
 
+def with_units(factors, df) -> list:
+    """The factors with the units that a runs store gives their columns (``df.attrs['units']`` of
+    :func:`read_runs`); factors without stored units keep theirs."""
+    import dataclasses
+
+    units = df.attrs.get("units") or {}
+    return [dataclasses.replace(f, units=units[f.name]) if f.name in units else f for f in factors]
+
+
+def _some(items, most: int = 12) -> str:
+    items = [str(i) for i in items]
+    return ", ".join(items[:most]) + (f", ... ({len(items) - most} more)" if len(items) > most else "")
+
+
+def pile_warnings(piles: dict, path) -> list:
+    """The warning lines of :func:`read_runs` for :func:`surrogate.runs.pile_summary`'s ``piles``."""
+    lines = []
+    info = piles.get("at_rest")
+    if info and info["not_at_rest"]:
+        by_run = {}
+        for u in info["unrested"]:
+            by_run.setdefault(u["run"], []).append(u["replicate"])
+        per = []
+        for run, reps in by_run.items():
+            n_run = round(len(reps) / info["share_by_run"][run])
+            which = "" if reps == [None] else f" replicate{'s' if len(reps) > 1 else ''} {', '.join(map(str, reps))}"
+            per.append(f"run {run}{which} ({len(reps)} of {n_run} piles)")
+        lines.append(f"{path}: {info['not_at_rest']} of {info['piles']} piles ({100 * info['share']:.0f} %) never came "
+                     f"to rest (at_rest false): {_some(per)}")
+        if info["mode"] == "all":
+            lines.append("they are kept in the analysis (--at-rest all, the default); --at-rest only leaves them out")
+        else:
+            gone = info["runs_left_out"]
+            lines.append(f"left out those {info['left_out']} pile(s) (--at-rest only)"
+                         + (f"; run(s) with no pile at rest, left out: {_some(gone)}" if gone else ""))
+    single = piles.get("single_pile_means")
+    if single:
+        lines.append(f"--replicates mean: run(s) {_some(single)} have only one valid replicate: their mean is a single "
+                     "pile, not a mean")
+    return lines
+
+
 def open_netcdf(path, what: str):
-    """Load a netCDF file into memory, or raise CLIError naming it."""
-    import xarray as xr
+    """Load a netCDF file into memory, or raise CLIError naming it: not found, no permission, or
+    ``PATH is damaged or not a netCDF file (...)`` (a truncated file, random bytes, a CSV)."""
+    from jaxdem.campaign import CampaignError, read_netcdf
 
     try:
-        with xr.open_dataset(path) as ds:
-            return ds.load()
-    except Exception as exc:  # netCDF4/h5netcdf raise many kinds
-        raise CLIError(f"cannot read the {what} {path}: {first_line(exc)}") from None
+        return read_netcdf(path)
+    except FileNotFoundError:
+        raise CLIError(f"the {what} {path} does not exist") from None
+    except CampaignError as exc:
+        raise CLIError(str(exc)) from None
 
 
 def parse_factor_args(specs, table=None):
@@ -235,6 +297,16 @@ def add_runs_arguments(p, what: str = "runs"):
     p.add_argument("--missing", choices=("error", "drop"), default="error",
                    help="runs without a response value (a pile too flat to measure): refuse (error, default) "
                         "or leave them out with a warning (drop)")
+    add_at_rest_argument(p)
+
+
+def add_at_rest_argument(p):
+    """``--at-rest all|only`` (what :func:`read_runs` does with the piles of a store that never came to rest)."""
+    from surrogate.runs import AT_REST_MODES
+
+    p.add_argument("--at-rest", choices=AT_REST_MODES, default="all",
+                   help="for a .nc store: piles that never came to rest (at_rest false) are kept with a warning "
+                        "(all, default: leaving them out silently would bias the fit) or left out (only)")
 
 
 def drop_missing(df, response: str, how: str, command: str):

@@ -48,7 +48,8 @@ def register(subparsers):
     p.add_argument("--ensembles", type=int, default=4, help="independent ensembles for R-hat (default 4)")
     p.add_argument("--max-steps", type=int, default=20000, help="maximum steps per ensemble (default 20000)")
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0), recorded in the outputs")
-    p.add_argument("--out", default=None, metavar="DIR", help="write posterior.nc, comparison.nc and PNG plots here")
+    p.add_argument("--out", default=None, metavar="DIR", help="write posterior.nc, comparison.nc, comparison.md and PNG plots here "
+                        "(--json lists every file written)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=run)
 
@@ -65,6 +66,13 @@ def observation(args) -> tuple:
     if args.observed is not None or args.observed_n is not None:
         raise CLIError("give either --observations or --observed/--observed-n, not both")
     ds = open_netcdf(args.observations, "observation Dataset")
+    if "run" in ds.dims or (ds.attrs.get("source") or "").startswith(("jaxdem.repose", "demcal simulate")):
+        raise CLIError(f"{args.observations} is a runs store (demcal simulate); --observations needs an observations "
+                       "file from demcal observe (the runs store is the RUNS argument)")
+    if "replicate" in ds.dims and ds.attrs.get("source") == "demcal measure-pile":
+        raise CLIError(f"{args.observations} holds angles of measured piles (demcal measure-pile); --observations "
+                       "needs an observations file from demcal observe (e.g. demcal observe --paper "
+                       "--repose-angle-sd SD --out obs.nc)")
     if f"{args.quantity}_mean" not in ds:
         have = sorted(v[:-5] for v in ds.data_vars if v.endswith("_mean")) + sorted(
             v for v in ds.data_vars if not v.endswith(("_mean", "_sd", "_se", "_n")))
@@ -101,7 +109,8 @@ def run(args) -> int:
         raise CLIError(f"--ensembles must be >= 2 (R-hat compares independent ensembles), got {args.ensembles}")
     if args.max_steps < 200:
         raise CLIError(f"--max-steps must be >= 200, got {args.max_steps}")
-    df = read_runs(args.runs, args.replicates)
+    df = read_runs(args.runs, args.replicates, at_rest=args.at_rest, response=args.response, command="calibrate")
+    piles = {k: df.attrs.get(k) for k in ("at_rest", "single_pile_means")}
     df = drop_missing(df, args.response, args.missing, "calibrate")
     factors = parse_factor_args(args.factor, df)
     names = [f.name for f in factors]
@@ -162,6 +171,7 @@ def run(args) -> int:
             cmp_.dataset.to_netcdf(out / "comparison.nc")
             files.append(str(out / "comparison.nc"))
             (out / "comparison.md").write_text(cmp_.markdown() + "\n")
+            files.append(str(out / "comparison.md"))
 
     rhat_max = float(np.nanmax(cal.rhat))
     ess_min = float(np.nanmin(cal.ess_bulk))
@@ -178,6 +188,7 @@ def run(args) -> int:
             "optimum_in_hdr": bool(int(cmp_.dataset["optimum_in_hdr"])) if cmp_ else None,
             "seed": args.seed, "surrogate": args.surrogate, "files": files,
             "observation": {"mean": observed, "sd": observed_sd, "n": observed_n, "source": obs_source},
+            **piles,
         }
         if rsm_error or opt_error:
             res["rsm_error"] = rsm_error or opt_error

@@ -19,7 +19,10 @@ and one column per factor in natural units (the factor names are the parameter n
   other screened factors are held at their centre;
 * ``lhs``: Latin hypercube of ``--runs`` points (maximin).
 
-``--json`` prints ``{"design", "runs", "factors" {NAME: {low, high}}, "seed", "out", "columns", ...}``.
+``--json`` prints ``{"design", "runs", "factors" {NAME: {low, high}}, "seed", "out", "columns", ...}``
+(``seed`` null for a steepest-ascent path, which has no randomness: its CSV header says "deterministic");
+a design built ``--from`` a runs store (or a screening of one) also has ``at_rest`` and
+``single_pile_means`` (see ``demcal screen``; ``--at-rest all|only`` as there).
 """
 from __future__ import annotations
 
@@ -30,9 +33,12 @@ from pathlib import Path
 import numpy as np
 
 from inference.cli import CLIError
-from inference.cli._common import check_writable_file, drop_missing, parse_factor_args, print_json, read_runs
+from inference.cli._common import (add_at_rest_argument, check_writable_file, drop_missing, parse_factor_args,
+                                   print_json, read_runs)
 
 KINDS = ("pb", "bbd", "ascent", "lhs")
+#: what the runs (or the screening) that a design was built from said about their piles (read_runs)
+PILE_KEYS = ("at_rest", "single_pile_means")
 
 
 def register(subparsers):
@@ -58,6 +64,7 @@ def register(subparsers):
                    help="for a .nc --from store: replicates as runs or their mean (default mean)")
     p.add_argument("--missing", choices=("error", "drop"), default="error",
                    help="--from runs without a response value: refuse (default) or leave them out with a warning")
+    add_at_rest_argument(p)
     p.add_argument("--out", required=True, metavar="design.csv", help="the design CSV to write")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=run)
@@ -106,9 +113,11 @@ def _screening(args) -> dict:
 
     if not args.response:
         raise CLIError("ascent --from RUNS needs --response COL (and --factor for the screened factors)")
-    df = drop_missing(read_runs(args.source, args.replicates), args.response, args.missing, "design")
+    df = read_runs(args.source, args.replicates, at_rest=args.at_rest, response=args.response, command="design")
+    piles = {k: df.attrs.get(k) for k in PILE_KEYS}
+    df = drop_missing(df, args.response, args.missing, "design")
     try:
-        return analyze_pb_table(df, parse_factor_args(args.factor, df), args.response).to_dict()
+        return {**analyze_pb_table(df, parse_factor_args(args.factor, df), args.response).to_dict(), **piles}
     except ValueError as exc:
         raise CLIError(str(exc)) from None
 
@@ -152,15 +161,15 @@ def _ascent(args):
         raise CLIError(str(exc)) from None
     held = {n: 0.5 * (f["low"] + f["high"]) for n, f in scr["factors"].items()
             if n not in names and not n.startswith("dummy")}
-    return path, held
+    return path, held, {k: scr.get(k) for k in PILE_KEYS}
 
 
 # ---- Box-Behnken around the best run of a path -------------------------------------------------------
 
-def _path_runs(source, replicates):
+def _path_runs(source, replicates, at_rest="all", response=None):
     """The runs of a simulated path and its parameter columns (a .nc store: its design parameters;
     a CSV: every column but run ids)."""
-    df = read_runs(source, replicates)
+    df = read_runs(source, replicates, at_rest=at_rest, response=response, command="design")
     params = df.attrs.get("parameters") or [c for c in df.columns if c not in ("run", "replicate", "std_order")]
     return df, list(params)
 
@@ -171,7 +180,8 @@ def _bbd_from_path(args):
 
     if not args.response or args.target is None:
         raise CLIError("bbd --from PATH_RUNS needs --response COL and --target VALUE")
-    df, params = _path_runs(args.source, args.replicates)
+    df, params = _path_runs(args.source, args.replicates, args.at_rest, args.response)
+    piles = {k: df.attrs.get(k) for k in PILE_KEYS}
     df = drop_missing(df, args.response, args.missing, "design")
     params = [c for c in params if c != args.response]
     varied = [c for c in params if df[c].nunique() > 1]
@@ -191,7 +201,16 @@ def _bbd_from_path(args):
         print("demcal design: warning: the best run is at an end of the path: the box is that run and its "
               "neighbour; extend the path to centre it", file=sys.stderr)
     held = {c: float(df[c].iloc[0]) for c in params if c not in names and df[c].nunique() == 1}
-    return d, held
+    return d, held, piles
+
+
+def _seed(design):
+    """The seed the design used, or None for a design without randomness (a steepest-ascent path: the
+    designs record -1 there)."""
+    seed = design.attrs.get("seed")
+    if seed is None or int(seed) < 0:
+        return None
+    return int(seed)
 
 
 def _write(design, held: dict, path: str, args) -> list:
@@ -202,8 +221,9 @@ def _write(design, held: dict, path: str, args) -> list:
         df[n] = v
     levels = ", ".join(f"{f}:{lo:g}:{hi:g}" for f, lo, hi in
                        zip(design.factor.values, design.low.values, design.high.values))
+    seed = _seed(design)
     header = [f"# demcal design {args.kind}: {design.attrs.get('design')} ({design.attrs.get('generator') or 'surrogate.designs'}),"
-              f" seed {design.attrs.get('seed')}, {design.sizes['run']} runs",
+              f" {'deterministic (no random run order)' if seed is None else f'seed {seed}'}, {design.sizes['run']} runs",
               f"# factors (natural values at coded -1/+1): {levels}"]
     if held:
         header.append("# held constant: " + ", ".join(f"{n}={v:g}" for n, v in held.items()))
@@ -216,10 +236,11 @@ def _write(design, held: dict, path: str, args) -> list:
 def run(args) -> int:
     check_writable_file(args.out)
     _count("--center-points", args.center_points, 0)
+    piles = {}
     if args.kind == "ascent":
-        design, held = _ascent(args)
+        design, held, piles = _ascent(args)
     elif args.kind == "bbd" and args.source is not None:
-        design, held = _bbd_from_path(args)
+        design, held, piles = _bbd_from_path(args)
     else:
         if args.source is not None:
             raise CLIError(f"--from is for ascent and bbd, not {args.kind}")
@@ -228,8 +249,8 @@ def run(args) -> int:
     out = {"design": design.attrs.get("design"), "kind": args.kind, "runs": int(design.sizes["run"]),
            "factors": {str(f): {"low": float(lo), "high": float(hi)}
                        for f, lo, hi in zip(design.factor.values, design.low.values, design.high.values)},
-           "held": held, "seed": int(design.attrs.get("seed", -1)), "generator": design.attrs.get("generator"),
-           "out": args.out, "columns": columns}
+           "held": held, "seed": _seed(design), "generator": design.attrs.get("generator"),
+           "out": args.out, "columns": columns, **piles}
     if args.json:
         print_json(out)
     else:

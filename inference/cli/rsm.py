@@ -7,12 +7,14 @@ alone takes them from the runs) to a CSV or the ``.nc`` store of ``demcal simula
 of each factor on the iso-surface of solutions.  ``--json`` prints one object with keys
 ``coefficients``, ``coefficients_natural``, ``anova``, ``r2``, ``adj_r2``, ``pred_r2``,
 ``cv_percent``, ``adeq_precision``, ``lack_of_fit``, ``pure_error``, ``stationary_point``
-and, with ``--target``, ``optimum`` and ``solution_ranges``.
+and, with ``--target``, ``optimum`` and ``solution_ranges``; for a ``.nc`` store also ``at_rest`` and
+``single_pile_means`` (piles that never came to rest, ``--at-rest all|only``; see ``demcal screen``).
 """
 from __future__ import annotations
 
 from inference.cli import CLIError
-from inference.cli._common import drop_missing, add_factor_argument, add_runs_arguments, parse_factor_args, print_json, read_runs
+from inference.cli._common import (add_factor_argument, add_runs_arguments, drop_missing, parse_factor_args, print_json,
+                                   read_runs, with_units)
 
 
 def register(subparsers):
@@ -35,11 +37,13 @@ def run(args) -> int:
 
     if args.starts < 1:
         raise CLIError(f"--starts must be >= 1, got {args.starts}")
-    df = read_runs(args.runs, args.replicates)
+    df = read_runs(args.runs, args.replicates, at_rest=args.at_rest, response=args.response, command="rsm")
+    piles = {k: df.attrs.get(k) for k in ("at_rest", "single_pile_means")}
     df = drop_missing(df, args.response, args.missing, "rsm")
-    factors = parse_factor_args(args.factor, df)
+    factors = with_units(parse_factor_args(args.factor, df), df)
     try:
-        model = fit_quadratic_table(df, factors, args.response)
+        model = fit_quadratic_table(df, factors, args.response,
+                                    response_units=(df.attrs.get("units") or {}).get(args.response, ""))
         sol = optimize_target(model, args.target, n_starts=args.starts, seed=args.seed) if args.target is not None else None
     except ValueError as exc:
         raise CLIError(str(exc)) from None
@@ -47,6 +51,7 @@ def run(args) -> int:
         out = model.to_dict()
         if sol is not None:
             out.update(sol.to_dict())
+        out.update(piles)
         print_json(out)
     else:
         print(model.summary())

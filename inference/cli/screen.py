@@ -5,8 +5,10 @@ every replicate a run, the default; ``mean``: their mean).  LOW/HIGH are the nat
 -1/+1 (``--factor NAME`` alone: the smallest and largest value in the runs).  Every run must be a
 two-level point or a centre point.  ``--json`` prints one object with ``effects``, ``anova``,
 ``curvature``, ``factors``, ``significant`` and ``warnings`` (e.g. too few residual degrees of freedom;
-see :meth:`surrogate.screening.ScreeningResult.to_dict`); ``--out FILE.json`` writes the same object
-(the input of ``demcal design ascent --from``).
+see :meth:`surrogate.screening.ScreeningResult.to_dict`), and for a store ``at_rest`` (its piles that
+never came to rest: kept with ``--at-rest all``, the default, left out with ``only``; named on stderr) and
+``single_pile_means``; ``--out FILE.json`` writes the same object (the input of ``demcal design ascent
+--from``).
 """
 from __future__ import annotations
 
@@ -37,7 +39,8 @@ def run(args) -> int:
     from surrogate.screening import analyze_pb_table
 
     check_writable_file(args.out)
-    df = read_runs(args.runs, args.replicates)
+    df = read_runs(args.runs, args.replicates, at_rest=args.at_rest, response=args.response, command="screen")
+    piles = {k: df.attrs.get(k) for k in ("at_rest", "single_pile_means")}
     df = drop_missing(df, args.response, args.missing, "screen")
     factors = parse_factor_args(args.factor, df)
     try:
@@ -46,6 +49,7 @@ def run(args) -> int:
         raise CLIError(str(exc)) from None
     out = res.to_dict()
     out["runs_file"] = args.runs
+    out.update(piles)
     if args.out:
         Path(args.out).write_text(json.dumps(jsonable(out), indent=1) + "\n")
     for w in res.warnings:

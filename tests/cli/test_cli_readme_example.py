@@ -1,5 +1,5 @@
 """The README's end-to-end shell example (design -> simulate -> screen -> ascent -> bbd -> simulate -> rsm
--> calibrate on the tiny preset), run as written.  7 min CPU (26 min wall on a shared 2-core machine): slow."""
+-> calibrate on the tiny preset), run as written.  10.9 min CPU (26 min wall on a shared 2-core machine): slow."""
 import json
 import re
 import subprocess

@@ -10,7 +10,7 @@ machine. Cases:
   gather_16_scalars    16 separate scalar gathers per pair end
   gather_soa_take      a (16, S) struct-of-arrays table, column gather
   reduce_axis3_sum     jnp.sum(a * b, axis=-1) over the trailing length-3 axis
-  reduce_axis3_explicit a[..., 0] * b[..., 0] + ... (used by jaxdem, jaxdem._vec.dot3)
+  reduce_axis3_explicit a[..., 0] * b[..., 0] + ... (used by jaxdem, jaxdem.physics._vec.dot3)
   scatter_two          two segment_sums (pair end i, pair end j)
   scatter_one          one segment_sum of both ends concatenated (used by jaxdem)
   kernel_aos           Hertz-Mindlin + history + EDEM rolling on (P, 3) arrays (used by jaxdem)
@@ -43,12 +43,12 @@ def _bench(fn, args, repeats):
 
 def clump_bed(n_seeds=256, batch=1, settle_steps=6000, steps=4000):
     """Seeds settled in an 18 mm cylinder (lying flat in a lattice, then dropped); prints rates."""
-    from jaxdem.forces import compute_forces, sphere_positions
-    from jaxdem.materials import rayleigh_time_step
-    from jaxdem.shapes import green_onion_seed, size_scales
-    from jaxdem.simulate import Params, Simulation, _kick_drift_one, _rebuild_one, broadcast_params
-    from jaxdem.state import Bodies
-    from jaxdem.walls import make_walls
+    from jaxdem.physics.forces import compute_forces, sphere_positions
+    from jaxdem.physics.materials import rayleigh_time_step
+    from jaxdem.physics.shapes import green_onion_seed, size_scales
+    from jaxdem.simulation import Params, Simulation, _kick_drift_one, _rebuild_one, broadcast_params
+    from jaxdem.physics.state import Bodies
+    from jaxdem.physics.walls import make_walls
 
     R = 9e-3
     bodies = Bodies.from_templates(green_onion_seed(), size_scales(n_seeds, sd=0.05, seed=1))
@@ -116,8 +116,8 @@ def main(argv=None):
     H = V * 1e-6
     F = jnp.asarray(rng.normal(size=(P, 6)).astype(np.float32))
 
-    from jaxdem import contact
-    from jaxdem._vec import dot3, norm3
+    from jaxdem.physics import contact
+    from jaxdem.physics._vec import dot3, norm3
 
     def nudge(x, y):
         return x + 1e-9 * jnp.mean(y)

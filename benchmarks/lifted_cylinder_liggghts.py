@@ -3,12 +3,12 @@
 The scenario is a jaxdem preset (default ``reduced``: 250 nine-sphere green-onion seeds in a 12.3 mm
 steel cylinder on a steel plate).  LIGGGHTS runs the same scenario (benchmarks/liggghts/lifted_cylinder.in):
 
-* seed: jaxdem's own template (``jaxdem.shapes.green_onion_seed()``) written as a LIGGGHTS multisphere
+* seed: jaxdem's own template (``jaxdem.physics.shapes.green_onion_seed()``) written as a LIGGGHTS multisphere
   template (``fix particletemplate/multisphere``, mm, scaled), in NCLASSES equal-probability size classes
   of the preset's truncated-normal size factor (``particledistribution/discrete/numberbased``);
 * geometry: the preset's cylinder diameter, an open mesh cylinder (ASCII STL written here) of the same
   height as jaxdem's (``col_height + 0.05``), steel plate = ``zplane`` primitive wall at z = 0;
-* materials: seed density, E x ``stiffness_scale``, Poisson; steel = ``jaxdem.materials.Material.steel()``;
+* materials: seed density, E x ``stiffness_scale``, Poisson; steel = ``jaxdem.physics.materials.Material.steel()``;
   restitution, friction and rolling friction seed-seed and seed-steel of each parameter setting
   (defaults :data:`jaxdem.repose.DEFAULTS`); Hertz-Mindlin with history, ``rolling_friction cdt``;
 * time step ``jaxdem.repose.time_step`` (the same dt in both codes), neighbour skin
@@ -146,11 +146,11 @@ def size_classes(cfg, n: int = NCLASSES):
 
 
 def template_text() -> str:
-    """jaxdem.shapes.green_onion_seed() as a LIGGGHTS multisphere template (x y z r in mm)."""
-    from jaxdem.shapes import green_onion_seed
+    """jaxdem.physics.shapes.green_onion_seed() as a LIGGGHTS multisphere template (x y z r in mm)."""
+    from jaxdem.physics.shapes import green_onion_seed
 
     t = green_onion_seed()
-    lines = ["# jaxdem.shapes.green_onion_seed(): x y z r (mm), principal body frame, COM at origin"]
+    lines = ["# jaxdem.physics.shapes.green_onion_seed(): x y z r (mm), principal body frame, COM at origin"]
     lines += [f"{o[0]:.9f} {o[1]:.9f} {o[2]:.9f} {r:.9f}" for o, r in zip(t.offsets * 1e3, t.radii * 1e3)]
     return "\n".join(lines) + "\n"
 
@@ -198,10 +198,10 @@ def read_stl(text: str) -> np.ndarray:
 
 def scenario(cfg, settings: list, insert_fraction: float = 0.25) -> dict:
     """Everything the LIGGGHTS twin needs from the preset (SI units), the same numbers jaxdem uses."""
-    from jaxdem.materials import Material
+    from jaxdem.physics.materials import Material
     from jaxdem.presets import SETTLED_PACKING
     from jaxdem.repose import time_step
-    from jaxdem.shapes import green_onion_seed
+    from jaxdem.physics.shapes import green_onion_seed
 
     t = green_onion_seed()
     params = [full_params(s) for s in settings]

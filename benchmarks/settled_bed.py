@@ -92,11 +92,11 @@ def liggghts_version(exe):
 
 
 def seed_template_text() -> str:
-    """jaxdem's nine-sphere seed (jaxdem.shapes.green_onion_seed) as a LIGGGHTS template file (mm)."""
-    from jaxdem.shapes import green_onion_seed
+    """jaxdem's nine-sphere seed (jaxdem.physics.shapes.green_onion_seed) as a LIGGGHTS template file (mm)."""
+    from jaxdem.physics.shapes import green_onion_seed
 
     t = green_onion_seed()
-    lines = ["# jaxdem.shapes.green_onion_seed(): x y z r (mm), principal body frame, COM at origin"]
+    lines = ["# jaxdem.physics.shapes.green_onion_seed(): x y z r (mm), principal body frame, COM at origin"]
     lines += [f"{o[0]:.9f} {o[1]:.9f} {o[2]:.9f} {r:.9f}" for o, r in zip(t.offsets * 1e3, t.radii * 1e3)]
     return "\n".join(lines) + "\n"
 
@@ -234,9 +234,9 @@ def bed_from_dump(kind, dump: Path) -> dict:
     if kind == "spheres":
         order = np.argsort(d[:, c["id"]])
         return dict(pos=xyz[order])
-    from jaxdem.shapes import ClumpTemplate
+    from jaxdem.physics.shapes import ClumpTemplate
 
-    # the template the bed was settled with (written from jaxdem.shapes by settle_liggghts)
+    # the template the bed was settled with (written from jaxdem.physics.shapes by settle_liggghts)
     offsets, radii = read_template(dump.parent / "seed9.multisphere")
     t = ClumpTemplate.from_spheres(offsets, radii, name="liggghts_bed_template")
     mol = d[:, c["mol"]].astype(int)
@@ -271,7 +271,7 @@ def load_bed(kind, exe) -> dict:
         bed = bed_from_dump(kind, dump)
         bed["source"] = f"LIGGGHTS dump {dump.relative_to(ROOT)}"
         if kind == "clumps" and (OUT / "seed9.multisphere").read_text() != seed_template_text():
-            log("NOTE: this clump bed was settled with an older seed template than jaxdem.shapes has now "
+            log("NOTE: this clump bed was settled with an older seed template than jaxdem.physics.shapes has now "
                 "(both codes still run the same, older seed); rerun with LIGGGHTS installed to re-settle")
         return bed
     if not BEDS_NPZ.exists():
@@ -300,19 +300,19 @@ def save_beds_npz(beds: dict):
 
 def make_system(kind, bed, dtype, batch, rolling, pair_capacity=None, dense=False):
     """(sim, params, state) for the bed; ``batch`` identical copies."""
-    from jaxdem.materials import Material
-    from jaxdem.shapes import sphere
-    from jaxdem.simulate import Params, Simulation
-    from jaxdem.state import Bodies
-    from jaxdem.walls import make_walls
+    from jaxdem.physics.materials import Material
+    from jaxdem.physics.shapes import sphere
+    from jaxdem.simulation import Params, Simulation
+    from jaxdem.physics.state import Bodies
+    from jaxdem.physics.walls import make_walls
 
     n = bed["pos"].shape[0]
     if kind == "spheres":
         template = sphere(SPHERE_RADIUS)
     else:
-        # the seed the LIGGGHTS bed was settled with (equal to jaxdem.shapes.green_onion_seed()
+        # the seed the LIGGGHTS bed was settled with (equal to jaxdem.physics.shapes.green_onion_seed()
         # whenever the bed is fresh: settle_liggghts re-settles when the template changes)
-        from jaxdem.shapes import ClumpTemplate
+        from jaxdem.physics.shapes import ClumpTemplate
 
         template = ClumpTemplate.from_spheres(bed["template_offsets"], bed["template_radii"], name="seed")
     bodies = Bodies.from_templates(template, n=n)
@@ -396,10 +396,10 @@ def profile_jaxdem(kind, bed, dtype, rolling, repeats=5, pair_capacity=None, sca
     import jax
     import jax.numpy as jnp
 
-    from jaxdem import forces as F
-    from jaxdem import neighbors as NB
-    from jaxdem import simulate as SIM
-    from jaxdem.walls import make_walls
+    from jaxdem.physics import forces as F
+    from jaxdem.physics import neighbors as NB
+    from jaxdem import simulation as SIM
+    from jaxdem.physics.walls import make_walls
 
     sim, params, state = make_system(kind, bed, dtype, 1, rolling, pair_capacity)
     cfg = sim.config
@@ -407,7 +407,7 @@ def profile_jaxdem(kind, bed, dtype, rolling, repeats=5, pair_capacity=None, sca
     bodies = sim.bodies(1)
     res = {}
 
-    from jaxdem.integrate import drift, kick
+    from jaxdem.physics.integrate import drift, kick
 
     def integration(s, b, p):
         # both half kicks, the drift (translation + free rigid rotation) and the sphere centres
@@ -474,7 +474,7 @@ def contacts_per_sphere(kind, bed, rolling):
     """Mean number of touching contacts (pairs x 2 / spheres, plus walls) in jaxdem's bed."""
     import jax
 
-    from jaxdem.walls import wall_geometry
+    from jaxdem.physics.walls import wall_geometry
 
     sim, params, state = make_system(kind, bed, "float32", 1, rolling)
     xs = sim.sphere_positions(state)[0]

@@ -54,7 +54,7 @@ def fill_diameter(n_seeds: int, seed_volume: float = 2.295e-9, packing: float = 
 
 
 def _rolling_models() -> tuple:
-    from .contact import ROLLING_REGISTRY
+    from .physics.contact import ROLLING_REGISTRY
 
     return tuple(ROLLING_REGISTRY)
 
@@ -77,7 +77,7 @@ class ReposeConfig:
     pairs per force evaluation, more frequent rebuilds).  Measurement (:mod:`jaxdem.measure`): ``n_slices`` slabs of ``slice_width`` m through the pile axis
     (geometric angle); ``n_views`` rendered views, of the same slabs (image angle) and of the whole pile
     (silhouette angle).  Contact model: ``rolling_model`` (``edem`` constant directional torque, LIGGGHTS
-    ``cdt`` or ``epsd`` (epsd2), ``none``; :data:`jaxdem.contact.ROLLING_REGISTRY`) and
+    ``cdt`` or ``epsd`` (epsd2), ``none``; :data:`jaxdem.physics.contact.ROLLING_REGISTRY`) and
     ``limit_normal_force`` (clip the total normal force at 0; default False: restitution = e).
     """
 

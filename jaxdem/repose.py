@@ -29,7 +29,7 @@ rolling_friction_pw    S9        rolling friction seed-steel                  0.
 
 Defaults: the measured material values, the paper's calibrated optimum for S5-S7, and the centre point
 of the paper's Plackett-Burman design (Table 2, rows 2/8/14) for the other contact parameters.  The
-steel is :meth:`jaxdem.materials.Material.steel`.  Note the paper's Table 1 gives Young's modulus in MPa;
+steel is :meth:`jaxdem.physics.materials.Material.steel`.  Note the paper's Table 1 gives Young's modulus in MPa;
 here it is in Pa.
 """
 from __future__ import annotations
@@ -309,7 +309,7 @@ def find_unstable(pos, ke=None, *, ke_max=None, z_range=(-np.inf, np.inf), reach
 
 
 def _template(cfg: ReposeConfig):
-    from . import shapes
+    from .physics import shapes
 
     if cfg.template == "green_onion_seed":
         return _cached(("template", cfg.template), shapes.green_onion_seed)
@@ -333,12 +333,12 @@ def _new_sim(Simulation, bodies, dt, domain, cfg: ReposeConfig):
     # skin from the largest sphere the preset allows (not this packing's largest): the same Config,
     # hence the same compiled program, for every packing
     r_max = float(np.max(_template(cfg).radii)) * float(cfg.size_range[1])
-    from .simulate import CONTACT_SKIN_FRACTION
+    from .simulation import CONTACT_SKIN_FRACTION
 
     kw = {"skin": cfg.skin_fraction * r_max, "contact_skin": min(CONTACT_SKIN_FRACTION, cfg.skin_fraction) * r_max}
     import dataclasses
 
-    from .simulate import Config
+    from .simulation import Config
 
     if "wall_capacity" in {f.name for f in dataclasses.fields(Config)}:
         # every sphere may touch the plate: a wall candidate list of all spheres never overflows
@@ -360,7 +360,7 @@ def time_step(cfg: ReposeConfig, params: dict, scales=None) -> float:
     """Time step (s): ``cfg.dt_fraction`` of the Rayleigh step of the smallest sphere for the most critical
     parameter set in ``params`` (name -> values; Young's modulus times ``cfg.stiffness_scale``).  The
     smallest sphere is that of the smallest ``scales`` (default: the smallest allowed size factor)."""
-    from .materials import Material, rayleigh_time_step
+    from .physics.materials import Material, rayleigh_time_step
 
     p = validate_parameters(params)
     t = _template(cfg)
@@ -501,7 +501,7 @@ def phase_protocol(cfg: ReposeConfig) -> tuple:
 class Scenario:
     """A batch of lifted-cylinder runs ready to simulate: copy ``b = run * replicates + replicate``.
 
-    ``sim`` the (cached, compiled) :class:`~jaxdem.simulate.Simulation`, ``state`` its initial state,
+    ``sim`` the (cached, compiled) :class:`~jaxdem.simulation.Simulation`, ``state`` its initial state,
     ``params`` the per-copy contact parameters, ``bodies`` the per-copy seeds; ``copy_run`` the run
     index of each copy, ``copy_seeds`` its packing seed; ``col_height`` the cylinder's wall height,
     ``reach`` the half width of the cell grid (m); ``ke_rest``/``ke_max`` (J, per copy) the at-rest and
@@ -532,8 +532,8 @@ class Scenario:
 
 
 def _batched_bodies(template, pack_of, copy_seeds):
-    """One :class:`~jaxdem.state.Bodies` with a leading copy axis (packings differ in their size scales)."""
-    from .state import Bodies
+    """One :class:`~jaxdem.physics.state.Bodies` with a leading copy axis (packings differ in their size scales)."""
+    from .physics.state import Bodies
 
     body_of = {s: Bodies.from_templates(template, pack_of[s].scales) for s in sorted(set(copy_seeds))}
     bods = [body_of[s] for s in copy_seeds]
@@ -562,9 +562,9 @@ def build_scenario(cfg: ReposeConfig, params: dict | None = None, *, replicates:
                    dt: float | None = None, run_ids=None, packing: str = "shared") -> Scenario:
     """Packings, seeds, walls, per-copy parameters and the compiled simulation of a batch (see
     :func:`simulate_repose` for the arguments)."""
-    from .materials import Material
-    from .simulate import Params, Simulation
-    from .walls import make_walls
+    from .physics.materials import Material
+    from .simulation import Params, Simulation
+    from .physics.walls import make_walls
 
     if int(replicates) < 1:
         raise ValueError(f"replicates={replicates!r} is out of range: allowed >= 1")

@@ -156,7 +156,7 @@ def draw_truths(k: int, *, seed: int = 0, overrides: dict | None = None, factors
 # ---------------------------------------------------------------------------------------------------
 
 def _template_from_config(cfg: dict):
-    from jaxdem import shapes
+    from jaxdem.physics import shapes
 
     name = cfg.get("template", "green_onion_seed")
     if name == "green_onion_seed":

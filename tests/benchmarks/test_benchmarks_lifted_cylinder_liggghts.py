@@ -17,10 +17,10 @@ spec.loader.exec_module(LC)
 @pytest.fixture(scope="module", autouse=True)
 def cheap_seed():
     """jaxdem's seed built on a coarser volume grid (its default costs ~4 CPU seconds); the script and
-    jaxdem.repose both look it up in jaxdem.shapes, so every number below comes from the same seed."""
+    jaxdem.repose both look it up in jaxdem.physics.shapes, so every number below comes from the same seed."""
     import functools
 
-    import jaxdem.shapes as shapes
+    import jaxdem.physics.shapes as shapes
 
     orig = shapes.green_onion_seed
     shapes.green_onion_seed = functools.partial(orig, resolution=60)
@@ -77,7 +77,7 @@ def test_input_declares_exactly_the_variables_the_script_passes(reduced):
 
 
 def test_variables_are_the_jaxdem_numbers(reduced):
-    from jaxdem.materials import Material
+    from jaxdem.physics.materials import Material
     from jaxdem.repose import DEFAULTS, time_step
 
     cfg, settings, scn = reduced
@@ -98,7 +98,7 @@ def test_variables_are_the_jaxdem_numbers(reduced):
     assert seed > 10000 and all(seed % d for d in range(2, int(seed**0.5) + 1))  # LIGGGHTS wants primes
     assert LC.insertion_seed(0) != LC.insertion_seed(1)
     # at rest: KE below n m v^2 / 2 with the mean seed mass
-    from jaxdem.shapes import green_onion_seed
+    from jaxdem.physics.shapes import green_onion_seed
 
     m = 1085.0 * green_onion_seed().volume * np.sum(np.array(scn["size_weights"]) * np.array(scn["size_scales"]) ** 3)
     assert float(v["ke_rest"]) == pytest.approx(0.5 * 250 * m * cfg.rest_speed**2, rel=1e-6)
@@ -124,7 +124,7 @@ def test_size_classes_approximate_the_truncated_normal(reduced):
 
 
 def test_template_text_is_jaxdem_seed_in_mm():
-    from jaxdem.shapes import green_onion_seed
+    from jaxdem.physics.shapes import green_onion_seed
 
     t = green_onion_seed()
     a = np.loadtxt(LC.template_text().splitlines(), comments="#")

@@ -2,10 +2,10 @@
 conftest.py, so tests must not import from ``conftest``)."""
 import numpy as np
 
-from jaxdem.shapes import sphere
-from jaxdem.simulate import Params
-from jaxdem.state import Bodies
-from jaxdem.walls import make_walls
+from jaxdem.physics.shapes import sphere
+from jaxdem.simulation import Params
+from jaxdem.physics.state import Bodies
+from jaxdem.physics.walls import make_walls
 
 
 def params(walls=None, gravity=(0.0, 0.0, 0.0), **kw):

@@ -6,11 +6,11 @@ import numpy as np
 import pytest
 from dem_helpers import box, params, spheres
 
-from jaxdem import contact
-from jaxdem.materials import (ContactPair, Material, damping_beta, effective_radius, effective_shear_modulus,
+from jaxdem.physics import contact
+from jaxdem.physics.materials import (ContactPair, Material, damping_beta, effective_radius, effective_shear_modulus,
                               effective_youngs_modulus, rayleigh_time_step)
-from jaxdem.simulate import Simulation
-from jaxdem.walls import make_walls
+from jaxdem.simulation import Simulation
+from jaxdem.physics.walls import make_walls
 
 
 def test_equivalent_properties_and_hertz_law(x64):

@@ -4,10 +4,10 @@ import numpy as np
 import pytest
 from dem_helpers import params
 
-from jaxdem.shapes import green_onion_seed, sphere
-from jaxdem.simulate import Simulation
-from jaxdem.state import Bodies
-from jaxdem.walls import make_walls
+from jaxdem.physics.shapes import green_onion_seed, sphere
+from jaxdem.simulation import Simulation
+from jaxdem.physics.state import Bodies
+from jaxdem.physics.walls import make_walls
 
 G = 9.81
 

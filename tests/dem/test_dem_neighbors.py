@@ -5,10 +5,10 @@ import numpy as np
 import pytest
 from dem_helpers import params
 
-from jaxdem.shapes import green_onion_seed
-from jaxdem.simulate import Simulation
-from jaxdem.state import Bodies
-from jaxdem.walls import make_walls
+from jaxdem.physics.shapes import green_onion_seed
+from jaxdem.simulation import Simulation
+from jaxdem.physics.state import Bodies
+from jaxdem.physics.walls import make_walls
 
 N_STEPS = 1200
 RECORD = {}
@@ -122,7 +122,7 @@ def test_batch_equals_separate_runs(reference):
 def test_build_pairs_matches_brute_force():
     """The cell-list half list holds exactly the pairs of different bodies within r_i + r_j + skin
     (also with spheres outside the grid box), and the true count is reported on overflow."""
-    from jaxdem.neighbors import build_pairs, grid_for_box
+    from jaxdem.physics.neighbors import build_pairs, grid_for_box
 
     rng = np.random.default_rng(1)
     S = 300

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from dem_helpers import params, spheres
 
-from jaxdem.simulate import Simulation
+from jaxdem.simulation import Simulation
 
 
 @pytest.fixture(scope="module")

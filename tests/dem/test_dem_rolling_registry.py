@@ -5,8 +5,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxdem import contact
-from jaxdem.simulate import ROLLING_MODELS, Config
+from jaxdem.physics import contact
+from jaxdem.simulation import ROLLING_MODELS, Config
 
 
 def _args(wall=False):

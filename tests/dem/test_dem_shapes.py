@@ -3,7 +3,7 @@ nine-sphere seed template's size and mass beside the measured values."""
 import numpy as np
 import pytest
 
-from jaxdem.shapes import ClumpTemplate, green_onion_seed, monte_carlo_mass_properties, size_scales, \
+from jaxdem.physics.shapes import ClumpTemplate, green_onion_seed, monte_carlo_mass_properties, size_scales, \
     union_mass_properties
 
 

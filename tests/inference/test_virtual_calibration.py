@@ -64,7 +64,7 @@ def test_stage_packing_seeds_never_shared():
 
 
 def test_settled_bulk_density_from_sphere_radii():
-    from jaxdem import shapes
+    from jaxdem.physics import shapes
 
     t = shapes.green_onion_seed()
     rng = np.random.default_rng(0)

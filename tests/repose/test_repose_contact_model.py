@@ -4,7 +4,7 @@ import pytest
 
 from jaxdem.presets import get_preset
 from jaxdem.repose import build_scenario, phase_protocol
-from jaxdem.simulate import ROLLING_MODELS
+from jaxdem.simulation import ROLLING_MODELS
 
 
 def test_rolling_model_is_validated_against_the_registry():

@@ -25,7 +25,7 @@ import math
 
 import jax.numpy as jnp
 
-from ._vec import dot3, norm3
+from .._vec import dot3, norm3
 
 SQ56 = 2.0 * math.sqrt(5.0 / 6.0)
 
@@ -147,7 +147,7 @@ def rolling_epsd(mu_r, fn, fn_el, kn, r_eff, arm_i, arm_j, w_i, w_j, n, hist, dt
     return ti, -ti, h
 
 
-#: rolling-resistance models by name; ``jaxdem.simulate.ROLLING_MODELS`` and the CLI choices derive from it
+#: rolling-resistance models by name; ``jaxdem.simulation.ROLLING_MODELS`` and the CLI choices derive from it
 ROLLING_REGISTRY = {
     "edem": rolling_edem,
     "cdt": rolling_cdt,

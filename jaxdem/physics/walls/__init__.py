@@ -17,8 +17,8 @@ from __future__ import annotations
 import jax.numpy as jnp
 import numpy as np
 
-from ._pytree import pytree_dataclass
-from ._vec import dot3
+from .._pytree import pytree_dataclass
+from .._vec import dot3
 
 
 @pytree_dataclass

@@ -30,7 +30,7 @@ def _cross(a, b):
 
 def _rolling(cfg, mu_r, fn, fn_el, sn_sec, r_eff, arm_i, arm_j, w_i, w_j, n, hist_r, dt):
     """Rolling torques (on i, on j) and the new rolling history for a set of contacts: the model
-    ``cfg.rolling_model`` of :data:`jaxdem.contact.ROLLING_REGISTRY` (``arm_j``/``w_j`` None for walls)."""
+    ``cfg.rolling_model`` of :data:`jaxdem.physics.contact.ROLLING_REGISTRY` (``arm_j``/``w_j`` None for walls)."""
     model = contact.ROLLING_REGISTRY[cfg.rolling_model]
     return model(mu_r, fn, fn_el, sn_sec, r_eff, arm_i, arm_j, w_i, w_j, n, hist_r, dt, cfg.rolling_omega_reg)
 
@@ -215,7 +215,7 @@ def compute_forces(cfg, state, xs, bodies, params, dt=None, blocks=None):
 
     ``dt`` (s, may be traced; default ``cfg.dt``) is the increment of the history springs.
     Returns (force, torque, hist_t, hist_r, wall_hist_t, wall_hist_r). With ``cfg.contact_skin > 0``
-    only the entries of the near-contact list are evaluated (see :mod:`jaxdem.neighbors`), in
+    only the entries of the near-contact list are evaluated (see :mod:`jaxdem.physics.neighbors`), in
     ``blocks`` = (pair blocks, wall blocks) iterations (default: from this copy's list).
     """
     dt = cfg.dt if dt is None else dt

@@ -20,15 +20,15 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._pytree import pytree_dataclass
-from .forces import compute_forces, contact_block_size, contact_blocks, energies, sphere_positions
-from .integrate import angular_velocity, drift, kick
-from .materials import ContactPair, Material, rayleigh_time_step
-from .neighbors import build_pairs, build_wall_lists, contact_list, grid_for_box, pair_keys, remap_history
-from .state import Bodies, NeighborList, State
-from .walls import Walls, make_walls
+from .physics._pytree import pytree_dataclass
+from .physics.forces import compute_forces, contact_block_size, contact_blocks, energies, sphere_positions
+from .physics.integrate import angular_velocity, drift, kick
+from .physics.materials import ContactPair, Material, rayleigh_time_step
+from .physics.neighbors import build_pairs, build_wall_lists, contact_list, grid_for_box, pair_keys, remap_history
+from .physics.state import Bodies, NeighborList, State
+from .physics.walls import Walls, make_walls
 
-from .contact import ROLLING_REGISTRY as _ROLLING_REGISTRY  # noqa: E402
+from .physics.contact import ROLLING_REGISTRY as _ROLLING_REGISTRY  # noqa: E402
 
 ROLLING_MODELS = tuple(_ROLLING_REGISTRY)  # names of the rolling-resistance models
 
@@ -410,7 +410,7 @@ class Simulation:
             L = jnp.zeros((B, N, 3), dt_)
         else:
             w = bc(angular_velocities, (N, 3))
-            from .integrate import quat_to_matrix
+            from .physics.integrate import quat_to_matrix
             R = quat_to_matrix(quat)
             wb = jnp.einsum("bnji,bnj->bni", R, w)
             L = jnp.einsum("bnij,bnj->bni", R, wb * inertia)
@@ -437,7 +437,7 @@ class Simulation:
 
     def _size_capacities(self, xs: np.ndarray, pb: Params):
         """Resolve 'auto' capacities from sphere centres xs (B, S, 3) (numpy, before compiling)."""
-        from .neighbors import count_pairs_numpy, max_cell_numpy
+        from .physics.neighbors import count_pairs_numpy, max_cell_numpy
 
         cfg, b = self.config, self.bodies_np
         r, body = np.asarray(b.sphere_radius), np.asarray(b.sphere_body)
@@ -455,7 +455,7 @@ class Simulation:
             occ = max(max_cell_numpy(x, cfg.grid_lower, cfg.cell_size, cfg.grid_shape) for x in xs)
             cfg = dataclasses.replace(cfg, max_per_cell=-(-(int(1.5 * occ) + 4) // 4) * 4)
         if cfg.wall_capacity == 0:
-            from .walls import wall_geometry
+            from .physics.walls import wall_geometry
 
             S = xs.shape[1]
             walls0 = jax.tree.map(lambda a: a[0], pb.walls)

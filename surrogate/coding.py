@@ -13,7 +13,48 @@ from typing import Iterable, Sequence
 
 import numpy as np
 
-__all__ = ["Factor", "parse_factor", "to_coded", "to_natural", "factor_names"]
+__all__ = ["Factor", "parse_factor", "code", "decode", "to_coded", "to_natural", "factor_names"]
+
+
+def code(natural, lower, upper) -> np.ndarray:
+    """Natural -> coded units over a box: ``lower`` -> -1, ``upper`` -> +1, the centre -> 0.
+
+    The one implementation of the transform (:func:`to_coded`, :meth:`Factor.to_coded`,
+    :mod:`surrogate.gp` and the calibration's surrogates use it).
+
+    Parameters
+    ----------
+    natural : array_like
+        Natural values, shape ``(..., k)`` (or anything broadcasting against ``lower``).
+    lower, upper : array_like
+        Natural values at coded -1 and +1, shape ``(k,)`` (or scalars).
+
+    Returns
+    -------
+    numpy.ndarray
+        ``(natural - (lower + upper) / 2) / ((upper - lower) / 2)``.
+    """
+    lower, upper = np.asarray(lower, float), np.asarray(upper, float)
+    return (np.asarray(natural, float) - 0.5 * (lower + upper)) / (0.5 * (upper - lower))
+
+
+def decode(coded, lower, upper) -> np.ndarray:
+    """Coded -> natural units over a box (the inverse of :func:`code`).
+
+    Parameters
+    ----------
+    coded : array_like
+        Coded values, shape ``(..., k)``.
+    lower, upper : array_like
+        Natural values at coded -1 and +1, shape ``(k,)`` (or scalars).
+
+    Returns
+    -------
+    numpy.ndarray
+        ``(lower + upper) / 2 + coded * (upper - lower) / 2``.
+    """
+    lower, upper = np.asarray(lower, float), np.asarray(upper, float)
+    return 0.5 * (lower + upper) + np.asarray(coded, float) * 0.5 * (upper - lower)
 
 
 @dataclass(frozen=True)
@@ -46,11 +87,11 @@ class Factor:
 
     def to_coded(self, natural):
         """Natural value(s) -> coded value(s)."""
-        return (np.asarray(natural, dtype=float) - self.centre) / self.half_range
+        return code(natural, self.low, self.high)
 
     def to_natural(self, coded):
         """Coded value(s) -> natural value(s)."""
-        return np.asarray(coded, dtype=float) * self.half_range + self.centre
+        return decode(coded, self.low, self.high)
 
 
 def parse_factor(spec: str, units: str = "-") -> Factor:
@@ -83,22 +124,20 @@ def factor_names(factors: Sequence[Factor]) -> list[str]:
     return [f.name for f in factors]
 
 
-def _centres_half_ranges(values, factors: Sequence[Factor]):
-    """``(x, centres, half_ranges)`` for an array ``(..., k)`` whose last axis holds the factors."""
+def _box(values, factors: Sequence[Factor]):
+    """``(x, lows, highs)`` for an array ``(..., k)`` whose last axis holds the factors."""
     fs = _as_factors(factors)
     x = np.asarray(values, dtype=float)
     if x.shape[-1] != len(fs):
         raise ValueError(f"last axis has {x.shape[-1]} columns but {len(fs)} factors were given")
-    return x, np.array([f.centre for f in fs]), np.array([f.half_range for f in fs])
+    return x, np.array([f.low for f in fs]), np.array([f.high for f in fs])
 
 
 def to_coded(natural, factors: Sequence[Factor]) -> np.ndarray:
     """Array ``(..., k)`` of natural values -> coded values (last axis = factors, in order)."""
-    x, c, h = _centres_half_ranges(natural, factors)
-    return (x - c) / h
+    return code(*_box(natural, factors))
 
 
 def to_natural(coded, factors: Sequence[Factor]) -> np.ndarray:
     """Array ``(..., k)`` of coded values -> natural values."""
-    x, c, h = _centres_half_ranges(coded, factors)
-    return x * h + c
+    return decode(*_box(coded, factors))

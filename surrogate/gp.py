@@ -29,6 +29,8 @@ from sklearn.exceptions import ConvergenceWarning
 from sklearn.gaussian_process import GaussianProcessRegressor
 from sklearn.gaussian_process.kernels import RBF, ConstantKernel, DotProduct, Matern, WhiteKernel
 
+from .coding import code, decode  # natural <-> coded over the box; re-exported as surrogate.gp.code/decode
+
 __all__ = [
     "GPRegression",
     "fit_gp",
@@ -40,18 +42,6 @@ __all__ = [
 ]
 
 _KERNELS = ("quad+matern52", "matern52", "matern32", "rbf")
-
-
-def code(x, lower, upper):
-    """Natural -> coded units (``lower`` -> -1, ``upper`` -> +1)."""
-    lower, upper = np.asarray(lower, float), np.asarray(upper, float)
-    return (np.asarray(x, float) - 0.5 * (lower + upper)) / (0.5 * (upper - lower))
-
-
-def decode(x_coded, lower, upper):
-    """Coded -> natural units."""
-    lower, upper = np.asarray(lower, float), np.asarray(upper, float)
-    return 0.5 * (lower + upper) + np.asarray(x_coded, float) * 0.5 * (upper - lower)
 
 
 def _check_box(names, lower, upper):

@@ -86,7 +86,8 @@ def sequential_calibration(simulate, names, lower, upper, observed, *, observati
         raise ValueError(f"n_initial must be >= {k + 2} for {k} parameters, got {n_initial}")
     if batch_size < 1 or max_runs < n_initial:
         raise ValueError("need batch_size >= 1 and max_runs >= n_initial")
-    from surrogate.gp import code, decode, fit_gp
+    from surrogate.coding import code, decode
+    from surrogate.gp import fit_gp
 
     sampler = dict(n_ensembles=2, n_walkers=24, max_steps=4000) | dict(sampler or {})
     rng = np.random.default_rng(np.random.SeedSequence([int(seed), 7]))

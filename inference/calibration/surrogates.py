@@ -18,6 +18,8 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
+from surrogate.coding import code
+
 __all__ = ["Surrogate", "GPSurrogate", "RSMSurrogate", "LinearSurrogate", "as_surrogate", "predict_natural"]
 
 
@@ -33,19 +35,11 @@ class Surrogate(Protocol):
     def mean_sd(self, x) -> tuple[np.ndarray, np.ndarray]: ...
 
 
-def _code(x, lower, upper):
-    return (np.asarray(x, float) - 0.5 * (lower + upper)) / (0.5 * (upper - lower))
-
-
-def _decode(xc, lower, upper):
-    return 0.5 * (lower + upper) + np.asarray(xc, float) * 0.5 * (upper - lower)
-
-
 def predict_natural(surrogate: Surrogate, x_natural):
     """Mean and sd at natural-unit points ``(m, k)`` for any surrogate."""
     x = np.atleast_2d(np.asarray(x_natural, float))
     if surrogate.input_units == "coded":
-        x = _code(x, surrogate.lower, surrogate.upper)
+        x = code(x, surrogate.lower, surrogate.upper)
     elif surrogate.input_units != "natural":
         raise ValueError(f"surrogate input_units must be 'coded' or 'natural', got {surrogate.input_units!r}")
     mean, sd = surrogate.mean_sd(x)

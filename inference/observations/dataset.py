@@ -43,7 +43,8 @@ import numpy as np
 import pandas as pd
 import xarray as xr
 
-from . import properties as P
+from .properties import (Summary, elastic_modulus, equivalent_sphere_diameter, friction_from_tilt,
+                         moisture_content_dry_basis, poisson_ratio, seed_mass, seed_volume, shear_modulus, summarize)
 
 __all__ = [
     "QUANTITIES",
@@ -146,7 +147,7 @@ class _Entry(dict):
     """mean, sd, n (+ attrs) of one quantity in stored units."""
 
 
-def _from_summary(S: P.Summary, factor: float = 1.0) -> _Entry:
+def _from_summary(S: Summary, factor: float = 1.0) -> _Entry:
     return _Entry(mean=S.mean * factor, sd=S.sd * abs(factor), n=S.n)
 
 
@@ -210,7 +211,7 @@ def observations_from_table(table: pd.DataFrame, *, source: str = "user table") 
         if direct and have_inputs:
             raise ValueError(f"give either {q!r} or its raw inputs {list(inputs)}, not both")
         if q in raw:
-            S = P.summarize(raw[q])
+            S = summarize(raw[q])
             entries[q] = _Entry(_from_summary(S), method="replicates", **meta[q])
         elif q in summary:
             entries[q] = _Entry(summary[q], method="reported summary", **meta[q])
@@ -227,15 +228,15 @@ def observations_from_table(table: pd.DataFrame, *, source: str = "user table") 
     return _to_dataset(entries, source)
 
 
-def _from_raw(q: str, arrays: list[np.ndarray]) -> P.Summary:
+def _from_raw(q: str, arrays: list[np.ndarray]) -> Summary:
     if q in ("friction_pw", "friction_pp"):
-        return P.friction_from_tilt(arrays[0])
+        return friction_from_tilt(arrays[0])
     if q == "moisture_content":
-        return P.moisture_content_dry_basis(*arrays)
+        return moisture_content_dry_basis(*arrays)
     if q == "poisson_ratio":
-        return P.poisson_ratio(*arrays)
+        return poisson_ratio(*arrays)
     if q == "youngs_modulus":
-        return P.elastic_modulus(*arrays)
+        return elastic_modulus(*arrays)
     raise KeyError(q)  # pragma: no cover
 
 
@@ -243,7 +244,7 @@ def _derive(entries: dict[str, _Entry], source: str) -> None:
     """Shear modulus (if not given), seed mass, volume and equivalent diameter."""
     if "shear_modulus" not in entries and {"youngs_modulus", "poisson_ratio"} <= set(entries):
         E, nu = entries["youngs_modulus"], entries["poisson_ratio"]
-        G = P.shear_modulus(E["mean"], nu["mean"]).mean
+        G = shear_modulus(E["mean"], nu["mean"]).mean
         # first-order propagation of the single-measurement spreads of E and nu
         sd = float(np.hypot(E["sd"] / (2 * (1 + nu["mean"])), E["mean"] * nu["sd"] / (2 * (1 + nu["mean"]) ** 2)))
         entries["shear_modulus"] = _Entry(mean=G, sd=sd, n=min(E["n"], nu["n"]), units="Pa", source=source,
@@ -251,17 +252,17 @@ def _derive(entries: dict[str, _Entry], source: str) -> None:
                                                  " sd by first-order propagation", note="")
     if "thousand_grain_weight" in entries:
         T = entries["thousand_grain_weight"]
-        m = P.seed_mass(T["mean"] * 1e3).mean  # kg -> g for the function
+        m = seed_mass(T["mean"] * 1e3).mean  # kg -> g for the function
         entries["seed_mass"] = _Entry(mean=m, sd=T["sd"] / 1000.0, n=T["n"], units="kg", source=source,
                                       method="derived: thousand_grain_weight / 1000", note="")
         if "density" in entries:
             rho = entries["density"]
-            V = P.seed_volume(m, rho["mean"]).mean
+            V = seed_volume(m, rho["mean"]).mean
             rel = np.hypot(entries["seed_mass"]["sd"] / m, rho["sd"] / rho["mean"])
             entries["seed_volume"] = _Entry(mean=V, sd=V * rel, n=min(T["n"], rho["n"]), units="m3",
                                             source=source, method="derived: seed_mass / density;"
                                             " sd by first-order propagation", note="")
-            d = P.equivalent_sphere_diameter(V).mean
+            d = equivalent_sphere_diameter(V).mean
             entries["seed_equivalent_diameter"] = _Entry(mean=d, sd=d * rel / 3.0, n=min(T["n"], rho["n"]),
                                                          units="m", source=source,
                                                          method="derived: (6 V / pi)^(1/3)", note="")
@@ -359,7 +360,7 @@ def with_repose_angle(ds: xr.Dataset, angles=None, *, mean: float | None = None,
     if angles is not None:
         if mean is not None or sd is not None or n is not None:
             raise ValueError("give either angles or mean/sd/n, not both")
-        S = P.summarize(angles, units="degree")
+        S = summarize(angles, units="degree")
         mean, sd, n = S.mean, S.sd, S.n
         method = "replicates"
     else:

@@ -31,7 +31,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from inference.calibration import ASSUMED_PHOTO_SD_DEG, compare_with_optimum, plots  # noqa: E402
+from inference.calibration import compare_with_optimum, plots  # noqa: E402
+from inference.paper.bayes import ASSUMED_PHOTO_SD_DEG  # noqa: E402
 from inference.calibration.active import sequential_calibration  # noqa: E402
 
 CLASSICAL_RUNS = {"Plackett-Burman (15 x 5 replicates)": 75, "steepest ascent": 6, "Box-Behnken": 17,

@@ -28,9 +28,8 @@ import xarray as xr
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from inference.calibration import (ASSUMED_FRICTION_PRIOR_SD, ASSUMED_PHOTO_SD_DEG, calibrate,  # noqa: E402
-                                   compare_with_optimum, paper_problem, plots)
-from inference.calibration.paper import loo_table  # noqa: E402
+from inference.calibration import calibrate, compare_with_optimum, plots  # noqa: E402
+from inference.paper.bayes import ASSUMED_FRICTION_PRIOR_SD, ASSUMED_PHOTO_SD_DEG, loo_table, paper_problem  # noqa: E402
 
 PAPER_OPTIMUM = {"friction_pw": 0.310, "friction_pp": 0.424, "rolling_friction_pp": 0.085}  # reference only
 

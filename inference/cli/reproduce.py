@@ -23,14 +23,14 @@ def register(subparsers):
 def run(args) -> int:
     from pathlib import Path
 
-    from inference.reproduce import PAPER, reproduce
+    from inference.paper.reproduce import PAPER, reproduce
 
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise CLIError(f"--out {args.out} exists and is not a folder")
     bayes = None
     if not args.no_bayes:
-        from inference.calibration import paper_comparison
+        from inference.paper.bayes import paper_comparison
 
         def bayes(res, out_dir):
             return paper_comparison(out_dir, seed=res.seed, optimum=res.optimum.best,

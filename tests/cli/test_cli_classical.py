@@ -126,7 +126,7 @@ def test_reproduce(tmp_path, capsys):
 
 
 def test_reproduce_bayesian_hook(tmp_path):
-    from inference.reproduce import reproduce
+    from inference.paper.reproduce import reproduce
 
     reproduce(tmp_path, plots=False, n_starts=5, n_iso=100,
               bayesian_section=lambda res, out: f"posterior placeholder, target {res.optimum.target}")

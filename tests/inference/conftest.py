@@ -37,7 +37,7 @@ def paper_rsm(bbd_arrays):
 @pytest.fixture(scope="session")
 def paper_section(tmp_path_factory):
     """The demcal-reproduce section, computed once (about 15-40 s)."""
-    from inference.calibration import paper_comparison
+    from inference.paper.bayes import paper_comparison
 
     out = tmp_path_factory.mktemp("bayes")
     md = paper_comparison(out, seed=0)

@@ -20,9 +20,9 @@ from pathlib import Path
 import numpy as np
 import xarray as xr
 
-from .compare import Comparison, compare_with_optimum
-from .likelihood import observation_from_dataset
-from .posterior import Calibration, calibrate
+from inference.calibration.compare import Comparison, compare_with_optimum
+from inference.calibration.likelihood import observation_from_dataset
+from inference.calibration.posterior import Calibration, calibrate
 
 __all__ = ["ASSUMED_PHOTO_SD_DEG", "ASSUMED_FRICTION_PRIOR_SD", "PaperProblem", "paper_problem",
            "paper_comparison", "loo_table"]
@@ -53,7 +53,7 @@ class PaperProblem:
 def paper_problem(photo_sd: float = ASSUMED_PHOTO_SD_DEG, *, kernel: str = "quad+matern52", seed: int = 0,
                   n_restarts: int = 3) -> PaperProblem:
     """BBD data, GP and quadratic RSM fits, observation, and the RSM target optimum (A's optimiser)."""
-    from inference.observations import paper_observations
+    from inference.observations.dataset import paper_observations
     from surrogate.gp import fit_gp
     from surrogate.optimize import optimize_target
     from surrogate.paper_data import bbd_factors, load_table5_bbd
@@ -115,7 +115,7 @@ def paper_comparison(out_dir, *, seed: int = 0, photo_sd: float = ASSUMED_PHOTO_
     ``optimum``: the RSM optimum ``{name: value}`` to compare with (e.g. the reproduction's own
     ``res.optimum.best``); default: recomputed with :func:`surrogate.optimize.optimize_target` (same seed).
     ``paper_optimum``: the paper's printed optimum, shown as a reference line only."""
-    from . import plots
+    from inference.calibration import plots
 
     t0 = time.time()
     out = Path(out_dir)

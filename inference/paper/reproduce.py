@@ -20,7 +20,7 @@ only; every reproduced number is computed from the input tables.
 Extension point: ``reproduce(..., bayesian_section=f)`` (or :func:`write_report`) appends a
 section "Bayesian calibration" produced by ``f(result, out_dir) -> str`` (Markdown; put under
 ``## Bayesian calibration`` unless it starts with its own heading), e.g.
-``lambda res, out: inference.calibration.paper.paper_comparison(out, seed=res.seed,
+``lambda res, out: inference.paper.bayes.paper_comparison(out, seed=res.seed,
 optimum=res.optimum.best, paper_optimum=...)``; without it the report carries a placeholder
 line.  Further sections can be passed as ``extra_sections=[(title, f), ...]``.
 """
@@ -292,7 +292,7 @@ def _provenance(seed) -> dict:
             vers[pkg] = "unknown"
     return {"source": paper_data.CITATION, "seed": int(seed), "python": platform.python_version(),
             "versions": "; ".join(f"{k} {v}" for k, v in vers.items()),
-            "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), "generator": "inference.reproduce"}
+            "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), "generator": "inference.paper.reproduce"}
 
 
 def _write_netcdf(res: ReproductionResult, out: Path) -> list[Path]:
@@ -499,7 +499,7 @@ def _report_markdown(res: ReproductionResult, out: Path, bayesian_section, extra
     L += [""]
     if bayesian_section is None:
         L += [f"## {BAYESIAN_SECTION_TITLE}", "",
-              "Not part of this run (no Bayesian section was supplied to `inference.reproduce.write_report`).", ""]
+              "Not part of this run (no Bayesian section was supplied to `inference.paper.reproduce.write_report`).", ""]
     else:
         L += [_section(BAYESIAN_SECTION_TITLE, bayesian_section(res, out)), ""]
     for title, fn in extra_sections:

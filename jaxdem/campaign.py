@@ -15,8 +15,11 @@ an ``xarray.Dataset`` with the same ``run`` coordinate.  A simulation that goes 
 """
 from __future__ import annotations
 
+import contextlib
 import json
 import os
+import signal
+import threading
 import time
 from pathlib import Path
 from typing import Callable, Iterable
@@ -25,7 +28,8 @@ import numpy as np
 import pandas as pd
 import xarray as xr
 
-__all__ = ["SimulationUnstable", "CampaignError", "load_design", "run_campaign", "write_atomic", "netcdf_attrs"]
+__all__ = ["SimulationUnstable", "CampaignError", "StoreMismatch", "CampaignInterrupted", "load_design", "run_campaign",
+           "write_atomic", "netcdf_attrs", "read_netcdf"]
 
 
 class SimulationUnstable(RuntimeError):
@@ -75,6 +79,116 @@ class CampaignError(ValueError):
     """A design or store that cannot be used (names the file and what is wrong)."""
 
 
+class StoreMismatch(CampaignError):
+    """The store was written with other settings than this call asks for (it is not resumed).
+
+    ``differences``: ``[(name, stored, asked), ...]``; ``stored`` / ``asked`` is :data:`UNSET` where the
+    store (written before the field existed) or this call has no such field, then ``defaults[name]`` (if
+    known) is the value it stands for.  ``str()`` is one line naming every differing field with both
+    values; :meth:`describe` words it for a caller (the CLI says "this command" and ``--out``)."""
+
+    def __init__(self, store, differences, *, defaults: dict | None = None, notes: dict | None = None):
+        self.store = Path(store)
+        self.differences = list(differences)
+        self.defaults = dict(defaults or {})
+        self.notes = dict(notes or {})
+        super().__init__(self.describe())
+
+    def describe(self, asker: str = "this call", remedy: str = "use another store or the same settings") -> str:
+        def item(name, value):
+            if value is UNSET:
+                if name in self.defaults:
+                    return f"{name} unset (the default, {_show(self.defaults[name])})"
+                return f"no {name}"
+            note = self.notes.get(name)
+            return f"{name}={_show(value)}" + (f" ({note})" if note else "")
+
+        stored = ", ".join(item(n, a) for n, a, _ in self.differences)
+        asked = ", ".join(item(n, b) for n, _, b in self.differences)
+        return f"{self.store.name} was written with {stored}, {asker} asks for {asked}; {remedy}"
+
+    def __reduce__(self):
+        return (_mismatch, (self.store, self.differences, self.defaults, self.notes))
+
+
+def _mismatch(store, differences, defaults, notes):
+    return StoreMismatch(store, differences, defaults=defaults, notes=notes)
+
+
+class _Unset:
+    def __repr__(self):
+        return "UNSET"
+
+
+#: a field that a store (or a call) does not have
+UNSET = _Unset()
+
+
+def _show(value) -> str:
+    """A configuration value as the command line writes it: text bare, booleans true/false."""
+    if isinstance(value, str):
+        return value
+    if isinstance(value, float):
+        return f"{value:.10g}"
+    try:
+        return json.dumps(value, default=str)
+    except (TypeError, ValueError):
+        return str(value)
+
+
+class CampaignInterrupted(KeyboardInterrupt):
+    """The campaign was interrupted (Ctrl-C): every finished batch is kept in the store.
+
+    ``runs_kept`` of the design's ``runs_in_design`` runs are in ``store`` (``runs_stored_before`` of them
+    were there before this call), ``batches_done`` of this call's ``batches_to_run`` batches finished.
+    ``str()`` is one line for the user (what is kept, how to resume)."""
+
+    def __init__(self, store, *, runs_kept: int, runs_in_design: int, runs_stored_before: int, batches_done: int,
+                 batches_to_run: int):
+        self.store = Path(store)
+        self.runs_kept, self.runs_in_design = int(runs_kept), int(runs_in_design)
+        self.runs_stored_before = int(runs_stored_before)
+        self.batches_done, self.batches_to_run = int(batches_done), int(batches_to_run)
+        super().__init__(self.describe())
+
+    def describe(self, resume: str = "rerun the same call to resume") -> str:
+        if self.runs_kept == 0:
+            return "interrupted: nothing was finished, nothing written"
+        if self.batches_done == 0:
+            return (f"interrupted: no batch finished; {self.store.name} still holds {self.runs_kept} of "
+                    f"{self.runs_in_design} runs; {resume}")
+        return (f"interrupted: {self.batches_done} of {self.batches_to_run} batches kept in {self.store.name} "
+                f"({self.runs_kept} of {self.runs_in_design} runs); {resume}")
+
+
+@contextlib.contextmanager
+def deferred_sigint():
+    """Hold a Ctrl-C (SIGINT) back until the block is done, then raise it (KeyboardInterrupt).
+
+    Around the store's write: an interrupt then never leaves the result and the count of finished
+    batches out of step (the write itself is atomic either way).  Outside the main thread, or where
+    SIGINT is not Python's to handle, the block runs as it is."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    try:
+        old = signal.getsignal(signal.SIGINT)
+    except (ValueError, OSError):  # pragma: no cover
+        yield
+        return
+    if not callable(old):  # SIG_IGN / SIG_DFL / not set from Python
+        yield
+        return
+    caught = []
+    signal.signal(signal.SIGINT, lambda signum, frame: caught.append((signum, frame)))
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, old)
+    if caught:
+        old(*caught[0])
+
+
 def load_design(design, *, allowed: Iterable[str] | None = None, defaults: dict | None = None) -> xr.Dataset:
     """Read a design into an ``xarray.Dataset`` with dim ``run`` and one float variable per parameter.
 
@@ -86,8 +200,7 @@ def load_design(design, *, allowed: Iterable[str] | None = None, defaults: dict 
         if not path.exists():
             raise FileNotFoundError(f"design file not found: {path}")
         if path.suffix.lower() in (".nc", ".nc4", ".netcdf"):
-            with xr.open_dataset(path) as ds:
-                design = ds.load()
+            design = read_netcdf(path)
         else:
             try:
                 design = pd.read_csv(path, comment="#", skipinitialspace=True)
@@ -167,32 +280,112 @@ def write_atomic(ds: xr.Dataset, path) -> Path:
     return path
 
 
+def read_netcdf(path) -> xr.Dataset:
+    """Load a netCDF file into memory.  Raises FileNotFoundError (no such file), or CampaignError in one
+    line: no permission to read it, or ``PATH is damaged or not a netCDF file (the reader's first line)``
+    for a truncated file, random bytes, a CSV, an empty file."""
+    path = Path(path)
+    if not path.exists():
+        raise FileNotFoundError(f"no such file: {path}")
+    if path.is_dir():
+        raise CampaignError(f"{path} is a folder, not a netCDF file")
+    if not os.access(path, os.R_OK):
+        raise CampaignError(f"{path}: no permission to read the file")
+    try:
+        with xr.open_dataset(path) as ds:
+            return ds.load()
+    except PermissionError:
+        raise CampaignError(f"{path}: no permission to read the file") from None
+    except Exception as exc:  # netCDF4 / h5netcdf / scipy raise many kinds
+        raise CampaignError(f"{path} is damaged or not a netCDF file ({_reader_error(exc, path)})") from None
+
+
+def _reader_error(exc, path) -> str:
+    """The first line of a netCDF reader's error, without the file name it repeats."""
+    if path.stat().st_size == 0:
+        return "the file is empty"
+    text = str(exc).strip()
+    line = text.splitlines()[0] if text else type(exc).__name__
+    if "did not find a match in any of xarray's currently installed IO backends" in line:
+        return "no netCDF reader recognises it"
+    for tail in (f": {str(path)!r}", f": {path.name!r}", f": '{path.resolve()}'", f": b'{path}'"):
+        if line.endswith(tail):
+            line = line[:-len(tail)]
+    return line
+
+
 def _read_store(store: Path) -> xr.Dataset | None:
+    """The store's Dataset (None: no store yet).  A store that cannot be read is refused, never
+    overwritten (CampaignError: ``PATH is damaged or not a netCDF file (...)``; use another file or
+    move it away)."""
     if not store.exists():
         return None
     try:
-        with xr.open_dataset(store) as ds:
-            return ds.load()
-    except Exception as exc:
-        raise CampaignError(f"cannot read the campaign store {store}: {exc}") from exc
+        return read_netcdf(store)
+    except CampaignError as exc:
+        raise CampaignError(f"{exc}; it is left as it is (move it away or write to another file)") from None
+
+
+def _flatten(d, prefix: str = "") -> dict:
+    """Nested dicts as ``{"dotted.key": leaf value}``."""
+    out = {}
+    for k, v in d.items():
+        key = f"{prefix}{k}"
+        if isinstance(v, dict) and v:
+            out.update(_flatten(v, key + "."))
+        else:
+            out[key] = v
+    return out
+
+
+def _jsonable(v):
+    """``v`` as it reads back from the store's JSON (tuples as lists, ...)."""
+    return json.loads(json.dumps(v, sort_keys=True, default=str))
+
+
+def config_differences(stored_json: str, asked_json: str, ignore: Iterable[str] = (),
+                       defaults: dict | None = None) -> list:
+    """The fields in which two campaign configurations (JSON) differ: ``[(dotted key, stored, asked)]``,
+    :data:`UNSET` where one side lacks the field; ``[]`` when they agree.
+
+    Compared field by field; the dotted keys ``ignore`` are left out.  A field that the stored one lacks
+    (a store written before the field was added) is taken at ``defaults[key]`` (if given): it agrees when
+    the asked value is that default."""
+    if stored_json == asked_json:
+        return []
+    try:
+        a, b = json.loads(stored_json), json.loads(asked_json)
+    except (TypeError, ValueError):
+        return [("campaign_config", str(stored_json)[:60], "a readable configuration")]
+    if not (isinstance(a, dict) and isinstance(b, dict)):
+        return [] if a == b else [("campaign_config", a, b)]
+    fa, fb = _flatten(a), _flatten(b)
+    ignore = set(ignore)
+    defaults = {k: _jsonable(v) for k, v in (defaults or {}).items()}
+    out = []
+    for key in [*fb, *(k for k in fa if k not in fb)]:
+        if key in ignore or any(key.startswith(i + ".") for i in ignore):
+            continue
+        va, vb = fa.get(key, UNSET), fb.get(key, UNSET)
+        if va is UNSET and vb is not UNSET and key in defaults:
+            va_eff = defaults[key]
+            if va_eff == vb:
+                continue
+        if va != vb:
+            out.append((key, va, vb))
+    return out
+
+
+def _short_names(keys) -> dict:
+    """Dotted keys shown by their last part where that is unique (``repose_config.rolling_model`` ->
+    ``rolling_model``, the name ``--config`` takes)."""
+    last = [k.rsplit(".", 1)[-1] for k in keys]
+    return {k: (s if last.count(s) == 1 else k) for k, s in zip(keys, last)}
 
 
 def _same_config(a_json: str, b_json: str, ignore: Iterable[str] = ()) -> bool:
     """Whether two campaign configurations (JSON) agree, leaving out the dotted keys ``ignore``."""
-    if a_json == b_json:
-        return True
-    try:
-        a, b = json.loads(a_json), json.loads(b_json)
-    except (TypeError, ValueError):
-        return False
-    for key in ignore:
-        *path, last = key.split(".")
-        for d in (a, b):
-            for k in path:
-                d = d.get(k, {}) if isinstance(d, dict) else {}
-            if isinstance(d, dict):
-                d.pop(last, None)
-    return a == b
+    return not config_differences(a_json, b_json, ignore)
 
 
 def _clean_stale_tmp(store: Path) -> None:
@@ -244,8 +437,9 @@ class _Store:
             result.attrs["campaign_config"] = self.cfg_json
         result.attrs["campaign_runs_done"] = int(result.sizes["run"])
         result.attrs["campaign_runs_in_design"] = int(self.n_design)
-        write_atomic(result, self.path)
-        self.result = result
+        with deferred_sigint():  # a Ctrl-C now comes after the batch is on disk and counted
+            write_atomic(result, self.path)
+            self.result = result
 
 
 def run_campaign(
@@ -263,15 +457,24 @@ def run_campaign(
     client=None,
     workers: int | None = None,
     resubmit: int = 2,
+    config_defaults: dict | None = None,
+    config_notes: dict | None = None,
 ) -> xr.Dataset:
     """Run every run of ``design`` that is not yet in ``store`` (netCDF), in batches, and return all.
 
     ``config`` (JSON-able) identifies the campaign: it is recorded in the store's attrs
     (``campaign_config``) and a re-run against a store written with another configuration is refused
-    (use another store); ``config_ignore``: dotted keys (``"repose_config.n_slices"``) left out of that
-    comparison (settings that do not change the simulations, e.g. how the stored piles are measured).
-    Runs already in the store must have the same parameter values as the design
-    (else the design changed: refused).  ``attrs`` are added to the store's attrs.  A progress bar
+    (use another store), raising :class:`StoreMismatch`, which names each differing field with the
+    store's and the asked value; ``config_ignore``: dotted keys (``"repose_config.n_slices"``) left out of
+    that comparison (settings that do not change the simulations, e.g. how the stored piles are
+    measured); ``config_defaults``: {dotted key: value} of fields a store may lack because it was written
+    before they existed: such a field counts as that default (resumed when this call asks for the
+    default, refused naming the field otherwise); ``config_notes``: {shown name: text} added to a field
+    in the message.  Runs already in the store must have the same parameter values as the design (else
+    the design changed: refused, naming the parameter and the run).  A store that cannot be read is
+    refused (``PATH is damaged or not a netCDF file (...)``) and left untouched.  A Ctrl-C
+    (KeyboardInterrupt) raises :class:`CampaignInterrupted`, after every finished batch is stored and a
+    Dask cluster of the campaign's own is closed.  ``attrs`` are added to the store's attrs.  A progress bar
     over batches (ETA, runs done, the simulator's status text) is shown with tqdm unless ``quiet``.
 
     ``client``: None (the batches run here, one after another), ``"local"`` (an embedded Dask
@@ -296,25 +499,31 @@ def run_campaign(
     existing = _read_store(store)
     done: set = set()
     if existing is not None:
-        if cfg_json is not None and not _same_config(existing.attrs.get("campaign_config", cfg_json), cfg_json,
-                                                     config_ignore):
-            raise CampaignError(
-                f"the store {store} was written with a different configuration "
-                f"({existing.attrs.get('campaign_config')[:120]}...); write to a new file"
-            )
         if "run" not in existing.dims:
             raise CampaignError(f"the store {store} has no 'run' dimension")
         done = set(existing["run"].values.tolist())
         common = sorted(done & set(ds_design["run"].values.tolist()))
+        # the design first: a changed design also changes settings derived from it (a time step)
+        changed, where = [], {}
         for name in ds_design.data_vars:
             if common and name in existing:
                 a = ds_design[name].sel(run=common).values
                 b = existing[name].sel(run=common).values
-                if not np.allclose(a, b, rtol=1e-9, atol=0):
-                    raise CampaignError(
-                        f"the store {store} holds runs whose {name!r} differs from the design: "
-                        "the design changed; write to a new file"
-                    )
+                bad = ~np.isclose(a, b, rtol=1e-9, atol=0)
+                if bad.any():
+                    k = int(np.argmax(bad))
+                    changed.append((name, float(b[k]), float(a[k])))
+                    where[name] = f"run {common[k]}" + (f" and {int(bad.sum()) - 1} more" if bad.sum() > 1 else "")
+        if changed:
+            raise StoreMismatch(store, changed, notes=where)
+        if cfg_json is not None:
+            diffs = config_differences(existing.attrs.get("campaign_config", cfg_json), cfg_json, config_ignore,
+                                       config_defaults)
+            if diffs:
+                names = _short_names([k for k, _, _ in diffs])
+                shown_defaults = {names[k]: v for k, v in (config_defaults or {}).items() if k in names}
+                raise StoreMismatch(store, [(names[k], a, b) for k, a, b in diffs], defaults=shown_defaults,
+                                    notes=config_notes)
     _clean_stale_tmp(store)
     todo = [r for r in ds_design["run"].values.tolist() if r not in done]
     # batches in design order: the stored runs are whole batches, so the composition of the
@@ -363,6 +572,12 @@ def run_campaign(
         elif batches:
             _run_on_dask(client, workers, simulate, ds_design, batches, sink, status, worker_row, failures, bar,
                          int(resubmit))
+    except KeyboardInterrupt:
+        design_runs = set(ds_design["run"].values.tolist())
+        kept = set(sink.result["run"].values.tolist()) & design_runs if sink.result is not None else set()
+        raise CampaignInterrupted(store, runs_kept=len(kept), runs_in_design=len(design_runs),
+                                  runs_stored_before=len(done & design_runs), batches_done=status["batches_done"],
+                                  batches_to_run=len(batches)) from None
     finally:
         if bar is not None:
             bar.close()
@@ -438,9 +653,12 @@ def _run_on_dask(client, workers, simulate, ds_design, batches, sink, status, wo
                     continue
                 failures.append((k, CampaignError(f"batch of runs {ids}: its workers died {tries[k] + 1} times ({exc})")))
                 status["batches_failed"] += 1
-            except BaseException:
-                for f in futures:
-                    f.cancel()
+            except BaseException as exc:
+                # a Ctrl-C with a cluster of our own: closing it stops the tasks (cancelling them first
+                # only makes its workers log warnings)
+                if not (isinstance(exc, KeyboardInterrupt) and client == "local"):
+                    for f in futures:
+                        f.cancel()
                 raise
             else:
                 sink.append(out, ds_design.sel(run=ids), ids, info["seconds"])

@@ -32,12 +32,21 @@ device ``slot % D`` (``jax.default_device``), where ``slot`` is the worker's ind
 ``workers=None`` a local cluster gets one worker per forced/visible device when there are several,
 else one per core.  On a multi-GPU machine set ``XLA_PYTHON_CLIENT_PREALLOCATE=false`` (done for
 local clusters) or give each worker its own ``CUDA_VISIBLE_DEVICES``.
+
+Ctrl-C.  The worker processes of an embedded local cluster ignore SIGINT (a Ctrl-C in a terminal goes
+to the whole process group): this process alone handles it, stops the campaign (every finished batch
+is stored) and closes the cluster, with Dask's shutdown warnings silenced; the workers of an existing
+cluster are not touched (their tasks of this campaign are cancelled).
 """
 from __future__ import annotations
 
 import contextlib
+import logging
 import os
 import re
+import signal
+import sys
+import threading
 import time
 import uuid
 
@@ -107,6 +116,8 @@ class WorkerSetup(WorkerPlugin):
         if self.core_sets and _descends_from(self.host_pid):
             cores = self.core_sets[slot % len(self.core_sets)]
             _pin_process(cores)
+            # a Ctrl-C is the client's to handle (it closes the cluster); also a worker restarted later
+            _ignore_sigint()
         os.environ["JAXDEM_WORKER_SLOT"] = str(slot)
         from .compile_cache import enable_compilation_cache
 
@@ -126,6 +137,46 @@ def _descends_from(pid) -> bool:
         return any(p.pid == pid for p in psutil.Process().parents())
     except Exception:
         return False
+
+
+def _ignore_sigint() -> None:
+    """SIGINT ignored in this process (only possible from its main thread; elsewhere nothing is done)."""
+    if threading.current_thread() is threading.main_thread():
+        with contextlib.suppress(ValueError, OSError):
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+@contextlib.contextmanager
+def _sigint_ignored():
+    """SIGINT ignored in this process for the block (restored after): processes spawned inside it
+    inherit SIG_IGN, so Python in them installs no KeyboardInterrupt handler."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    try:
+        old = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    except (ValueError, OSError):  # pragma: no cover
+        yield
+        return
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, old if old is not None else signal.SIG_DFL)
+
+
+@contextlib.contextmanager
+def _quiet_dask():
+    """Dask's loggers silenced for the block (the shutdown after a Ctrl-C: workers killed mid-task,
+    connections cancelled; nothing there is news to the user)."""
+    loggers = [logging.getLogger(n) for n in ("distributed", "tornado", "asyncio")]
+    levels = [lg.level for lg in loggers]
+    for lg in loggers:
+        lg.setLevel(logging.CRITICAL + 1)
+    try:
+        yield
+    finally:
+        for lg, level in zip(loggers, levels):
+            lg.setLevel(level)
 
 
 def _pin_process(cores) -> None:
@@ -149,10 +200,14 @@ def local_cluster(workers: int | None = None, *, dashboard_address=None, env: di
     (set before the worker process starts, as OpenMP needs; unless already set in this process, which
     then wins, as in Dask); ``env`` (extra variables for the workers, e.g. ``XLA_FLAGS`` or
     ``JAX_COMPILATION_CACHE_DIR``) and ``XLA_PYTHON_CLIENT_PREALLOCATE=false`` (several workers on one
-    GPU) are set in the worker process before JAX starts.  Returns ``(cluster, core_sets)``."""
+    GPU) are set in the worker process before JAX starts.  The workers ignore SIGINT (module doc) and
+    log errors only (``silence_logs=logging.ERROR`` unless given).  Returns ``(cluster, core_sets)``."""
     import dask
     from distributed import LocalCluster
 
+    # the workers log errors only: Dask's warnings there (an event loop busy with a batch, a task
+    # cancelled at a Ctrl-C) are not news to the user; failures come back as exceptions
+    kwargs.setdefault("silence_logs", logging.ERROR)
     cores = usable_cores()
     if workers is None:
         d = forced_device_count()
@@ -162,8 +217,9 @@ def local_cluster(workers: int | None = None, *, dashboard_address=None, env: di
     threads = {"OMP_NUM_THREADS": per, "MKL_NUM_THREADS": per, "OPENBLAS_NUM_THREADS": per}
     pre = {**dask.config.get("distributed.nanny.pre-spawn-environ", {}), **threads}
     worker_env = {"XLA_PYTHON_CLIENT_PREALLOCATE": "false", **(env or {})}
-    # the nanny reads its pre-spawn environment when it is made (inside this block)
-    with dask.config.set({"distributed.nanny.pre-spawn-environ": pre}):
+    # the nanny reads its pre-spawn environment when it is made (inside this block); the worker
+    # processes are spawned with SIGINT ignored (a Ctrl-C is this process's to handle)
+    with dask.config.set({"distributed.nanny.pre-spawn-environ": pre}), _sigint_ignored():
         cluster = LocalCluster(n_workers=int(workers), threads_per_worker=1, processes=True,
                                dashboard_address=dashboard_address, env=worker_env, **kwargs)
     return cluster, sets
@@ -206,9 +262,14 @@ def resolve_client(client, workers: int | None = None):
         c.register_plugin(WorkerSetup(core_sets, os.getpid() if core_sets else None))
         yield c
     finally:
-        for obj in owned:
-            with contextlib.suppress(Exception):
-                obj.close()
+        interrupted = isinstance(sys.exc_info()[1], KeyboardInterrupt)
+        with contextlib.ExitStack() as quiet:
+            if interrupted and owned:  # closed quietly, a second Ctrl-C does not break the close
+                quiet.enter_context(_sigint_ignored())
+                quiet.enter_context(_quiet_dask())
+            for obj in owned:
+                with contextlib.suppress(Exception):
+                    obj.close()
 
 
 def _several_devices_possible() -> bool:

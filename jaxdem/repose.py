@@ -853,5 +853,10 @@ def run_repose_campaign(
     # measurement settings and the neighbour-list skin do not change the simulated piles (stored, and
     # measured again by the studies): a store may be resumed across changes of them
     ignore = [f"repose_config.{k}" for k in ("n_slices", "slice_width", "n_views", "skin_fraction")]
+    # a store written before a ReposeConfig field existed was simulated as with the field's default
+    field_defaults = {f"repose_config.{f.name}": f.default for f in dataclasses.fields(ReposeConfig)
+                      if f.default is not dataclasses.MISSING}
     return run_campaign(ds_design, simulate, store, batch_size=batch_size, config=config, quiet=quiet,
-                        allowed=list(PARAMETERS), config_ignore=ignore, client=client, workers=workers)
+                        allowed=list(PARAMETERS), config_ignore=ignore, client=client, workers=workers,
+                        config_defaults=field_defaults,
+                        config_notes={"dt": "the time step, set by the design's most critical parameter set"})

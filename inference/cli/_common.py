@@ -230,13 +230,23 @@ def check_writable_dir(path, option: str = "--out"):
 
 
 def _check_nearest_folder(start: Path, path, option: str):
-    """The nearest existing one of ``start`` and its parents must be a folder we may write in."""
+    """The nearest existing one of ``start`` and its parents must be a folder we can write in: tested
+    for real, by creating and removing a temporary file there (permission bits say nothing for root,
+    nor for /proc, a read-only mount or a full disk)."""
+    import tempfile
+
     for a in [start, *start.parents]:
         if a.exists():
             if not a.is_dir():
                 raise CLIError(f"{option} {path}: {a} is a file, not a folder")
             if not os.access(a, os.W_OK | os.X_OK):
                 raise CLIError(f"{option} {path}: no permission to write in {a}")
+            try:
+                fd, probe = tempfile.mkstemp(prefix=".demcal-write-test-", dir=a)
+                os.close(fd)
+                os.unlink(probe)
+            except OSError as exc:
+                raise CLIError(f"{option} {path}: cannot create a file in {a}: {exc.strerror or first_line(exc)}") from None
             break
 
 

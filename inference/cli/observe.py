@@ -12,6 +12,7 @@ import json
 import math
 
 from inference.cli import CLIError
+from inference.cli._common import check_writable_file
 
 
 def register(subparsers):
@@ -34,6 +35,7 @@ def run(args) -> int:
 
     if bool(args.csv) == bool(args.paper):
         raise CLIError("give a CSV file or --paper (one of them)")
+    check_writable_file(args.out)  # before reading and measuring anything
     ds = paper_observations() if args.paper else observations_from_csv(args.csv)
     if args.photos:
         from inference.observations.photo import measure_photos
@@ -53,7 +55,9 @@ def run(args) -> int:
                                n=int(ds["repose_angle_n"]), source=ds["repose_angle_mean"].attrs.get("source", ""),
                                note="sd given on the command line")
     if args.out:
-        ds.to_netcdf(args.out)
+        from jaxdem.campaign import write_atomic
+
+        write_atomic(ds, args.out)  # a temporary file renamed into place: never a half-written file
     table = observations_table(ds)
     if args.json:
         out = {q: {"mean": row["mean"], "sd": row["sd"], "se": row["se"], "n": int(row["n"]), "units": row["units"]}

@@ -6,7 +6,7 @@ the paper's inconsistencies), netCDF datasets, PNG plots and ``summary.json``; s
 """
 from __future__ import annotations
 
-from inference.cli import CLIError
+from inference.cli._common import check_writable_dir
 
 
 def register(subparsers):
@@ -26,8 +26,7 @@ def run(args) -> int:
     from inference.paper.reproduce import PAPER, reproduce
 
     out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        raise CLIError(f"--out {args.out} exists and is not a folder")
+    check_writable_dir(args.out)  # before any work: a folder that is a file, or one we cannot write in
     bayes = None
     if not args.no_bayes:
         from inference.paper.bayes import paper_comparison

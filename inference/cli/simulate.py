@@ -19,7 +19,11 @@ simulated variable has the name, e.g. ``repose_angle_carried``); any other unkno
 ``repose_angle_sd``, ``run``, ``parameters`` {NAME: [value per run]} (SI units), ``rolling_model``,
 ``limit_normal_force``, ``carried`` {COL: [...]}, ``carried_variables`` {COL: name in the Dataset},
 ``preset``, ``out``).  A run that goes unstable is a
-one-line error naming the run, the step and the likely cause (exit 2).
+one-line error naming the run, the step and the likely cause (exit 2).  A store written with other
+settings (``--config``, ``--replicates``, ``--seed``, the design) is refused naming each differing field
+with the store's and the asked value; a damaged store is refused and left as it is (exit 2).  Ctrl-C
+prints one line (how many batches are kept in ``--out``, how to resume) and exits with 130; the
+finished batches stay in the store and the same command resumes.
 """
 from __future__ import annotations
 
@@ -149,9 +153,14 @@ def _modulus_hint(values) -> str:
             f"({low[0]:g} MPa = {low[0] * 1e6:g} Pa)")
 
 
+#: exit status after Ctrl-C (128 + SIGINT, as a shell reports it)
+EXIT_INTERRUPTED = 130
+
+
 def run_checked(args) -> int:
-    """:func:`run`, with an unstable simulation as a one-line error (run, step, likely cause)."""
-    from jaxdem.campaign import SimulationUnstable
+    """:func:`run`, with an unstable simulation as a one-line error (run, step, likely cause), a store of
+    other settings as a one-line error naming the fields, and Ctrl-C as one line and exit 130."""
+    from jaxdem.campaign import CampaignInterrupted, SimulationUnstable, StoreMismatch
 
     from jaxdem.compile_cache import enable_compilation_cache
 
@@ -163,6 +172,22 @@ def run_checked(args) -> int:
         cause = hint or ("likely cause: a time step too large for the contact stiffness or an unphysical "
                          "parameter (SI units: youngs_modulus in Pa, density in kg/m^3)")
         raise CLIError(f"{exc}; {cause}") from None
+    except StoreMismatch as exc:
+        raise CLIError(exc.describe("this command", "use another --out or the same settings")) from None
+    except CampaignInterrupted as exc:
+        if args.out is None:
+            msg = "interrupted: nothing kept (give --out FILE.nc to keep the finished batches and resume)"
+        else:
+            msg = exc.describe("rerun the same command to resume")
+        return _interrupted(msg)
+    except KeyboardInterrupt:  # before the campaign started, or a run without a store
+        return _interrupted("interrupted: nothing was finished, nothing written")
+
+
+def _interrupted(msg: str) -> int:
+    sys.stderr.flush()
+    print(f"demcal simulate: {msg}", file=sys.stderr)
+    return EXIT_INTERRUPTED
 
 
 def run(args) -> int:

@@ -75,7 +75,7 @@ def test_failure_keeps_finished_batches_and_resume_continues(tmp_path, design_cs
 def test_changed_design_or_config_is_refused(tmp_path, design_csv):
     store = tmp_path / "runs.nc"
     run_campaign(design_csv, FakeSim(), store, batch_size=4, allowed=NAMES, quiet=True, config={"a": 1})
-    with pytest.raises(CampaignError, match="different configuration"):
+    with pytest.raises(CampaignError, match="was written with"):
         run_campaign(design_csv, FakeSim(), store, allowed=NAMES, quiet=True, config={"a": 2})
     other = load_design(design_csv)
     other["friction_pp"] = other["friction_pp"] + 0.01
@@ -105,13 +105,13 @@ def test_config_ignore_allows_resuming_across_measurement_settings(tmp_path, des
     cfg = {"repose_config": {"n_seeds": 250, "n_slices": 12}, "seed": 0}
     run_campaign(design_csv, FakeSim(), store, batch_size=3, allowed=NAMES, quiet=True, config=cfg)
     changed = {"repose_config": {"n_seeds": 250, "n_slices": 24}, "seed": 0}
-    with pytest.raises(CampaignError, match="different configuration"):
+    with pytest.raises(CampaignError, match="was written with"):
         run_campaign(design_csv, FakeSim(), store, batch_size=3, allowed=NAMES, quiet=True, config=changed)
     sim = FakeSim()
     run_campaign(design_csv, sim, store, batch_size=3, allowed=NAMES, quiet=True, config=changed,
                  config_ignore=["repose_config.n_slices"])
     assert sim.calls == []
     other = {"repose_config": {"n_seeds": 500, "n_slices": 24}, "seed": 0}
-    with pytest.raises(CampaignError, match="different configuration"):
+    with pytest.raises(CampaignError, match="was written with"):
         run_campaign(design_csv, FakeSim(), store, batch_size=3, allowed=NAMES, quiet=True, config=other,
                      config_ignore=["repose_config.n_slices"])

@@ -112,14 +112,55 @@ def paper_comparison(out_dir, *, seed: int = 0, photo_sd: float = ASSUMED_PHOTO_
     """Markdown section for ``demcal reproduce``: GP vs RSM LOO, the posterior (GP surrogate, flat prior)
     beside the RSM optimum, and figures/netCDF written into ``out_dir``.
 
-    ``optimum``: the RSM optimum ``{name: value}`` to compare with (e.g. the reproduction's own
-    ``res.optimum.best``); default: recomputed with :func:`surrogate.optimize.optimize_target` (same seed).
-    ``paper_optimum``: the paper's printed optimum, shown as a reference line only."""
-    from inference.calibration import plots
+    Steps: fit and sample (:func:`_sample_paper_posterior`), the figures (:func:`_paper_figures`), the
+    Markdown (:func:`_loo_markdown`, :func:`_posterior_markdown`, :func:`_closing_markdown`).
 
+    Parameters
+    ----------
+    out_dir : str or Path
+        Folder for ``bayes_*.nc`` and ``bayes_*.png`` (created).
+    seed : int
+        Seed of the GP restarts, the optimiser and the sampler.
+    photo_sd : float
+        sd of one photo, used where the observations have none (the paper's have none).
+    optimum : dict, optional
+        The RSM optimum ``{name: value}`` to compare with (e.g. the reproduction's own ``res.optimum.best``);
+        default: recomputed with :func:`surrogate.optimize.optimize_target` (same seed).
+    paper_optimum : dict, optional
+        The paper's printed optimum, shown as a reference line only.
+
+    Returns
+    -------
+    str
+        The Markdown section.
+    """
     t0 = time.time()
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
+    prob, loo, cal, cmp_ = _sample_paper_posterior(out, seed, photo_sd, optimum)
+    figs = _paper_figures(out, prob, cal, cmp_)
+    lines = (_loo_markdown(loo) + _posterior_markdown(prob, cal, cmp_, seed, paper_optimum)
+             + _closing_markdown(cal, cmp_, figs, t0))
+    return "\n".join(lines)
+
+
+def _sample_paper_posterior(out: Path, seed: int, photo_sd: float, optimum: dict | None):
+    """Fit the surrogates, compute the LOO table, sample the posterior and compare it with the optimum.
+
+    Writes ``bayes_loo.nc``, ``bayes_posterior_gp_flat.nc`` and ``bayes_comparison_gp_flat.nc`` into ``out``.
+
+    Parameters
+    ----------
+    out : Path
+        The output folder.
+    seed, photo_sd, optimum
+        As :func:`paper_comparison`.
+
+    Returns
+    -------
+    tuple
+        ``(PaperProblem, LOO Dataset, Calibration, Comparison)``.
+    """
     prob = paper_problem(photo_sd, seed=seed)
     if optimum is not None:
         prob.optimum = {n: float(optimum[n]) for n in prob.optimum}
@@ -130,7 +171,27 @@ def paper_comparison(out_dir, *, seed: int = 0, photo_sd: float = ASSUMED_PHOTO_
     cmp_ = compare_with_optimum(cal, prob.optimum, prob.measured)
     cal.to_netcdf(out / "bayes_posterior_gp_flat.nc")
     cmp_.dataset.to_netcdf(out / "bayes_comparison_gp_flat.nc")
-    figs = {
+    return prob, loo, cal, cmp_
+
+
+def _paper_figures(out: Path, prob: PaperProblem, cal: Calibration, cmp_: Comparison) -> dict:
+    """The pair, marginal, predictive and GP-surface plots.
+
+    Parameters
+    ----------
+    out : Path
+        The output folder.
+    prob, cal, cmp_
+        From :func:`_sample_paper_posterior`.
+
+    Returns
+    -------
+    dict
+        ``pair``, ``marginals``, ``predictive``, ``surface`` -> the PNG paths.
+    """
+    from inference.calibration import plots
+
+    return {
         "pair": plots.pair_plot(cal, out / "bayes_pair.png", prob.optimum, prob.measured,
                                 solution_set=prob.solution.iso_points,
                                 title="Posterior (GP surrogate, flat prior) with the RSM optimum"),
@@ -139,11 +200,10 @@ def paper_comparison(out_dir, *, seed: int = 0, photo_sd: float = ASSUMED_PHOTO_
         "surface": plots.gp_surface_plot(cal.surrogate, out / "bayes_gp_surface.png", prob.optimum,
                                          prob.observed),
     }
-    ds = cmp_.dataset
-    obs_note = ("the paper reports no sd of its ten photos; ASSUMED photo sd "
-                f"{prob.photo_sd:g} deg, so the observation's standard error is {np.sqrt(cal.observation_variance):.3f} deg"
-                if not np.isfinite(float(prob.observations["repose_angle_sd"])) else
-                f"photo sd {prob.photo_sd:g} deg from the observations")
+
+
+def _loo_markdown(loo: xr.Dataset) -> list[str]:
+    """The section's heading and the leave-one-out table of the surrogates, as Markdown lines."""
     lines = [
         "## Bayesian calibration beside the RSM optimum",
         "",
@@ -155,22 +215,53 @@ def paper_comparison(out_dir, *, seed: int = 0, photo_sd: float = ASSUMED_PHOTO_
         "| surrogate | LOO RMSE (deg) | predicted R^2 | GP 95% interval coverage |",
         "|---|---|---|---|",
     ]
-    for s, r, p2, c in zip(loo.surrogate.values, loo.loo_rmse.values, loo.pred_r2.values, loo.loo_coverage95.values):
+    for s, r, p2, c in zip(loo.surrogate.values, loo.loo_rmse.values, loo.pred_r2.values,
+                           loo.loo_coverage95.values):
         lines.append(f"| {s} | {r:.3f} | {p2:.3f} | {'' if not np.isfinite(c) else f'{c:.2f}'} |")
     lines += [
         "",
         "GP LOO refits the hyper-parameters for every left-out run (honest; one optimisation from the default "
-        "start per run here, `studies/bayes_vs_rsm.py` uses restarts and more kernels). On 17 BBD runs with 12 edge "
-        "points, leaving out an edge point forces extrapolation, where the quadratic form wins.",
+        "start per run here, `studies/bayes_vs_rsm.py` uses restarts and more kernels). On 17 BBD runs with 12 "
+        "edge points, leaving out an edge point forces extrapolation, where the quadratic form wins.",
         "",
+    ]
+    return lines
+
+
+def _posterior_markdown(prob: PaperProblem, cal: Calibration, cmp_: Comparison, seed: int,
+                        paper_optimum: dict | None) -> list[str]:
+    """Likelihood, sampler, the comparison table and where the optimum lies, as Markdown lines.
+
+    Parameters
+    ----------
+    prob, cal, cmp_
+        From :func:`_sample_paper_posterior`.
+    seed : int
+        The sampler's seed (reported).
+    paper_optimum : dict or None
+        The paper's printed optimum (a reference line).
+
+    Returns
+    -------
+    list of str
+        The lines.
+    """
+    ds = cmp_.dataset
+    obs_note = ("the paper reports no sd of its ten photos; ASSUMED photo sd "
+                f"{prob.photo_sd:g} deg, so the observation's standard error is "
+                f"{np.sqrt(cal.observation_variance):.3f} deg"
+                if not np.isfinite(float(prob.observations["repose_angle_sd"])) else
+                f"photo sd {prob.photo_sd:g} deg from the observations")
+    run = cal.run
+    lines = [
         "### Posterior (GP surrogate, uniform prior over the BBD box)",
         "",
         f"Likelihood: N(observed {prob.observed:g} deg | GP mean, variance = observation "
         f"{cal.observation_variance:.4f} + simulation scatter {cal.simulation_variance:.4f} "
         f"(GP white noise) + GP predictive variance); {obs_note}.",
-        f"Sampler: emcee, {cal.run.settings['n_ensembles']} independent ensembles x {cal.run.settings['n_walkers']} walkers, "
-        f"steps {list(map(int, cal.run.n_steps))}, max tau {cal.run.tau.max():.1f}, R-hat max {np.nanmax(cal.run.rhat):.3f}, "
-        f"bulk ESS min {np.nanmin(cal.run.ess_bulk):.0f}, seed {seed}: "
+        f"Sampler: emcee, {run.settings['n_ensembles']} independent ensembles x {run.settings['n_walkers']} "
+        f"walkers, steps {list(map(int, run.n_steps))}, max tau {run.tau.max():.1f}, R-hat max "
+        f"{np.nanmax(run.rhat):.3f}, bulk ESS min {np.nanmin(run.ess_bulk):.0f}, seed {seed}: "
         + ("**converged**." if cal.converged else "**NOT CONVERGED**: " + "; ".join(cal.messages) + "."),
         f"RSM optimum from the target optimiser (target {prob.observed:g}): "
         + ", ".join(f"{n} {v:.4f}" for n, v in prob.optimum.items()) + ".",
@@ -184,10 +275,30 @@ def paper_comparison(out_dir, *, seed: int = 0, photo_sd: float = ASSUMED_PHOTO_
     if paper_optimum:
         lines.append("Paper's printed optimum (reference): "
                      + ", ".join(f"{n} {v:g}" for n, v in paper_optimum.items()) + ".")
-    lines += ["", "Posterior correlations (the ridge of equally good parameter sets):", "",
-              cmp_.correlation_markdown(), "", "Predictive repose angle (a new observed mean):", "",
-              cmp_.predictive_markdown(), "",
-              "Figures: " + ", ".join(f"`{Path(p).name}`" for p in figs.values())
-              + "; data: `bayes_posterior_gp_flat.nc` (arviz InferenceData), `bayes_comparison_gp_flat.nc`, `bayes_loo.nc`.",
-              f"({_fmt_versions(cal)}; {time.time() - t0:.1f} s.)", ""]
-    return "\n".join(lines)
+    return lines
+
+
+def _closing_markdown(cal: Calibration, cmp_: Comparison, figs: dict, t0: float) -> list[str]:
+    """Correlations, the predictive table, the files written and the versions, as Markdown lines.
+
+    Parameters
+    ----------
+    cal, cmp_
+        From :func:`_sample_paper_posterior`.
+    figs : dict
+        The figures' paths (:func:`_paper_figures`).
+    t0 : float
+        ``time.time()`` at the start (the section reports its time).
+
+    Returns
+    -------
+    list of str
+        The lines.
+    """
+    return ["", "Posterior correlations (the ridge of equally good parameter sets):", "",
+            cmp_.correlation_markdown(), "", "Predictive repose angle (a new observed mean):", "",
+            cmp_.predictive_markdown(), "",
+            "Figures: " + ", ".join(f"`{Path(p).name}`" for p in figs.values())
+            + "; data: `bayes_posterior_gp_flat.nc` (arviz InferenceData), `bayes_comparison_gp_flat.nc`, "
+            "`bayes_loo.nc`.",
+            f"({_fmt_versions(cal)}; {time.time() - t0:.1f} s.)", ""]

@@ -2,7 +2,7 @@
 door through which every calibration procedure reaches the DEM.
 
 Truth.  By default theta* is the paper's optimum for friction_pw / friction_pp / rolling_friction_pp
-(Tao et al. 2023: 0.310, 0.424, 0.085, :data:`inference.paper.reproduce.PAPER`) and the Plackett-Burman
+(Tao et al. 2023: 0.310, 0.424, 0.085, :data:`inference.paper.published.PAPER`) and the Plackett-Burman
 centre for the six others (the centre of the levels of the paper's Table 2,
 :func:`surrogate.paper_data.pb_levels_used`; Young's modulus converted from MPa to Pa).
 
@@ -83,8 +83,8 @@ def pb_centre(levels: str = "table2") -> dict:
 
 def paper_optimum() -> dict:
     """The paper's calibrated optimum (friction_pw, friction_pp, rolling_friction_pp), a published
-    reference value (:data:`inference.paper.reproduce.PAPER`)."""
-    from inference.paper.reproduce import PAPER
+    reference value (:data:`inference.paper.published.PAPER`)."""
+    from inference.paper.published import PAPER
 
     return {n: float(v) for n, v in PAPER["optimum"].items()}
 

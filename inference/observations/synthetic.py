@@ -87,26 +87,11 @@ def _resample(poly: np.ndarray, spacing: float) -> tuple[np.ndarray, np.ndarray]
 
 
 def synthetic_pile_image(
-    left_deg: float = 30.0,
-    right_deg: float | None = None,
-    *,
-    shape: tuple[int, int] = (600, 1000),
-    height: float | None = None,
-    seed_px: float = 10.0,
-    ragged: bool = True,
-    apex_radius: float = 0.0,
-    loose_seeds: int = 0,
-    texture: bool = True,
-    lighting: float = 0.0,
-    noise_sd: float = 0.0,
-    blur_sigma: float = 0.0,
-    tilt_deg: float = 0.0,
-    color: bool = False,
-    mm_per_pixel: float = 0.25,
-    pile_gray: float = 40.0,
-    background_gray: float = 215.0,
-    plate_gray: float = 165.0,
-    supersample: int = 4,
+    left_deg: float = 30.0, right_deg: float | None = None, *, shape: tuple[int, int] = (600, 1000),
+    height: float | None = None, seed_px: float = 10.0, ragged: bool = True, apex_radius: float = 0.0,
+    loose_seeds: int = 0, texture: bool = True, lighting: float = 0.0, noise_sd: float = 0.0,
+    blur_sigma: float = 0.0, tilt_deg: float = 0.0, color: bool = False, mm_per_pixel: float = 0.25,
+    pile_gray: float = 40.0, background_gray: float = 215.0, plate_gray: float = 165.0, supersample: int = 4,
     seed: int = 0,
 ) -> SyntheticPile:
     """Draw a side-view photo of a dark seed pile with known flank angles.
@@ -151,9 +136,52 @@ def synthetic_pile_image(
         Drawing resolution factor for anti-aliased edges.
     seed
         Random seed (recorded in ``params``).
+
+    Returns
+    -------
+    SyntheticPile
+        The image and its ground truth.
+
+    Steps: check the arguments (:func:`_check_arguments`), the cone's height and outline
+    (:func:`_pile_geometry`), the pile's cover and glint masks drawn ``supersample`` times larger
+    (:func:`_draw_masks`), the gray levels under the lighting (:func:`_shade`), the camera's tilt, blur and
+    noise (:func:`_camera`), and the conversion to an 8-bit gray or BGR image (:func:`_to_uint8`).
     """
     params = dict(locals())
     right_deg = left_deg if right_deg is None else right_deg
+    rows, cols = _check_arguments(left_deg, right_deg, shape, lighting, supersample)
+    rng = np.random.default_rng(seed)
+    base_y = 0.78 * rows
+    height, outline = _pile_geometry(left_deg, right_deg, height, apex_radius, rows, cols, base_y, seed_px)
+    cover, glints = _draw_masks(outline, base_y, rows, cols, seed_px, int(supersample), rng,
+                                ragged=ragged, texture=texture, loose_seeds=loose_seeds)
+    img = _shade(cover, glints, base_y, lighting, pile_gray, background_gray, plate_gray)
+    img, plate_line = _camera(img, base_y, tilt_deg, blur_sigma, noise_sd, rng)
+    return SyntheticPile(
+        image=_to_uint8(img, color), left_deg=float(left_deg), right_deg=float(right_deg),
+        height_px=float(height), plate_line=plate_line, mm_per_pixel=float(mm_per_pixel),
+        tilt_deg=float(tilt_deg), params=params,
+    )
+
+
+def _check_arguments(left_deg: float, right_deg: float, shape, lighting: float, supersample: int) -> tuple[int, int]:
+    """Refuse arguments the generator cannot draw.
+
+    Parameters
+    ----------
+    left_deg, right_deg, shape, lighting, supersample
+        As :func:`synthetic_pile_image` (``right_deg`` already defaulted).
+
+    Returns
+    -------
+    tuple of int
+        ``(rows, cols)``.
+
+    Raises
+    ------
+    ValueError
+        Naming the bad argument.
+    """
     for name, ang in (("left_deg", left_deg), ("right_deg", right_deg)):
         if not (0 < ang < 80):
             raise ValueError(f"{name} must be in (0, 80) degrees, got {ang!r}")
@@ -164,9 +192,26 @@ def synthetic_pile_image(
         raise ValueError(f"lighting must be in [0, 0.9), got {lighting!r}")
     if supersample < 1:
         raise ValueError(f"supersample must be >= 1, got {supersample!r}")
-    rng = np.random.default_rng(seed)
+    return rows, cols
 
-    base_y = 0.78 * rows
+
+def _pile_geometry(left_deg, right_deg, height, apex_radius, rows, cols, base_y, seed_px):
+    """The cone's height (default: as high as fits with margins) and its outline, centred in the image.
+
+    Parameters
+    ----------
+    left_deg, right_deg, height, apex_radius, seed_px
+        As :func:`synthetic_pile_image`.
+    rows, cols : int
+        Image size (px).
+    base_y : float
+        Row of the plate's top edge (px).
+
+    Returns
+    -------
+    tuple
+        ``(height, outline)``: the height (px) and the outline (n, 2) from the left toe to the right toe.
+    """
     margin = 0.06 * cols + 3 * seed_px
     cot_sum = 1 / np.tan(np.radians(left_deg)) + 1 / np.tan(np.radians(right_deg))
     h_fit = min((cols - 2 * margin) / cot_sum, base_y - 0.08 * rows - seed_px)
@@ -174,55 +219,133 @@ def synthetic_pile_image(
     if height <= 0 or height > h_fit + 1e-9:
         raise ValueError(f"height must be in (0, {h_fit:.1f}] px for this shape and these angles, got {height!r}")
     x_left_toe = 0.5 * (cols - height * cot_sum)
-    outline, apex = _outline(left_deg, right_deg, height, x_left_toe, base_y, apex_radius)
+    outline, _ = _outline(left_deg, right_deg, height, x_left_toe, base_y, apex_radius)
+    return height, outline
 
-    s = int(supersample)
+
+def _seed_ellipse(canvas, centre, value, *, seed_px, s, rng, scale=1.0):
+    """Fill one seed (length : width = 3 : 2, random orientation) into a canvas drawn ``s`` times larger."""
+    ax = (0.5 * seed_px * scale * s, 0.5 * seed_px * scale * s * 2 / 3)
+    cv2.ellipse(canvas, (int(round(centre[0] * s)), int(round(centre[1] * s))),
+                (max(1, int(round(ax[0]))), max(1, int(round(ax[1])))),
+                float(rng.uniform(0, 180)), 0, 360, value, thickness=-1)
+
+
+def _draw_masks(outline, base_y, rows, cols, seed_px, s, rng, *, ragged, texture, loose_seeds):
+    """The pile's cover (1 inside) and glint masks, drawn ``s`` times larger and averaged down to the image.
+
+    Parameters
+    ----------
+    outline : numpy.ndarray
+        The pile outline (:func:`_pile_geometry`).
+    base_y : float
+        Row of the plate's top edge (px).
+    rows, cols : int
+        Image size (px).
+    seed_px, ragged, texture, loose_seeds
+        As :func:`synthetic_pile_image`.
+    s : int
+        Supersampling factor.
+    rng : numpy.random.Generator
+        The image's random numbers (drawn in a fixed order).
+
+    Returns
+    -------
+    tuple of numpy.ndarray
+        ``(cover, glints)``, float (rows, cols): the pile's cover fraction and its glints' cover within it.
+    """
     big = np.zeros((rows * s, cols * s), np.uint8)
     glint = np.zeros_like(big)
-
-    def poly(p):
-        return np.round(p * s).astype(np.int32).reshape(-1, 1, 2)
-
     body = np.vstack([outline, [[outline[-1, 0], base_y + 2], [outline[0, 0], base_y + 2]]])
-    cv2.fillPoly(big, [poly(body)], 1)
-
-    def seed_ellipse(canvas, centre, value, scale=1.0):
-        ax = (0.5 * seed_px * scale * s, 0.5 * seed_px * scale * s * 2 / 3)
-        cv2.ellipse(canvas, (int(round(centre[0] * s)), int(round(centre[1] * s))),
-                    (max(1, int(round(ax[0]))), max(1, int(round(ax[1])))),
-                    float(rng.uniform(0, 180)), 0, 360, value, thickness=-1)
-
+    cv2.fillPoly(big, [np.round(body * s).astype(np.int32).reshape(-1, 1, 2)], 1)
+    draw = dict(seed_px=seed_px, s=s, rng=rng)
     if ragged:
-        pts, normals = _resample(outline, spacing=0.6 * seed_px)
-        for p, n in zip(pts, normals):
-            if p[1] > base_y - 0.5 * seed_px:
-                continue
-            off = rng.uniform(-0.35, 0.35) * seed_px
-            seed_ellipse(big, p + off * n, 1, scale=rng.uniform(0.8, 1.2))
-        # dents: background seeds-sized gaps just inside the edge
-        pts, normals = _resample(outline, spacing=1.7 * seed_px)
-        for p, n in zip(pts, normals):
-            if p[1] > base_y - seed_px:
-                continue
-            off = rng.uniform(0.1, 0.5) * seed_px
-            seed_ellipse(big, p + off * n, 0, scale=rng.uniform(0.6, 0.9))
+        _draw_ragged_edge(big, outline, base_y, seed_px, rng, draw)
     if texture:
         ys, xs = np.nonzero(big[::4 * s, ::4 * s])
         for i in rng.choice(ys.size, size=min(ys.size, max(1, ys.size // 40)), replace=False):
-            seed_ellipse(glint, (xs[i] * 4, ys[i] * 4), 1, scale=0.5)
+            _seed_ellipse(glint, (xs[i] * 4, ys[i] * 4), 1, scale=0.5, **draw)
     if loose_seeds:
-        toe_l, toe_r = outline[0, 0] - 0.4 * seed_px, outline[-1, 0] + 0.4 * seed_px
-        left_room = (0.02 * cols + seed_px, toe_l - 2.5 * seed_px)
-        right_room = (toe_r + 2.5 * seed_px, cols - 0.02 * cols - seed_px)
-        for i in range(int(loose_seeds)):
-            lo, hi = left_room if i % 2 == 0 else right_room
-            if hi <= lo:
-                continue
-            x = rng.uniform(lo, hi)
-            seed_ellipse(big, (x, base_y - 0.3 * seed_px), 1, scale=rng.uniform(0.8, 1.1))
-
+        _draw_loose_seeds(big, outline, base_y, cols, seed_px, int(loose_seeds), rng, draw)
     cover = cv2.resize(big.astype(np.float32), (cols, rows), interpolation=cv2.INTER_AREA)
     glints = cv2.resize(glint.astype(np.float32), (cols, rows), interpolation=cv2.INTER_AREA) * cover
+    return cover, glints
+
+
+def _draw_ragged_edge(big, outline, base_y, seed_px, rng, draw: dict) -> None:
+    """Seeds sticking out of the outline, then seed-sized dents of background just inside it.
+
+    Parameters
+    ----------
+    big : numpy.ndarray
+        The supersampled cover mask (drawn into).
+    outline, base_y, seed_px
+        As :func:`_draw_masks`.
+    rng : numpy.random.Generator
+        The image's random numbers.
+    draw : dict
+        Keyword arguments of :func:`_seed_ellipse` (``seed_px``, ``s``, ``rng``).
+    """
+    pts, normals = _resample(outline, spacing=0.6 * seed_px)
+    for p, n in zip(pts, normals):
+        if p[1] > base_y - 0.5 * seed_px:
+            continue
+        off = rng.uniform(-0.35, 0.35) * seed_px
+        _seed_ellipse(big, p + off * n, 1, scale=rng.uniform(0.8, 1.2), **draw)
+    # dents: background seeds-sized gaps just inside the edge
+    pts, normals = _resample(outline, spacing=1.7 * seed_px)
+    for p, n in zip(pts, normals):
+        if p[1] > base_y - seed_px:
+            continue
+        off = rng.uniform(0.1, 0.5) * seed_px
+        _seed_ellipse(big, p + off * n, 0, scale=rng.uniform(0.6, 0.9), **draw)
+
+
+def _draw_loose_seeds(big, outline, base_y, cols, seed_px, loose_seeds: int, rng, draw: dict) -> None:
+    """Loose seeds on the plate, alternately left and right of the pile, never touching it.
+
+    Parameters
+    ----------
+    big : numpy.ndarray
+        The supersampled cover mask (drawn into).
+    outline, base_y, cols, seed_px
+        As :func:`_draw_masks`.
+    loose_seeds : int
+        How many.
+    rng : numpy.random.Generator
+        The image's random numbers.
+    draw : dict
+        Keyword arguments of :func:`_seed_ellipse`.
+    """
+    toe_l, toe_r = outline[0, 0] - 0.4 * seed_px, outline[-1, 0] + 0.4 * seed_px
+    left_room = (0.02 * cols + seed_px, toe_l - 2.5 * seed_px)
+    right_room = (toe_r + 2.5 * seed_px, cols - 0.02 * cols - seed_px)
+    for i in range(loose_seeds):
+        lo, hi = left_room if i % 2 == 0 else right_room
+        if hi <= lo:
+            continue
+        x = rng.uniform(lo, hi)
+        _seed_ellipse(big, (x, base_y - 0.3 * seed_px), 1, scale=rng.uniform(0.8, 1.1), **draw)
+
+
+def _shade(cover, glints, base_y, lighting, pile_gray, background_gray, plate_gray) -> np.ndarray:
+    """Gray levels: the dark pile with its glints over the backdrop and plate, times the uneven lighting.
+
+    Parameters
+    ----------
+    cover, glints : numpy.ndarray
+        From :func:`_draw_masks`.
+    base_y : float
+        Row of the plate's top edge (px).
+    lighting, pile_gray, background_gray, plate_gray
+        As :func:`synthetic_pile_image`.
+
+    Returns
+    -------
+    numpy.ndarray
+        Float image (rows, cols), 0-255 scale.
+    """
+    rows, cols = cover.shape
     yy, xx = np.mgrid[0:rows, 0:cols].astype(np.float64)
     backdrop = np.where(yy >= base_y, plate_gray, background_gray)
     plate_bottom = base_y + 0.05 * rows
@@ -234,6 +357,29 @@ def synthetic_pile_image(
         r2 = ((xx - cols / 2) / (cols / 2)) ** 2 + ((yy - rows / 2) / (rows / 2)) ** 2
         field_ = 1 - lighting * (0.6 * u + 0.4 * r2 / 2)
         img = img * field_
+    return img
+
+
+def _camera(img, base_y, tilt_deg, blur_sigma, noise_sd, rng) -> tuple[np.ndarray, np.ndarray]:
+    """The camera's tilt (the plate line rotates with it), defocus blur and sensor noise.
+
+    Parameters
+    ----------
+    img : numpy.ndarray
+        Float image (rows, cols) from :func:`_shade`.
+    base_y : float
+        Row of the plate's top edge (px) before the tilt.
+    tilt_deg, blur_sigma, noise_sd
+        As :func:`synthetic_pile_image`.
+    rng : numpy.random.Generator
+        The image's random numbers (the noise).
+
+    Returns
+    -------
+    tuple of numpy.ndarray
+        ``(image, plate_line)``: the float image and two (x, y) points on the plate's top edge.
+    """
+    rows, cols = img.shape
     plate_line = np.array([[0.1 * cols, base_y], [0.9 * cols, base_y]])
     if tilt_deg:
         rot = cv2.getRotationMatrix2D((cols / 2, rows / 2), float(tilt_deg), 1.0)
@@ -243,11 +389,26 @@ def synthetic_pile_image(
         img = cv2.GaussianBlur(img, (0, 0), sigmaX=float(blur_sigma))
     if noise_sd > 0:
         img = img + rng.normal(0, noise_sd, img.shape)
+    return img, plate_line
+
+
+def _to_uint8(img: np.ndarray, color: bool) -> np.ndarray:
+    """Round and clip to 8 bits; ``color``: a BGR image with a warm backdrop.
+
+    Parameters
+    ----------
+    img : numpy.ndarray
+        Float image (rows, cols), 0-255 scale.
+    color : bool
+        Return (rows, cols, 3) BGR instead of gray.
+
+    Returns
+    -------
+    numpy.ndarray
+        uint8 image.
+    """
     img = np.clip(np.round(img), 0, 255).astype(np.uint8)
     if color:
         tint = np.array([0.85, 0.95, 1.05])  # B, G, R: warm backdrop
         img = np.clip(np.round(img[:, :, None] * tint), 0, 255).astype(np.uint8)
-    return SyntheticPile(
-        image=img, left_deg=float(left_deg), right_deg=float(right_deg), height_px=float(height),
-        plate_line=plate_line, mm_per_pixel=float(mm_per_pixel), tilt_deg=float(tilt_deg), params=params,
-    )
+    return img

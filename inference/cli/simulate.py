@@ -33,8 +33,8 @@ import sys
 import time
 
 from inference.cli import CLIError
-from inference.cli._common import (check_writable_file, parse_assignments, parse_config_assignments, print_json,
-                                  read_runs_csv)
+from inference.cli._common import (check_writable_file, parse_assignments, parse_config_assignments, pile_warnings,
+                                  print_json, read_runs_csv, text_table)
 
 #: a seed modulus below this (Pa) is almost surely given in MPa (the unit printed in the paper's tables)
 MODULUS_HINT_BELOW = 1e5
@@ -255,18 +255,36 @@ def run(args) -> int:
     if "campaign_status" in ds.attrs:  # per-worker status of the campaign (Dask or this process)
         status = json.loads(ds.attrs["campaign_status"])
         out.update({k: status[k] for k in ("workers", "batches_done", "batches_failed")})
+    from surrogate.runs import pile_summary
+
+    piles = pile_summary(ds)
+    out["at_rest"] = piles["at_rest"]
     if args.json:
         print_json(out)
     else:
         print(f"preset {args.preset}: {out['runs']} run(s) x {out['replicates']} replicate(s), {wall:.1f} s wall")
-        print(f"{'run':>5} {'angle (geom)':>13} {'angle (image)':>14} {'silhouette':>11}  (deg)")
-        nan = float("nan")
-        for r, a, b, c in zip(out["run"], out["repose_angle"], out["repose_angle_image"],
-                              out["repose_angle_silhouette"]):
-            print(f"{r:>5} {nan if a is None else a:>13.2f} {nan if b is None else b:>14.2f} {nan if c is None else c:>11.2f}")
+        rows = [dict(run=r, geom=a, image=b, silhouette=c, rest=_rested(ds, i))
+                for i, (r, a, b, c) in enumerate(zip(out["run"], out["repose_angle"], out["repose_angle_image"],
+                                                     out["repose_angle_silhouette"]))]
+        cols = [("run", "run", 5, "d"), ("geom", "angle (geom)", 13, ".2f"), ("image", "angle (image)", 14, ".2f"),
+                ("silhouette", "silhouette", 11, ".2f"), ("rest", "at rest", 8, "s")]
+        for line in text_table(rows, cols, "(deg)"):
+            print(line)
         if args.out:
             print(f"stored: {args.out}")
+    for line in pile_warnings(piles, args.out or "this run"):
+        print(f"demcal simulate: warning: {line}", file=sys.stderr)
     return 0
+
+
+def _rested(ds, i: int) -> str | None:
+    """``"k/n"`` piles of run index ``i`` that came to rest (None without an ``at_rest`` variable)."""
+    import numpy as np
+
+    if "at_rest" not in ds:
+        return None
+    a = np.asarray(ds["at_rest"].isel(run=i).values, dtype=bool).reshape(-1)
+    return f"{int(a.sum())}/{a.size}"
 
 
 def _dask_client(args):

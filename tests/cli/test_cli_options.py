@@ -274,3 +274,17 @@ def test_reproduce_seed_no_plots_no_bayes(tmp_path):
     assert "Not part of this run" in (tmp_path / "report.md").read_text()
     with xr.open_dataset(tmp_path / "rsm_fit.nc") as ds:
         assert ds.attrs["seed"] == 7
+
+
+def test_simulate_table_without_image_columns_and_with_piles_at_rest():
+    # --no-image: the image and silhouette angles are NaN; the printed table leaves them out, says how many
+    # piles of each run came to rest, and names the unrested piles on stderr
+    rc, out, err = _run(["simulate", *TINY, "--set", "friction_pp=0.4", "--replicates", "2", "--quiet"])
+    assert rc == 0, err
+    head = [ln for ln in out.splitlines() if "angle (geom)" in ln][0]
+    assert "image" not in head and "silhouette" not in head and "at rest" in head
+    assert "nan" not in out
+    row = out.splitlines()[out.splitlines().index(head) + 1].split()
+    k, n = map(int, row[-1].split("/"))
+    assert n == 2 and 0 <= k <= 2
+    assert ("never came to rest" in err) == (k < 2)

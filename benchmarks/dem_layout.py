@@ -46,7 +46,8 @@ def clump_bed(n_seeds=256, batch=1, settle_steps=6000, steps=4000):
     from jaxdem.physics.forces import compute_forces, sphere_positions
     from jaxdem.physics.materials import rayleigh_time_step
     from jaxdem.physics.shapes import green_onion_seed, size_scales
-    from jaxdem.simulation import Params, Simulation, _kick_drift_one, _rebuild_one, broadcast_params
+    from jaxdem.physics.step import kick_drift, rebuild
+    from jaxdem.simulation import Params, Simulation, broadcast_params
     from jaxdem.physics.state import Bodies
     from jaxdem.physics.walls import make_walls
 
@@ -78,10 +79,10 @@ def clump_bed(n_seeds=256, batch=1, settle_steps=6000, steps=4000):
     cfg, bo, pb = sim.config, sim.bodies(batch), broadcast_params(p, batch, sim.dtype)
     xs = jax.vmap(sphere_positions)(st.pos, st.quat, bo)
     parts = {
-        "integration": (lambda s: jax.vmap(lambda s1, b1, p1: _kick_drift_one(cfg, s1, b1, p1, dt))(s, bo, pb), (st,)),
+        "integration": (lambda s: jax.vmap(lambda s1, b1, p1: kick_drift(cfg, s1, b1, p1, dt))(s, bo, pb), (st,)),
         "forces": (lambda s, x: jax.vmap(lambda s1, x1, b1, p1: compute_forces(cfg, s1, x1, b1, p1))(s, x, bo, pb),
                    (st, xs)),
-        "neighbour_build": (lambda s, x: jax.vmap(lambda s1, x1, b1, p1: _rebuild_one(cfg, s1, x1, b1, p1))(
+        "neighbour_build": (lambda s, x: jax.vmap(lambda s1, x1, b1, p1: rebuild(cfg, s1, x1, b1, p1))(
             s, x, bo, pb), (st, xs)),
     }
     for name, (fn, args) in parts.items():
@@ -116,7 +117,7 @@ def main(argv=None):
     H = V * 1e-6
     F = jnp.asarray(rng.normal(size=(P, 6)).astype(np.float32))
 
-    from jaxdem.physics import contact
+    from jaxdem.physics.contact import normal, rolling, tangential
     from jaxdem.physics._vec import dot3, norm3
 
     def nudge(x, y):
@@ -144,9 +145,9 @@ def main(argv=None):
         vrel = ti[:, 6:9] + jnp.cross(w, arm) - tj[:, 6:9]
         vn = dot3(vrel, n)
         vt = vrel - vn[:, None] * n
-        _, fn, _ = contact.normal_force(delta, vn, 0.5, 1e-6, 1e7, -0.5)
-        ft, xi = contact.tangential_force(H, n, vt, delta, 0.5, 1e-6, 4e6, -0.5, 0.5, fn, 1e-6)
-        tr = contact.rolling_torque_edem(0.1, fn, norm3(arm), w, 0.1)
+        _, fn, _ = normal.hertz_law(delta, vn, 0.5, 1e-6, 1e7, -0.5)
+        ft, xi = tangential.mindlin_law(H, n, vt, delta, 0.5, 1e-6, 4e6, -0.5, 0.5, fn, 1e-6)
+        tr = rolling.rolling_torque_edem(0.1, fn, norm3(arm), w, 0.1)
         f = -fn[:, None] * n + ft
         t = jnp.cross(arm, f) + tr
         out = jax.ops.segment_sum(jnp.concatenate([jnp.concatenate([f, t], 1), jnp.concatenate([-f, t], 1)]),

@@ -451,8 +451,7 @@ def profile_jaxdem(kind, bed, dtype, rolling, repeats=5, pair_capacity=None, sca
     p_nowall = params.replace(walls=make_walls())
     pbn = SIM.broadcast_params(p_nowall, 1, sim.dtype)
     zw = jnp.zeros((1, 0, S, 3), sim.dtype)
-    s_nowall = state.replace(wall_hist_t=zw, wall_hist_r=zw, plane_offset=jnp.zeros((1, 0, 3), sim.dtype),
-                             cylinder_offset=jnp.zeros((1, 0, 3), sim.dtype))
+    s_nowall = state.replace(wall_hist_t=zw, wall_hist_r=zw, wall_offset=jnp.zeros((1, 0, 3), sim.dtype))
     t, _ = _median_time(jax.jit(forces), (s_nowall, xs, bodies, pbn), repeats, "pair_forces_only")
     res["pair_forces_only"] = t
 
@@ -485,7 +484,7 @@ def contacts_per_sphere(kind, bed, rolling):
     i, j = i[:n], j[:n]
     d = np.linalg.norm(xs[i] - xs[j], axis=1)
     pairs = int(np.sum(d < rad[i] + rad[j]))
-    wd, _, _ = wall_geometry(jax.tree.map(np.asarray, params.walls), np.zeros((1, 3)), np.zeros((1, 3)),
+    wd, _, _ = wall_geometry(jax.tree.map(np.asarray, params.walls), np.zeros((params.walls.n_walls, 3)),
                              np.asarray(xs), rad)
     walls = int(np.sum(np.asarray(wd) > 0))
     S = xs.shape[0]

@@ -160,18 +160,6 @@ class Packing:
         return float(self.positions[:, 2].max())
 
 
-def _quat_to_matrix(q):
-    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-    return np.stack(
-        [
-            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
-            np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
-            np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
-        ],
-        -2,
-    )
-
-
 def _random_quaternions(rng, n):
     q = rng.normal(size=(n, 4))
     q /= np.linalg.norm(q, axis=1, keepdims=True)
@@ -179,10 +167,13 @@ def _random_quaternions(rng, n):
 
 
 def sphere_positions(template_offsets, positions, quaternions, scales):
-    """World positions (n, k, 3) of the sub-spheres of seeds (template offsets (k, 3) in the body frame)."""
-    R = _quat_to_matrix(np.asarray(quaternions, dtype=float))
+    """World positions (n, k, 3) of the sub-spheres of seeds (template offsets (k, 3) in the body frame),
+    numpy float64 (the physics' :func:`~jaxdem.physics.integrate.rotate`)."""
+    from .physics.integrate import rotate
+
     off = np.asarray(template_offsets, dtype=float)[None] * np.asarray(scales, dtype=float)[:, None, None]
-    return np.asarray(positions, dtype=float)[:, None, :] + np.einsum("nij,nkj->nki", R, off)
+    q = np.asarray(quaternions, dtype=float)[:, None, :]
+    return np.asarray(positions, dtype=float)[:, None, :] + rotate(q, off, xp=np)
 
 
 def _lowest_free(world, com, ok, ri, bound, placed_c, placed_r, rmax):
@@ -225,6 +216,8 @@ def generate_packing(
     taller than the settled one (the settling phase compacts it).
     ``template`` has ``offsets`` (k, 3) and ``radii`` (k,) (m).
     """
+    from .physics.integrate import quat_to_matrix
+
     rng = np.random.default_rng(seed)
     off = np.asarray(template.offsets, dtype=float)
     rad = np.asarray(template.radii, dtype=float)
@@ -254,7 +247,7 @@ def generate_packing(
         tries = 0
         while True:
             q = _random_quaternions(rng, candidates)
-            R = _quat_to_matrix(q)
+            R = quat_to_matrix(q, xp=np)
             sub = np.einsum("nij,kj->nki", R, off * s)  # (K, k, 3) relative
             rr = (cylinder_radius - b_i) * np.sqrt(rng.uniform(0, 1, candidates))
             th = rng.uniform(0, 2 * np.pi, candidates)

@@ -10,18 +10,21 @@ import jax.numpy as jnp
 
 
 def dot3(a, b):
+    """a . b over the trailing length-3 axis: (..., 3), (..., 3) -> (...)."""
     return a[..., 0] * b[..., 0] + a[..., 1] * b[..., 1] + a[..., 2] * b[..., 2]
 
 
 def norm3(a):
+    """|a| over the trailing length-3 axis: (..., 3) -> (...)."""
     return jnp.sqrt(dot3(a, a))
 
 
-def matvec3(m, v):
-    """m (..., 3, 3) @ v (..., 3)."""
-    return jnp.stack([dot3(m[..., k, :], v) for k in range(3)], axis=-1)
+def matvec3(m, v, xp=jnp):
+    """m (..., 3, 3) @ v (..., 3) (``xp``: jax.numpy or numpy)."""
+    return xp.stack([dot3(m[..., k, :], v) for k in range(3)], axis=-1)
 
 
-def rmatvec3(m, v):
-    """m^T (..., 3, 3) @ v (..., 3)."""
-    return jnp.stack([dot3(m[..., :, k], v) for k in range(3)], axis=-1)
+def rmatvec3(m, v, xp=jnp):
+    """m^T (..., 3, 3) @ v (..., 3) (``xp``: jax.numpy or numpy)."""
+    return xp.stack([dot3(m[..., :, k], v) for k in range(3)], axis=-1)
+

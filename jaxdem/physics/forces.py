@@ -1,10 +1,12 @@
 """Assembly of the total force and torque on every body of ONE copy (no batch axis): sphere-sphere
 contacts from the neighbour list, sphere-wall contacts, rolling resistance and gravity.
 
-Multi-sphere bodies: each pair of touching spheres of different bodies is one contact with the
-contact point in the middle of the overlap, c = x_i + (r_i - d/2) n; its force acts on both
-bodies at c (torque (c - X) x F); the effective mass is that of the two BODIES, the effective
-radius that of the two SPHERES. Reductions from pairs to bodies use ``segment_sum``.
+Both kernels (:func:`pair_contacts`, :func:`wall_contacts`) gather the packed sphere rows of their
+contacts, build the contact geometry and run the ONE contact pipeline of :mod:`jaxdem.physics.contact`
+(normal -> tangential -> rolling, the models named by the ``Config``). Multi-sphere bodies: each pair of
+touching spheres of different bodies is one contact with the contact point in the middle of the
+overlap; its force acts on both bodies at that point (torque (c - X) x F). Reductions from pairs to
+bodies use ``segment_sum``.
 """
 from __future__ import annotations
 
@@ -12,119 +14,60 @@ import jax
 import jax.numpy as jnp
 
 from . import contact
-from ._vec import dot3, norm3
-from .integrate import angular_velocity, rotate
-from .materials import damping_beta, effective_shear_modulus, effective_youngs_modulus
+from .integrate import angular_velocity, sphere_positions
 from .walls import wall_geometry, wall_geometry_rows
 
-
-def sphere_positions(pos, quat, bodies):
-    """World centres (S, 3) of all spheres."""
-    b = bodies.sphere_body
-    return pos[b] + rotate(quat[b], bodies.sphere_offset)
-
-
-def _cross(a, b):
-    return jnp.cross(a, b)
-
-
-def _rolling(cfg, mu_r, fn, fn_el, sn_sec, r_eff, arm_i, arm_j, w_i, w_j, n, hist_r, dt):
-    """Rolling torques (on i, on j) and the new rolling history for a set of contacts: the model
-    ``cfg.rolling_model`` of :data:`jaxdem.physics.contact.ROLLING_REGISTRY` (``arm_j``/``w_j`` None for walls)."""
-    model = contact.ROLLING_REGISTRY[cfg.rolling_model]
-    return model(mu_r, fn, fn_el, sn_sec, r_eff, arm_i, arm_j, w_i, w_j, n, hist_r, dt, cfg.rolling_omega_reg)
+__all__ = ["sphere_positions", "pair_contacts", "wall_contacts", "compute_forces", "energies", "contact_blocks",
+           "contact_block_size"]
 
 
 def _sphere_table(state, xs, bodies, params):
-    """One packed row per sphere (S, 15): centre, body COM, body velocity, body angular velocity,
-    radius, body mass, body index. ONE row gather per pair end (XLA's CPU gathers cost per index)."""
+    """The packed sphere table (S, 15) of one copy (:data:`jaxdem.physics.contact.TABLE_COLUMNS`) at
+    sphere centres ``xs`` (S, 3) m. ONE row gather per pair end (XLA's CPU gathers cost per index)."""
     mass = params.particle.density * bodies.volume
     inertia = params.particle.density * bodies.inertia
     omega = angular_velocity(state.quat, state.angmom, inertia)
     sb = bodies.sphere_body
-    return jnp.concatenate([xs, state.pos[sb], state.vel[sb], omega[sb], bodies.sphere_radius[:, None],
-                            mass[sb][:, None], sb[:, None].astype(xs.dtype)], axis=1)
+    return contact.sphere_table(xs, state.pos[sb], state.vel[sb], omega[sb], bodies.sphere_radius, mass[sb], sb)
 
 
 def pair_contacts(cfg, table, i, j, valid, hist_t, hist_r, params, dt):
-    """Hertz-Mindlin no-slip contacts of listed sphere pairs (i, j) (K,) with ``valid`` (K,) bool.
+    """Sphere-sphere contacts of listed pairs (i, j) (K,) with ``valid`` (K,) bool.
 
-    Returns rows (2K, 6) = force | torque on the body of each pair end, their body indices (2K,),
-    and the new tangential / rolling histories (K, 3) (zero where the spheres do not touch).
+    Parameters: ``table`` (S, 15) the packed sphere table; hist_t, hist_r (K, 3) the pairs' tangential
+    and rolling histories; ``params`` the copy's Params (``particle``, ``pp``); dt (s).
+    Returns rows (2K, 6) = force (N) | torque (N m) on the body of each pair end, their body indices
+    (2K,), and the new histories (K, 3) (zero where the spheres do not touch).
     """
-    dtype = table.dtype
-    ti, tj = table[i], table[j]
-    xi_, xj_ = ti[:, 0:3], tj[:, 0:3]
-    d = xj_ - xi_
-    dist = jnp.sqrt(jnp.maximum(dot3(d, d), jnp.asarray(1e-36, dtype)))
-    n = d / dist[:, None]
-    ri, rj = ti[:, 12], tj[:, 12]
-    delta = ri + rj - dist
-    touch = valid & (delta > 0)
-    delta = jnp.where(touch, delta, 0.0)
-    c = xi_ + n * (ri - 0.5 * delta)[:, None]
-    arm_i = c - ti[:, 3:6]
-    arm_j = c - tj[:, 3:6]
-    w_i, w_j = ti[:, 9:12], tj[:, 9:12]
-    v_rel = (ti[:, 6:9] + _cross(w_i, arm_i)) - (tj[:, 6:9] + _cross(w_j, arm_j))
-    v_n = dot3(v_rel, n)
-    v_t = v_rel - v_n[:, None] * n
-    r_eff = ri * rj / (ri + rj)
-    mi, mj = ti[:, 13], tj[:, 13]
-    m_eff = mi * mj / (mi + mj)
-    e_pp = effective_youngs_modulus(params.particle, params.particle)
-    g_pp = effective_shear_modulus(params.particle, params.particle)
-    beta_pp = damping_beta(params.pp.restitution)
-    fn_el, fn, _ = contact.normal_force(delta, v_n, r_eff, m_eff, e_pp, beta_pp, cfg.limit_normal_force)
-    ft, xi = contact.tangential_force(hist_t, n, v_t, delta, r_eff, m_eff, g_pp, beta_pp,
-                                      params.pp.friction, fn, dt)
-    kn_sec = fn_el / jnp.where(delta > 0, delta, 1.0)
-    tr_i, tr_j, hr = _rolling(cfg, params.pp.rolling_friction, fn, fn_el, kn_sec, r_eff, arm_i, arm_j,
-                              w_i, w_j, n, hist_r, dt)
-    m1 = touch[:, None]
-    f_i = jnp.where(m1, -fn[:, None] * n + ft, 0.0)
-    t_i = jnp.where(m1, _cross(arm_i, f_i) + tr_i, 0.0)
-    t_j = jnp.where(m1, _cross(arm_j, -f_i) + tr_j, 0.0)
-    bi, bj = ti[:, 14].astype(jnp.int32), tj[:, 14].astype(jnp.int32)
+    ei, ej = contact.table_end(table[i]), contact.table_end(table[j])
+    c = contact.pair_contact(ei, ej, valid)
+    models = contact.models_of(cfg)
+    p = contact.interaction(params.particle, params.particle, params.pp, models)
+    out = contact.contact_forces(cfg, models, c, p, hist_t, hist_r, dt)
+    bi, bj = ei.body.astype(jnp.int32), ej.body.astype(jnp.int32)
     # both pair ends in ONE reduction (two scatters made XLA duplicate the whole kernel per consumer)
-    rows = jnp.concatenate([jnp.concatenate([f_i, t_i], 1), jnp.concatenate([-f_i, t_j], 1)], 0)
-    return rows, jnp.concatenate([bi, bj]), jnp.where(m1, xi, 0.0), jnp.where(m1, hr, 0.0)
+    rows = jnp.concatenate([jnp.concatenate([out.f_i, out.t_i], 1), jnp.concatenate([-out.f_i, out.t_j], 1)], 0)
+    return rows, jnp.concatenate([bi, bj]), out.hist_t, out.hist_r
 
 
 def wall_contacts(cfg, table, idx, h_t, h_r, state, params, dt):
     """Sphere-wall contacts of each wall's listed spheres ``idx`` (W, K) (padding = S).
 
+    Parameters: ``table`` (S, 15); h_t, h_r (W, K, 3) the entries' histories; ``state`` (its
+    ``wall_offset``); ``params`` (``particle``, ``wall``, ``pw``, ``walls``); dt (s).
     Returns rows (W K, 6) force | torque, body indices (W K,), the new wall histories (W, K, 3) and
     the mask of listed entries (W, K)."""
     S = table.shape[0]
     W, K = idx.shape
     listed = idx < S
-    tw = table[jnp.minimum(idx, S - 1)]  # (W, K, 15): one row gather per entry
-    xw, rw, mw = tw[..., 0:3], tw[..., 12], tw[..., 13]
-    wd, wn, wv = wall_geometry_rows(params.walls, state.plane_offset, state.cylinder_offset, xw, rw)
-    wtouch = listed & (wd > 0)
-    wd = jnp.where(wtouch, wd, 0.0)
-    nij = -wn  # from sphere to wall
-    cw = xw + nij * (rw - 0.5 * wd)[..., None]
-    arm = cw - tw[..., 3:6]
-    om_w = tw[..., 9:12]
-    vrel = tw[..., 6:9] + _cross(om_w, arm) - wv
-    vn = dot3(vrel, nij)
-    vt = vrel - vn[..., None] * nij
-    e_pw = effective_youngs_modulus(params.particle, params.wall)
-    g_pw = effective_shear_modulus(params.particle, params.wall)
-    beta_pw = damping_beta(params.pw.restitution)
-    wfn_el, wfn, _ = contact.normal_force(wd, vn, rw, mw, e_pw, beta_pw, cfg.limit_normal_force)
-    wft, wxi = contact.tangential_force(h_t, nij, vt, wd, rw, mw, g_pw, beta_pw, params.pw.friction, wfn, dt)
-    wkn = wfn_el / jnp.where(wd > 0, wd, 1.0)
-    wtr, _, whr = _rolling(cfg, params.pw.rolling_friction, wfn, wfn_el, wkn, rw, arm, None,
-                           om_w, None, nij, h_r, dt)
-    mw1 = wtouch[..., None]
-    wf = jnp.where(mw1, -wfn[..., None] * nij + wft, 0.0)
-    wt = jnp.where(mw1, _cross(arm, wf) + wtr, 0.0)
-    bw = tw[..., 14].astype(jnp.int32)
-    rows = jnp.concatenate([wf, wt], -1).reshape(W * K, 6)
-    return rows, bw.reshape(W * K), jnp.where(mw1, wxi, 0.0), jnp.where(mw1, whr, 0.0), listed
+    e = contact.table_end(table[jnp.minimum(idx, S - 1)])  # (W, K, 15): one row gather per entry
+    delta, normal, velocity = wall_geometry_rows(params.walls, state.wall_offset, e.x, e.r)
+    c = contact.wall_contact(e, delta, normal, velocity, listed)
+    models = contact.models_of(cfg)
+    p = contact.interaction(params.particle, params.wall, params.pw, models)
+    out = contact.contact_forces(cfg, models, c, p, h_t, h_r, dt)
+    rows = jnp.concatenate([out.f_i, out.t_i], -1).reshape(W * K, 6)
+    return rows, e.body.astype(jnp.int32).reshape(W * K), out.hist_t, out.hist_r, listed
 
 
 def contact_block_size(cfg, n):
@@ -229,16 +172,10 @@ def compute_forces(cfg, state, xs, bodies, params, dt=None, blocks=None):
     return force.astype(dtype), ft_b[:, 3:].astype(dtype), hist_t, hist_r, wall_hist_t, wall_hist_r
 
 
-def energies(cfg, state, bodies, params):
-    """Energies of one copy (J): dict with kinetic_translational, kinetic_rotational, gravitational
-    (-sum m g.x), elastic_normal (Hertz 8/15 E* sqrt(R*) d^(5/2), pairs and walls)."""
-    mass = params.particle.density * bodies.volume
-    inertia = params.particle.density * bodies.inertia
-    omega = angular_velocity(state.quat, state.angmom, inertia)
-    ekt = 0.5 * jnp.sum(mass * jnp.sum(state.vel**2, -1))
-    ekr = 0.5 * jnp.sum(state.angmom * omega)
-    eg = -jnp.sum(mass * (state.pos @ params.gravity))
-    xs = sphere_positions(state.pos, state.quat, bodies)
+def _elastic_energy(cfg, state, xs, bodies, params):
+    """Elastic normal energy (J) of one copy: the normal model's ``energy`` summed over the listed pairs
+    and (if any) every sphere-wall overlap, at sphere centres xs (S, 3) m."""
+    models = contact.models_of(cfg)
     rad = bodies.sphere_radius
     nbr = state.nbr
     P = nbr.i.shape[0]
@@ -247,11 +184,26 @@ def energies(cfg, state, bodies, params):
     delta = jnp.where(valid, rad[nbr.i] + rad[nbr.j] - jnp.linalg.norm(d, axis=-1), 0.0)
     delta = jnp.maximum(delta, 0.0)
     r_eff = rad[nbr.i] * rad[nbr.j] / (rad[nbr.i] + rad[nbr.j])
-    e_pp = effective_youngs_modulus(params.particle, params.particle)
-    eel = jnp.sum(8.0 / 15.0 * e_pp * jnp.sqrt(r_eff) * delta**2.5)
+    p_pp = contact.interaction(params.particle, params.particle, params.pp, models)
+    eel = jnp.sum(models.normal.energy(delta, r_eff, p_pp))
     if state.wall_hist_t.shape[0]:
-        wd, _, _ = wall_geometry(params.walls, state.plane_offset, state.cylinder_offset, xs, rad)
+        wd, _, _ = wall_geometry(params.walls, state.wall_offset, xs, rad)
         wd = jnp.maximum(wd, 0.0)
-        e_pw = effective_youngs_modulus(params.particle, params.wall)
-        eel = eel + jnp.sum(8.0 / 15.0 * e_pw * jnp.sqrt(rad[None]) * wd**2.5)
+        p_pw = contact.interaction(params.particle, params.wall, params.pw, models)
+        eel = eel + jnp.sum(models.normal.energy(wd, rad[None], p_pw))
+    return eel
+
+
+def energies(cfg, state, bodies, params):
+    """Energies of one copy (J): dict with kinetic_translational, kinetic_rotational, gravitational
+    (-sum m g.x) and elastic_normal (the ``energy`` of the configured normal model, e.g. Hertz
+    8/15 E* sqrt(R*) d^(5/2), over the pairs and the walls)."""
+    mass = params.particle.density * bodies.volume
+    inertia = params.particle.density * bodies.inertia
+    omega = angular_velocity(state.quat, state.angmom, inertia)
+    ekt = 0.5 * jnp.sum(mass * jnp.sum(state.vel**2, -1))
+    ekr = 0.5 * jnp.sum(state.angmom * omega)
+    eg = -jnp.sum(mass * (state.pos @ params.gravity))
+    xs = sphere_positions(state.pos, state.quat, bodies)
+    eel = _elastic_energy(cfg, state, xs, bodies, params)
     return dict(kinetic_translational=ekt, kinetic_rotational=ekr, gravitational=eg, elastic_normal=eel)

@@ -16,6 +16,7 @@ from ._vec import matvec3, rmatvec3
 
 
 def quat_mul(a, b):
+    """Hamilton product a b of quaternions (..., 4) (w, x, y, z)."""
     aw, ax, ay, az = a[..., 0], a[..., 1], a[..., 2], a[..., 3]
     bw, bx, by, bz = b[..., 0], b[..., 1], b[..., 2], b[..., 3]
     return jnp.stack([
@@ -26,23 +27,34 @@ def quat_mul(a, b):
     ], axis=-1)
 
 
-def quat_to_matrix(q):
-    """Rotation matrices (..., 3, 3) of unit quaternions (..., 4) (body to world)."""
+def quat_to_matrix(q, xp=jnp):
+    """Rotation matrices (..., 3, 3) of unit quaternions q (..., 4) (w, x, y, z), body to world.
+
+    ``xp`` is the array module (jax.numpy, or numpy for the packing generator): the one place this
+    formula is written."""
     w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-    return jnp.stack([
-        jnp.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
-        jnp.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
-        jnp.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
+    return xp.stack([
+        xp.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
+        xp.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
+        xp.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
     ], axis=-2)
 
 
-def rotate(q, v):
-    """Rotate vectors v (..., 3) by quaternions q (..., 4) (body to world)."""
-    return matvec3(quat_to_matrix(q), v)
+def rotate(q, v, xp=jnp):
+    """Vectors v (..., 3) rotated by unit quaternions q (..., 4) (body to world)."""
+    return matvec3(quat_to_matrix(q, xp), v, xp)
+
+
+def sphere_positions(pos, quat, bodies, xp=jnp):
+    """World centres (S, 3) m of all spheres of one copy: body centres pos (N, 3) m, orientations quat
+    (N, 4), ``bodies`` (:class:`~jaxdem.physics.state.Bodies`: sphere_body, sphere_offset)."""
+    b = bodies.sphere_body
+    return pos[b] + rotate(quat[b], bodies.sphere_offset, xp)
 
 
 def angular_velocity(quat, angmom, inertia):
-    """World angular velocity (N, 3) from world angular momentum and principal inertia (N, 3)."""
+    """World angular velocity (N, 3) rad/s from orientations quat (N, 4), world angular momentum angmom
+    (N, 3) kg m^2/s and the principal inertia (N, 3) kg m^2 (body frame = principal frame)."""
     R = quat_to_matrix(quat)
     lb = rmatvec3(R, angmom)  # R^T L
     return matvec3(R, lb / inertia)
@@ -81,10 +93,12 @@ def free_rotation(quat, angmom, inertia, dt):
 
 
 def kick(vel, angmom, force, torque, mass, dt_half):
-    """Half kick: v += F/m dt/2, L += T dt/2."""
+    """Half kick: v += F/m dt/2, L += T dt/2. vel (N, 3) m/s, angmom (N, 3) kg m^2/s, force (N, 3) N,
+    torque (N, 3) N m, mass (N,) kg, dt_half (s). Returns (vel, angmom)."""
     return vel + force / mass[:, None] * dt_half, angmom + torque * dt_half
 
 
 def drift(pos, vel, quat, angmom, inertia, dt):
-    """Drift: x += v dt and free rotation of the orientation."""
+    """Drift by dt (s): x += v dt (pos, vel (N, 3) m, m/s) and the free rotation of the orientations quat
+    (N, 4) (:func:`free_rotation`, angmom (N, 3), inertia (N, 3)). Returns (pos, quat)."""
     return pos + vel * dt, free_rotation(quat, angmom, inertia, dt)

@@ -11,7 +11,7 @@ import math
 import jax.numpy as jnp
 import numpy as np
 
-from ._pytree import as_numpy, is_concrete, pytree_dataclass
+from ._pytree import as_numpy, batched, is_concrete, pytree_dataclass
 
 
 def _check(name, value, ok, allowed):
@@ -30,9 +30,9 @@ class Material:
     density: kg/m^3 (> 0); youngs_modulus: Pa (> 0); poisson_ratio: (-1, 0.5).
     """
 
-    density: object
-    youngs_modulus: object
-    poisson_ratio: object
+    density: object = batched(0)
+    youngs_modulus: object = batched(0)
+    poisson_ratio: object = batched(0)
 
     def __post_init__(self):
         _check("density", self.density, lambda v: v > 0, "> 0 kg/m^3")
@@ -55,12 +55,17 @@ class ContactPair:
     """Interaction parameters of a material pair (seed-seed or seed-steel).
 
     restitution: (0, 1]; friction (static, Coulomb): >= 0; rolling_friction (dimensionless
-    coefficient mu_r of the rolling-resistance model): >= 0.
+    coefficient mu_r of the rolling-resistance model): >= 0; extra: the parameters that registered
+    contact models declare beyond these (name -> value, see :mod:`jaxdem.physics.contact`).
     """
 
-    restitution: object
-    friction: object
-    rolling_friction: object
+    restitution: object = batched(0)
+    friction: object = batched(0)
+    rolling_friction: object = batched(0)
+    extra: dict = batched(0, default_factory=dict)
+
+    #: the parameters every contact model gets (``Params.create`` takes them as ``<name>_pp``, ``<name>_pw``)
+    FIELDS = ("restitution", "friction", "rolling_friction")
 
     def __post_init__(self):
         _check("restitution", self.restitution, lambda v: (v > 0) & (v <= 1), "(0, 1]")
@@ -96,22 +101,6 @@ def damping_beta(restitution):
     """beta = ln e / sqrt(ln^2 e + pi^2) (<= 0; 0 for e = 1)."""
     le = jnp.log(restitution)
     return le / jnp.sqrt(le * le + math.pi**2)
-
-
-def hertz_normal_force(delta, e_eff, r_eff):
-    """Elastic Hertz normal force 4/3 E* sqrt(R*) delta^(3/2) (N); zero for delta <= 0."""
-    d = jnp.maximum(delta, 0.0)
-    return 4.0 / 3.0 * e_eff * jnp.sqrt(r_eff) * d * jnp.sqrt(d)
-
-
-def normal_stiffness(delta, e_eff, r_eff):
-    """Tangent normal stiffness S_n = 2 E* sqrt(R* delta) (N/m)."""
-    return 2.0 * e_eff * jnp.sqrt(r_eff * jnp.maximum(delta, 0.0))
-
-
-def tangential_stiffness(delta, g_eff, r_eff):
-    """Mindlin tangential stiffness S_t = 8 G* sqrt(R* delta) (N/m)."""
-    return 8.0 * g_eff * jnp.sqrt(r_eff * jnp.maximum(delta, 0.0))
 
 
 def rayleigh_time_step(material: Material, radius, fraction: float = 1.0):

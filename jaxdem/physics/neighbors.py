@@ -25,13 +25,54 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ._pytree import pytree_dataclass
 from ._vec import dot3
+
+@pytree_dataclass
+class NeighborList:
+    """Half list of sphere pairs (i < j, different bodies) within r_i + r_j + skin at the last
+    build, sorted by the pair key i * S + j; slots >= ``n_pairs`` are padding.
+
+    n_pairs: pairs found at the last build (may EXCEED the capacity: then ``overflow`` is set);
+    max_cell: largest cell occupancy seen at the last build; overflow: sticky flag (pair or cell
+    capacity exceeded at some build since the flag was cleared); x_ref (S, 3): sphere centres at
+    the last build; n_builds: builds so far. Walls: wall_idx (W, K) the spheres within r + skin of
+    each wall at the last build (padding = S), wall_n (W,) their true numbers, wall_ref (W, 3) the
+    wall displacements at the last build (moving walls count in the rebuild criterion).
+    Near-contact list (``Config.contact_skin > 0``): c (Pn,) the Verlet slots of the pairs closer than
+    r_i + r_j + contact_skin at the last refresh (first ``n_c`` entries; padding = P; Pn = P rounded
+    up to whole kernel blocks), ci, cj (Pn,) their spheres; the pair histories of the ``State`` are
+    then in this near order (entry k = near pair k), not in Verlet order; xc_ref (S, 3)
+    the sphere centres and wall_cref (W, 3) the wall displacements at that refresh; the wall lists
+    are then refreshed with it (entries within r + contact_skin of the wall).
+    """
+
+    i: object
+    j: object
+    n_pairs: object
+    max_cell: object
+    overflow: object
+    x_ref: object
+    n_builds: object
+    wall_idx: object
+    wall_n: object
+    wall_ref: object
+    c: object
+    ci: object
+    cj: object
+    n_c: object
+    xc_ref: object
+    wall_cref: object
+
+
 
 HALF_STENCIL = np.array([(0, 0, 0)] + [o for o in itertools.product((-1, 0, 1), repeat=3)
                                           if o > (0, 0, 0)], dtype=np.int32)  # 14 offsets
 
 
 def cell_coords(x, lower, cell_size, shape):
+    """Integer cell coordinates (S, 3) of points x (S, 3) m in the grid (lower corner m, cubic cells of
+    edge cell_size m, shape cells per axis); points outside are clamped into the border cells."""
     ijk = jnp.floor((x - jnp.asarray(lower, x.dtype)) / cell_size).astype(jnp.int32)
     return jnp.clip(ijk, 0, jnp.asarray(shape, jnp.int32) - 1)
 
@@ -125,7 +166,7 @@ def max_cell_numpy(x, lower, cell_size, shape):
     return int(np.bincount(cid).max())
 
 
-def build_wall_lists(walls, plane_offset, cylinder_offset, x, radius, skin, capacity):
+def build_wall_lists(walls, wall_offset, x, radius, skin, capacity):
     """Per-wall candidate lists: the spheres closer to wall w than r + skin (one copy).
 
     Returns idx (W, capacity) int32 (sorted; padding = S), n (W,) int32 true counts (may exceed
@@ -134,7 +175,7 @@ def build_wall_lists(walls, plane_offset, cylinder_offset, x, radius, skin, capa
     from .walls import wall_geometry
 
     S = x.shape[0]
-    delta, _, _ = wall_geometry(walls, plane_offset, cylinder_offset, x, radius)  # (W, S)
+    delta, _, _ = wall_geometry(walls, wall_offset, x, radius)  # (W, S)
     cand = delta > -skin
     n = jnp.sum(cand, axis=1, dtype=jnp.int32)
     pos = jnp.cumsum(cand, axis=1, dtype=jnp.int32) - 1

@@ -1,4 +1,5 @@
-"""Pytrees of a simulation: body geometry (``Bodies``), the neighbour list and the dynamic ``State``.
+"""Pytrees of a simulation: body geometry (``Bodies``) and the dynamic ``State`` (the neighbour list,
+``NeighborList``, lives in :mod:`jaxdem.physics.neighbors`).
 
 Conventions: N rigid bodies (clumps; a single sphere is a one-sphere clump), S spheres in total,
 spheres stored grouped by body (``sphere_body`` is non-decreasing). Positions are body centres
@@ -10,7 +11,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._pytree import pytree_dataclass
+from ._pytree import batched, pytree_dataclass
+from .neighbors import NeighborList
 from .shapes import ClumpTemplate
 
 
@@ -23,11 +25,11 @@ class Bodies:
     inertia (N, 3) m^5: principal moments per unit density (body frame = principal frame).
     """
 
-    sphere_body: object
-    sphere_offset: object
-    sphere_radius: object
-    volume: object
-    inertia: object
+    sphere_body: object = batched(1)
+    sphere_offset: object = batched(2)
+    sphere_radius: object = batched(1)
+    volume: object = batched(1)
+    inertia: object = batched(2)
 
     @property
     def n_bodies(self) -> int:
@@ -72,49 +74,13 @@ class Bodies:
 
 
 @pytree_dataclass
-class NeighborList:
-    """Half list of sphere pairs (i < j, different bodies) within r_i + r_j + skin at the last
-    build, sorted by the pair key i * S + j; slots >= ``n_pairs`` are padding.
-
-    n_pairs: pairs found at the last build (may EXCEED the capacity: then ``overflow`` is set);
-    max_cell: largest cell occupancy seen at the last build; overflow: sticky flag (pair or cell
-    capacity exceeded at some build since the flag was cleared); x_ref (S, 3): sphere centres at
-    the last build; n_builds: builds so far. Walls: wall_idx (W, K) the spheres within r + skin of
-    each wall at the last build (padding = S), wall_n (W,) their true numbers, wall_ref (W, 3) the
-    wall displacements at the last build (moving walls count in the rebuild criterion).
-    Near-contact list (``Config.contact_skin > 0``): c (Pn,) the Verlet slots of the pairs closer than
-    r_i + r_j + contact_skin at the last refresh (first ``n_c`` entries; padding = P; Pn = P rounded
-    up to whole kernel blocks), ci, cj (Pn,) their spheres; the pair histories of the ``State`` are
-    then in this near order (entry k = near pair k), not in Verlet order; xc_ref (S, 3)
-    the sphere centres and wall_cref (W, 3) the wall displacements at that refresh; the wall lists
-    are then refreshed with it (entries within r + contact_skin of the wall).
-    """
-
-    i: object
-    j: object
-    n_pairs: object
-    max_cell: object
-    overflow: object
-    x_ref: object
-    n_builds: object
-    wall_idx: object
-    wall_n: object
-    wall_ref: object
-    c: object
-    ci: object
-    cj: object
-    n_c: object
-    xc_ref: object
-    wall_cref: object
-
-
-@pytree_dataclass
 class State:
     """Dynamic state of one copy (a leading batch axis inside a ``Simulation``).
 
-    pos, vel (N, 3); quat (N, 4); angmom (N, 3) world frame; force, torque (N, 3): the total at
-    the current positions (used by the next half kick); plane_offset (Wp, 3), cylinder_offset
-    (Wc, 3): wall displacements (m); time (s); step; nbr: the neighbour list; hist_t (P, 3):
+    pos, vel (N, 3) m, m/s; quat (N, 4); angmom (N, 3) kg m^2/s world frame; force, torque (N, 3) N,
+    N m: the total at the current positions (used by the next half kick); wall_offset (W, 3): wall
+    displacements so far (m; the walls in :data:`~jaxdem.physics.walls.WALL_KINDS` order); time (s);
+    step; nbr: the :class:`~jaxdem.physics.neighbors.NeighborList`; hist_t (P, 3):
     tangential spring displacement of each listed pair (m); hist_r (P, 3): rolling spring torque
     (N m, EPSD model only); wall_hist_t, wall_hist_r (W, S, 3): the same per wall and sphere.
     """
@@ -125,8 +91,7 @@ class State:
     angmom: object
     force: object
     torque: object
-    plane_offset: object
-    cylinder_offset: object
+    wall_offset: object
     time: object
     step: object
     nbr: NeighborList

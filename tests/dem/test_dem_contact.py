@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from dem_helpers import box, params, spheres
 
-from jaxdem.physics import contact
+from jaxdem.physics.contact import normal
 from jaxdem.physics.materials import (ContactPair, Material, damping_beta, effective_radius, effective_shear_modulus,
                               effective_youngs_modulus, rayleigh_time_step)
 from jaxdem.simulation import Simulation
@@ -24,7 +24,7 @@ def test_equivalent_properties_and_hertz_law(x64):
     assert abs(effective_radius(1e-3, 2e-3) - 2e-3 / 3) < 1e-18
     delta = jnp.array([1e-7, 1e-6, 1e-5])
     r = 2e-3 / 3
-    fn_el, fn, sn = contact.normal_force(delta, 0.0, r, 1e-6, e_ref, damping_beta(0.5))
+    fn_el, fn, sn = normal.hertz_law(delta, 0.0, r, 1e-6, e_ref, damping_beta(0.5))
     ref = 4 / 3 * e_ref * math.sqrt(r) * np.asarray(delta) ** 1.5
     np.testing.assert_allclose(np.asarray(fn_el), ref, rtol=1e-6)
     np.testing.assert_allclose(np.asarray(fn), ref, rtol=1e-6)  # no damping at v_n = 0

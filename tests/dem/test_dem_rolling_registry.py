@@ -5,7 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxdem.physics import contact
+from jaxdem.physics.contact import Contact, Interaction, NormalForce, rolling
 from jaxdem.simulation import ROLLING_MODELS, Config
 
 
@@ -14,13 +14,17 @@ def _args(wall=False):
     w_j = None if wall else jnp.array([[0.0, -1.0, 0.0]])
     arm_i = jnp.array([[0.0, 0.0, 1e-3]])
     arm_j = None if wall else jnp.array([[0.0, 0.0, -2e-3]])
-    return dict(mu_r=jnp.array([0.1]), fn=jnp.array([2.0]), fn_el=jnp.array([1.5]), kn=jnp.array([1e4]),
-                r_eff=jnp.array([5e-4]), arm_i=arm_i, arm_j=arm_j, w_i=w_i, w_j=w_j,
-                n=jnp.array([[0.0, 0.0, -1.0]]), hist=jnp.zeros((1, 3)), dt=1e-6, omega_reg=0.1)
+    one = jnp.array([1.0])
+    c = Contact(n=jnp.array([[0.0, 0.0, -1.0]]), delta=1e-5 * one, touch=one > 0, v_n=0 * one, v_t=jnp.zeros((1, 3)),
+                r_eff=jnp.array([5e-4]), m_eff=one, arm_i=arm_i, arm_j=arm_j, w_i=w_i, w_j=w_j)
+    p = Interaction(youngs_modulus=1e7, shear_modulus=4e6, beta=-0.5, friction=0.5, rolling_friction=jnp.array([0.1]),
+                    extra={})
+    nf = NormalForce(elastic=jnp.array([1.5]), total=jnp.array([2.0]), stiffness=jnp.array([1e4]))
+    return dict(c=c, p=p, nf=nf, hist=jnp.zeros((1, 3)), dt=1e-6, omega_reg=0.1)
 
 
 def test_names_derive_from_the_registry():
-    assert ROLLING_MODELS == tuple(contact.ROLLING_REGISTRY)
+    assert ROLLING_MODELS == tuple(rolling.ROLLING_REGISTRY)
     assert set(ROLLING_MODELS) == {"edem", "cdt", "epsd", "none"}
     with pytest.raises(ValueError, match="rolling_model='bogus'"):
         Config(dt=1e-6, skin=1e-4, cell_size=1e-3, grid_lower=(0, 0, 0), grid_shape=(1, 1, 1), max_per_cell=1,
@@ -28,7 +32,7 @@ def test_names_derive_from_the_registry():
 
 
 def test_one_signature():
-    sigs = {name: list(inspect.signature(f).parameters) for name, f in contact.ROLLING_REGISTRY.items()}
+    sigs = {name: list(inspect.signature(m.torque).parameters) for name, m in rolling.ROLLING_REGISTRY.items()}
     first = next(iter(sigs.values()))
     assert all(s == first for s in sigs.values()), sigs
 
@@ -36,16 +40,17 @@ def test_one_signature():
 @pytest.mark.parametrize("wall", [False, True])
 def test_models(wall):
     a = _args(wall)
-    ti, tj, h = contact.ROLLING_REGISTRY["none"](**a)
+    model = {name: m.torque for name, m in rolling.ROLLING_REGISTRY.items()}
+    ti, tj, h = model["none"](**a)
     assert not np.any(np.asarray(ti)) and not np.any(np.asarray(tj)) and h is a["hist"]
-    ti, tj, _ = contact.ROLLING_REGISTRY["edem"](**a)
+    ti, tj, _ = model["edem"](**a)
     # |M| = mu_r F_n R_i on i, against i's own spin (+y -> torque along -y)
     assert float(ti[0, 1]) == pytest.approx(-0.1 * 2.0 * 1e-3, rel=1e-5)
     assert float(tj[0, 1]) == (0.0 if wall else pytest.approx(+0.1 * 2.0 * 2e-3, rel=1e-5))
-    ti, tj, _ = contact.ROLLING_REGISTRY["cdt"](**a)
+    ti, tj, _ = model["cdt"](**a)
     assert float(ti[0, 1]) == pytest.approx(-0.1 * 1.5 * 5e-4, rel=1e-5)
     np.testing.assert_allclose(np.asarray(tj), -np.asarray(ti))
-    ti, tj, h = contact.ROLLING_REGISTRY["epsd"](**a)
+    ti, tj, h = model["epsd"](**a)
     w_rel = 3.0 if wall else 4.0
     kr = 2.25 * 1e4 * 0.1**2 * 5e-4**2
     assert float(h[0, 1]) == pytest.approx(-kr * w_rel * 1e-6, rel=1e-5)  # spring below the cap

@@ -1,156 +1,205 @@
-"""Contact laws (pure functions of pair geometry and parameters): Hertz-Mindlin no-slip normal
-and tangential forces with history, and three rolling-resistance models.
+"""The contact pipeline: ONE sequence normal -> tangential -> rolling for a set of contacts, used by the
+sphere-sphere AND the sphere-wall kernels (:mod:`jaxdem.physics.forces`).
 
 Sign conventions: n is the unit normal from body i to body j (for a wall: from the sphere to the
 wall); v_rel = v_i(c) - v_j(c) is the relative velocity of i at the contact point c; the approach
-speed v_n = v_rel . n is positive when closing. All functions return the force/torque on i.
+speed v_n = v_rel . n is positive when closing. Every model returns the force/torque on i.
+The contact point is the middle of the overlap, c = x_i + (r_i - d/2) n; R* is that of the two
+SPHERES (a wall: the sphere's radius), m* that of the two BODIES (a wall: the body's mass).
 
-Normal (EDEM "Hertz-Mindlin (no slip)"): F_n = 4/3 E* sqrt(R*) d^(3/2) plus the dashpot
--2 sqrt(5/6) beta sqrt(S_n m*) v_n with S_n = 2 E* sqrt(R* d), beta = ln e / sqrt(ln^2 e + pi^2).
-By default the total normal force is NOT clipped (the dashpot may pull briefly at the end of
-unloading, as in EDEM/LIGGGHTS without ``limitForce``): then the rebound restitution equals e
-(verified to 0.5 % for e = 0.2 ... 0.9); ``limit_normal=True`` clips it at zero, which raises the
-effective restitution at low e (0.32 instead of 0.2).
+The models are registered by name, one table per aspect, each with one signature (see the modules):
+:data:`normal.NORMAL_REGISTRY` (``hertz``; each model also gives its elastic energy),
+:data:`tangential.TANGENTIAL_REGISTRY` (``mindlin``, ``none``) and :data:`rolling.ROLLING_REGISTRY`
+(``edem``, ``cdt``, ``epsd``, ``none``). A ``Config`` names one model per aspect.
 
-Tangential (Mindlin no-slip): spring S_t = 8 G* sqrt(R* d) on the accumulated tangential
-displacement xi (history, rotated into the current tangent plane with its length kept), dashpot
--2 sqrt(5/6) beta sqrt(S_t m*) v_t. Coulomb cap: the TOTAL tangential force (spring + dashpot) is
-limited to mu max(F_n, 0) with F_n the total (elastic + damping) normal force; when the cap is
-hit the contact slides, the dashpot is dropped and the spring is reset so that it alone carries
-the capped force (xi = -F_t / S_t), as in LIGGGHTS' ``tangential history``.
+Sphere table: the kernels gather ONE packed row per contact end (XLA's CPU gathers cost per index);
+its columns are named by :data:`TABLE_COLUMNS` and read with :func:`table_end`.
 """
 from __future__ import annotations
 
-import math
+from typing import NamedTuple
 
 import jax.numpy as jnp
 
-from .._vec import dot3, norm3
+from .._vec import dot3
+from ..materials import damping_beta, effective_shear_modulus, effective_youngs_modulus
+from . import normal, rolling, tangential
+from .normal import NORMAL_REGISTRY, NormalForce
+from .rolling import ROLLING_REGISTRY
+from .tangential import TANGENTIAL_REGISTRY
 
-SQ56 = 2.0 * math.sqrt(5.0 / 6.0)
+__all__ = ["Contact", "Interaction", "Models", "ContactForces", "End", "TABLE_COLUMNS", "NORMAL_REGISTRY",
+           "TANGENTIAL_REGISTRY", "ROLLING_REGISTRY", "NormalForce", "models_of", "interaction", "sphere_table",
+           "table_end", "pair_contact", "wall_contact", "contact_forces", "normal", "tangential", "rolling"]
 
-
-def _norm(v):
-    return norm3(v)
-
-
-def _dot(a, b):
-    return dot3(a, b)
-
-
-def normal_force(delta, v_n, r_eff, m_eff, e_eff, beta, limit_normal=False):
-    """Hertz normal force with restitution damping. Returns (F_n elastic, F_n total, S_n)."""
-    d = jnp.maximum(delta, 0.0)
-    sqrt_rd = jnp.sqrt(r_eff * d)
-    fn_el = 4.0 / 3.0 * e_eff * sqrt_rd * d
-    sn = 2.0 * e_eff * sqrt_rd
-    fn = fn_el - SQ56 * beta * jnp.sqrt(sn * m_eff) * v_n
-    if limit_normal:
-        fn = jnp.maximum(fn, 0.0)
-    return fn_el, fn, sn
+#: columns of the packed sphere table (name, width): sphere centre x (m), its body's COM (m), body
+#: velocity v (m/s), body angular velocity w (rad/s), sphere radius r (m), body mass m (kg), body index
+TABLE_COLUMNS = (("x", 3), ("com", 3), ("v", 3), ("w", 3), ("r", 1), ("m", 1), ("body", 1))
 
 
-def tangential_force(xi_old, n, v_t, delta, r_eff, m_eff, g_eff, beta, mu, fn, dt):
-    """Mindlin tangential force with history and Coulomb cap. Returns (F_t on i, new xi)."""
-    xi_p = xi_old - _dot(xi_old, n)[..., None] * n
-    old_len, p_len = _norm(xi_old), _norm(xi_p)
-    xi_p = xi_p * jnp.where(p_len > 0, old_len / jnp.where(p_len > 0, p_len, 1.0), 0.0)[..., None]
-    xi = xi_p + v_t * dt
-    st = 8.0 * g_eff * jnp.sqrt(r_eff * jnp.maximum(delta, 0.0))
-    ft = -st[..., None] * xi + (SQ56 * beta * jnp.sqrt(st * m_eff))[..., None] * v_t
-    ft_len = _norm(ft)
-    cap = mu * jnp.maximum(fn, 0.0)
-    slide = ft_len > cap
-    scale = jnp.where(slide, cap / jnp.where(ft_len > 0, ft_len, 1.0), 1.0)
-    ft = ft * scale[..., None]
-    xi_slide = -ft / jnp.where(st > 0, st, 1.0)[..., None]
-    xi = jnp.where(slide[..., None], xi_slide, xi)
-    return ft, xi
+class End(NamedTuple):
+    """One end of K contacts, read from table rows (..., 15): the fields of :data:`TABLE_COLUMNS`
+    ((..., 3) or (...,)); ``body`` is a float column (cast to int32 by the kernels)."""
+
+    x: object
+    com: object
+    v: object
+    w: object
+    r: object
+    m: object
+    body: object
 
 
-def _unit_regularised(w, omega_reg):
-    """w / max(|w|, omega_reg): the direction of w, shrinking linearly below omega_reg (rad/s)."""
-    return w / jnp.maximum(_norm(w), omega_reg)[..., None]
+assert End._fields == tuple(name for name, _ in TABLE_COLUMNS)
 
 
-def rolling_torque_edem(mu_r, fn, arm, omega, omega_reg):
-    """EDEM constant directional torque on a body: -mu_r F_n R_i w_i/|w_i|.
+class Contact(NamedTuple):
+    """Geometry and kinematics of K contacts (leading axes (K,) or (W, K)), seen from body i.
 
-    arm: distance (m) from the contact point to the body's COM (R_i; for a multi-sphere seed up to
-    ~2.5 x the sphere radius); omega: the body's OWN angular velocity (rad/s); regularised below
-    ``omega_reg``. Negative (pulling) total normal forces give no torque.
+    n (K, 3) unit normal i -> j; delta (K,) overlap m (0 where not touching); touch (K,) bool;
+    v_n (K,) approach speed m/s; v_t (K, 3) tangential relative velocity m/s; r_eff (K,) m;
+    m_eff (K,) kg; arm_i, arm_j (K, 3) contact point minus COM of i, j (m); w_i, w_j (K, 3) rad/s.
+    ``arm_j`` and ``w_j`` are None for a wall.
     """
-    return -(mu_r * jnp.maximum(fn, 0.0) * arm)[..., None] * _unit_regularised(omega, omega_reg)
+
+    n: object
+    delta: object
+    touch: object
+    v_n: object
+    v_t: object
+    r_eff: object
+    m_eff: object
+    arm_i: object
+    arm_j: object
+    w_i: object
+    w_j: object
 
 
-def rolling_torque_cdt(mu_r, fn_el, r_eff, omega_rel, omega_reg):
-    """LIGGGHTS ``rolling_friction cdt``: torque on i = -mu_r F_n,el R* w_rel/|w_rel| (j gets minus),
-    with w_rel = w_i - w_j, R* the effective radius and F_n,el the elastic normal force."""
-    return -(mu_r * fn_el * r_eff)[..., None] * _unit_regularised(omega_rel, omega_reg)
+class Interaction(NamedTuple):
+    """Parameters of one kind of interaction (seed-seed or seed-wall) of one copy: E* (Pa), G* (Pa),
+    beta (<= 0), friction, rolling_friction, extra (name -> value: the models' own parameters)."""
+
+    youngs_modulus: object
+    shear_modulus: object
+    beta: object
+    friction: object
+    rolling_friction: object
+    extra: dict
 
 
-def rolling_torque_epsd(m_old, n, omega_rel, kn, r_eff, mu_r, fn_el, dt):
-    """Elastic-plastic spring-dashpot rolling resistance as LIGGGHTS ``epsd2`` (no rolling dashpot).
+class Models(NamedTuple):
+    """The registry entries a ``Config`` names (hashable: part of the compile-cache key)."""
 
-    A rolling spring torque M (history, torque on i) is incremented by -k_r w_roll dt with
-    k_r = 2.25 k_n mu_r^2 R*^2 (k_n = F_n,el / d, the secant normal stiffness) and
-    w_roll = w_rel minus its normal (twisting) part; |M| is capped at mu_r R* F_n,el (full
-    mobilisation). Returns (torque on i, new M).
+    normal: normal.NormalModel
+    tangential: tangential.TangentialModel
+    rolling: rolling.RollingModel
+
+
+class ContactForces(NamedTuple):
+    """Pipeline output of K contacts: force on i f_i (K, 3) N, torques on i and j t_i, t_j (K, 3) N m
+    (t_j None for a wall), new histories hist_t, hist_r (K, 3); all zero where not touching."""
+
+    f_i: object
+    t_i: object
+    t_j: object
+    hist_t: object
+    hist_r: object
+
+
+def models_of(cfg) -> Models:
+    """The models named by ``cfg.normal_model``, ``cfg.tangential_model``, ``cfg.rolling_model``."""
+    return Models(NORMAL_REGISTRY[cfg.normal_model], TANGENTIAL_REGISTRY[cfg.tangential_model],
+                  ROLLING_REGISTRY[cfg.rolling_model])
+
+
+def model_parameters(models: Models) -> dict:
+    """name -> default of the parameters the models declare (None = required)."""
+    return {k: v for m in models for k, v in m.parameters}
+
+
+def interaction(a, b, pair, models: Models) -> Interaction:
+    """The :class:`Interaction` of materials ``a``, ``b`` (:class:`~jaxdem.physics.materials.Material`)
+    with the pair parameters ``pair`` (:class:`~jaxdem.physics.materials.ContactPair`); the models'
+    own parameters come from ``pair.extra`` or their declared defaults (a missing required one raises
+    ValueError)."""
+    extra = dict(pair.extra)
+    for name, default in model_parameters(models).items():
+        if name not in extra:
+            if default is None:
+                raise ValueError(f"the contact model needs the parameter {name!r}: give {name}_pp and {name}_pw "
+                                 "to Params.create")
+            extra[name] = default
+    return Interaction(effective_youngs_modulus(a, b), effective_shear_modulus(a, b),
+                       damping_beta(pair.restitution), pair.friction, pair.rolling_friction, extra)
+
+
+def sphere_table(x, com, v, w, r, m, body):
+    """The packed sphere table (S, 15) from the columns of :data:`TABLE_COLUMNS`: x, com, v, w (S, 3),
+    r, m (S,), body (S,) int (stored as float)."""
+    return jnp.concatenate([x, com, v, w, r[:, None], m[:, None], body[:, None].astype(x.dtype)], axis=1)
+
+
+def table_end(rows) -> End:
+    """The named columns of gathered table rows (..., 15)."""
+    cols, k = [], 0
+    for _, width in TABLE_COLUMNS:
+        cols.append(rows[..., k] if width == 1 else rows[..., k:k + width])
+        k += width
+    return End(*cols)
+
+
+def _point_velocity(e: End, arm):
+    """Velocity (m/s) of body ``e`` at the point ``arm`` from its COM."""
+    return e.v + jnp.cross(e.w, arm)
+
+
+def _kinematics(n, delta, touch, v_rel, r_eff, m_eff, arm_i, arm_j, w_i, w_j) -> Contact:
+    """The :class:`Contact` with v_rel (K, 3) split into the approach speed v_n and the tangential part."""
+    v_n = dot3(v_rel, n)
+    return Contact(n, delta, touch, v_n, v_rel - v_n[..., None] * n, r_eff, m_eff, arm_i, arm_j, w_i, w_j)
+
+
+def pair_contact(ei: End, ej: End, valid) -> Contact:
+    """Sphere-sphere contacts of K listed pairs (ends ``ei``, ``ej``; ``valid`` (K,) bool)."""
+    d = ej.x - ei.x
+    dist = jnp.sqrt(jnp.maximum(dot3(d, d), jnp.asarray(1e-36, d.dtype)))
+    n = d / dist[..., None]
+    delta = ei.r + ej.r - dist
+    touch = valid & (delta > 0)
+    delta = jnp.where(touch, delta, 0.0)
+    c = ei.x + n * (ei.r - 0.5 * delta)[..., None]
+    arm_i, arm_j = c - ei.com, c - ej.com
+    v_rel = _point_velocity(ei, arm_i) - _point_velocity(ej, arm_j)
+    return _kinematics(n, delta, touch, v_rel, ei.r * ej.r / (ei.r + ej.r), ei.m * ej.m / (ei.m + ej.m),
+                       arm_i, arm_j, ei.w, ej.w)
+
+
+def wall_contact(e: End, delta, wall_normal, wall_velocity, listed) -> Contact:
+    """Sphere-wall contacts of (W, K) listed entries: sphere ends ``e``, overlap ``delta`` (W, K) m, unit
+    normal from the wall to the sphere ``wall_normal`` (W, K, 3), velocity of the wall surface at the
+    contact point ``wall_velocity`` (W, K or 1, 3) m/s, ``listed`` (W, K) bool."""
+    touch = listed & (delta > 0)
+    delta = jnp.where(touch, delta, 0.0)
+    n = -wall_normal  # from sphere to wall
+    arm = e.x + n * (e.r - 0.5 * delta)[..., None] - e.com
+    v_rel = _point_velocity(e, arm) - wall_velocity
+    return _kinematics(n, delta, touch, v_rel, e.r, e.m, arm, None, e.w, None)
+
+
+def contact_forces(cfg, models: Models, c: Contact, p: Interaction, hist_t, hist_r, dt) -> ContactForces:
+    """normal -> tangential -> rolling for the contacts ``c`` with parameters ``p``.
+
+    ``hist_t``, ``hist_r`` (K, 3): the tangential and rolling histories; ``dt`` (s) their increment;
+    ``cfg.limit_normal_force`` clips the total normal force at 0 (any normal model);
+    ``cfg.rolling_omega_reg`` (rad/s) goes to the rolling model.
     """
-    w_roll = omega_rel - _dot(omega_rel, n)[..., None] * n
-    m_p = m_old - _dot(m_old, n)[..., None] * n
-    kr = 2.25 * kn * mu_r**2 * r_eff**2
-    m_new = m_p - kr[..., None] * w_roll * dt
-    cap = mu_r * r_eff * fn_el
-    ln = _norm(m_new)
-    m_new = m_new * jnp.where(ln > cap, cap / jnp.where(ln > 0, ln, 1.0), 1.0)[..., None]
-    return m_new, m_new
-
-
-# ---------------------------------------------------------------------------------------------------
-# rolling-resistance models: ONE registry, name -> function with one signature
-# ---------------------------------------------------------------------------------------------------
-# Every model takes (mu_r, fn, fn_el, kn, r_eff, arm_i, arm_j, w_i, w_j, n, hist, dt, omega_reg):
-# rolling friction coefficient, total and elastic normal force (N), secant normal stiffness (N/m),
-# effective radius (m), contact point minus COM of i and of j (m; arm_j None for a wall), angular
-# velocities of i and j (rad/s; w_j None for a wall), unit normal i -> j, rolling history (torque),
-# time step (s), regularisation speed (rad/s); and returns (torque on i, torque on j, new history).
-# A new model is one function here and one line in ROLLING_REGISTRY.
-
-
-def rolling_none(mu_r, fn, fn_el, kn, r_eff, arm_i, arm_j, w_i, w_j, n, hist, dt, omega_reg):
-    """No rolling resistance: zero torques, history unchanged."""
-    zero = jnp.zeros_like(w_i)
-    return zero, zero, hist
-
-
-def rolling_edem(mu_r, fn, fn_el, kn, r_eff, arm_i, arm_j, w_i, w_j, n, hist, dt, omega_reg):
-    """EDEM constant directional torque on each body with its own w and arm (:func:`rolling_torque_edem`)."""
-    ti = rolling_torque_edem(mu_r, fn, _norm(arm_i), w_i, omega_reg)
-    tj = jnp.zeros_like(w_i) if arm_j is None else rolling_torque_edem(mu_r, fn, _norm(arm_j), w_j, omega_reg)
-    return ti, tj, hist
-
-
-def _omega_rel(w_i, w_j):
-    return w_i if w_j is None else w_i - w_j
-
-
-def rolling_cdt(mu_r, fn, fn_el, kn, r_eff, arm_i, arm_j, w_i, w_j, n, hist, dt, omega_reg):
-    """LIGGGHTS ``rolling_friction cdt`` on the relative angular velocity (:func:`rolling_torque_cdt`)."""
-    ti = rolling_torque_cdt(mu_r, fn_el, r_eff, _omega_rel(w_i, w_j), omega_reg)
-    return ti, -ti, hist
-
-
-def rolling_epsd(mu_r, fn, fn_el, kn, r_eff, arm_i, arm_j, w_i, w_j, n, hist, dt, omega_reg):
-    """LIGGGHTS ``rolling_friction epsd2`` spring with history (:func:`rolling_torque_epsd`)."""
-    ti, h = rolling_torque_epsd(hist, n, _omega_rel(w_i, w_j), kn, r_eff, mu_r, fn_el, dt)
-    return ti, -ti, h
-
-
-#: rolling-resistance models by name; ``jaxdem.simulation.ROLLING_MODELS`` and the CLI choices derive from it
-ROLLING_REGISTRY = {
-    "edem": rolling_edem,
-    "cdt": rolling_cdt,
-    "epsd": rolling_epsd,
-    "none": rolling_none,
-}
+    nf = models.normal.force(c, p)
+    if cfg.limit_normal_force:
+        nf = nf._replace(total=jnp.maximum(nf.total, 0.0))
+    ft, ht = models.tangential.force(c, p, nf.total, hist_t, dt)
+    tr_i, tr_j, hr = models.rolling.torque(c, p, nf, hist_r, dt, cfg.rolling_omega_reg)
+    m1 = c.touch[..., None]
+    f_i = jnp.where(m1, -nf.total[..., None] * c.n + ft, 0.0)
+    t_i = jnp.where(m1, jnp.cross(c.arm_i, f_i) + tr_i, 0.0)
+    t_j = None if c.arm_j is None else jnp.where(m1, jnp.cross(c.arm_j, -f_i) + tr_j, 0.0)
+    return ContactForces(f_i, t_i, t_j, jnp.where(m1, ht, 0.0), jnp.where(m1, hr, 0.0))

@@ -1,0 +1,126 @@
+"""Rolling-resistance models: ONE registry, name -> :class:`RollingModel` (torque, parameters).
+
+To add a rolling model, only this file needs to be edited (or :func:`register` called from anywhere);
+``Config(rolling_model=name)`` selects it, and ``jaxdem.simulation.ROLLING_MODELS``, the ReposeConfig
+check and the CLI choices derive from this registry.
+
+One signature for every model:
+
+``torque(c, p, nf, hist, dt, omega_reg) -> (T_i, T_j, hist)``
+    ``c`` (:class:`~jaxdem.physics.contact.Contact`): unit normal ``c.n`` (K, 3) from i to j, ``c.r_eff``
+    (K,) m, arms ``c.arm_i``, ``c.arm_j`` (K, 3) m (contact point minus the body COM; ``arm_j`` None for a
+    wall), angular velocities ``c.w_i``, ``c.w_j`` (K, 3) rad/s (``w_j`` None for a wall); ``p``
+    (:class:`~jaxdem.physics.contact.Interaction`): ``p.rolling_friction`` mu_r, ``p.extra``; ``nf``
+    (:class:`~jaxdem.physics.contact.normal.NormalForce`): total and elastic normal force (N), secant
+    stiffness (N/m); ``hist`` (K, 3) the rolling history (N m: a spring torque); ``dt`` (s);
+    ``omega_reg`` (rad/s) the regularisation of w/|w|. Returns the torques on i and on j (K, 3) N m
+    and the new history (the pipeline zeroes them where the spheres do not touch).
+
+``edem``: EDEM constant directional torque -mu_r F_n R_i w_i/|w_i| on each body with its OWN w and
+R_i = |contact point - COM|; ``cdt``: LIGGGHTS ``rolling_friction cdt`` on the relative w;
+``epsd``: LIGGGHTS ``epsd2`` rolling spring with history; ``none``: no rolling resistance.
+"""
+from __future__ import annotations
+
+from typing import Callable, NamedTuple
+
+import jax.numpy as jnp
+
+from .._vec import dot3, norm3
+
+
+class RollingModel(NamedTuple):
+    """A registry entry: ``torque(c, p, nf, hist, dt, omega_reg)`` and the declared parameters
+    ((name, default) pairs)."""
+
+    torque: Callable
+    parameters: tuple = ()
+
+
+def _unit_regularised(w, omega_reg):
+    """w / max(|w|, omega_reg): the direction of w, shrinking linearly below omega_reg (rad/s)."""
+    return w / jnp.maximum(norm3(w), omega_reg)[..., None]
+
+
+def rolling_torque_edem(mu_r, fn, arm, omega, omega_reg):
+    """EDEM constant directional torque on a body: -mu_r F_n R_i w_i/|w_i| (N m, (K, 3)).
+
+    arm: distance (m) from the contact point to the body's COM (R_i; for a multi-sphere seed up to
+    ~2.5 x the sphere radius); fn (N) the total normal force (negative: no torque); omega (K, 3): the
+    body's OWN angular velocity (rad/s); regularised below ``omega_reg`` (rad/s).
+    """
+    return -(mu_r * jnp.maximum(fn, 0.0) * arm)[..., None] * _unit_regularised(omega, omega_reg)
+
+
+def rolling_torque_cdt(mu_r, fn_el, r_eff, omega_rel, omega_reg):
+    """LIGGGHTS ``rolling_friction cdt``: torque on i = -mu_r F_n,el R* w_rel/|w_rel| (N m; j gets minus),
+    with w_rel = w_i - w_j (rad/s), R* the effective radius (m) and F_n,el the elastic normal force (N)."""
+    return -(mu_r * fn_el * r_eff)[..., None] * _unit_regularised(omega_rel, omega_reg)
+
+
+def rolling_torque_epsd(m_old, n, omega_rel, kn, r_eff, mu_r, fn_el, dt):
+    """Elastic-plastic spring-dashpot rolling resistance as LIGGGHTS ``epsd2`` (no rolling dashpot).
+
+    A rolling spring torque M (history (K, 3), N m, on i) is incremented by -k_r w_roll dt with
+    k_r = 2.25 k_n mu_r^2 R*^2 (k_n (N/m) = F_n,el / d, the secant normal stiffness) and
+    w_roll = w_rel minus its normal (twisting) part; |M| is capped at mu_r R* F_n,el (full
+    mobilisation). Returns (torque on i, new M), both (K, 3) N m.
+    """
+    w_roll = omega_rel - dot3(omega_rel, n)[..., None] * n
+    m_p = m_old - dot3(m_old, n)[..., None] * n
+    kr = 2.25 * kn * mu_r**2 * r_eff**2
+    m_new = m_p - kr[..., None] * w_roll * dt
+    cap = mu_r * r_eff * fn_el
+    ln = norm3(m_new)
+    m_new = m_new * jnp.where(ln > cap, cap / jnp.where(ln > 0, ln, 1.0), 1.0)[..., None]
+    return m_new, m_new
+
+
+def _omega_rel(c):
+    """w_i - w_j (rad/s); w_i for a wall contact."""
+    return c.w_i if c.w_j is None else c.w_i - c.w_j
+
+
+def none(c, p, nf, hist, dt, omega_reg):
+    """No rolling resistance: zero torques, history unchanged."""
+    zero = jnp.zeros_like(c.w_i)
+    return zero, zero, hist
+
+
+def edem(c, p, nf, hist, dt, omega_reg):
+    """EDEM constant directional torque on each body with its own w and arm (:func:`rolling_torque_edem`)."""
+    mu_r, fn = p.rolling_friction, nf.total
+    ti = rolling_torque_edem(mu_r, fn, norm3(c.arm_i), c.w_i, omega_reg)
+    tj = jnp.zeros_like(c.w_i) if c.arm_j is None else rolling_torque_edem(mu_r, fn, norm3(c.arm_j), c.w_j, omega_reg)
+    return ti, tj, hist
+
+
+def cdt(c, p, nf, hist, dt, omega_reg):
+    """LIGGGHTS ``rolling_friction cdt`` on the relative angular velocity (:func:`rolling_torque_cdt`)."""
+    ti = rolling_torque_cdt(p.rolling_friction, nf.elastic, c.r_eff, _omega_rel(c), omega_reg)
+    return ti, -ti, hist
+
+
+def epsd(c, p, nf, hist, dt, omega_reg):
+    """LIGGGHTS ``rolling_friction epsd2`` spring with history (:func:`rolling_torque_epsd`)."""
+    ti, h = rolling_torque_epsd(hist, c.n, _omega_rel(c), nf.stiffness, c.r_eff, p.rolling_friction, nf.elastic, dt)
+    return ti, -ti, h
+
+
+#: rolling-resistance models by name; ``jaxdem.simulation.ROLLING_MODELS`` and the CLI choices derive from it
+ROLLING_REGISTRY: dict = {}
+
+
+def register(name: str, torque: Callable, parameters: dict | None = None, replace: bool = False) -> RollingModel:
+    """Register the rolling model ``name``; ``parameters``: name -> default (None = required) of its own
+    parameters. An existing name is refused unless ``replace``. Returns the entry."""
+    if name in ROLLING_REGISTRY and not replace:
+        raise ValueError(f"rolling model {name!r} is already registered (pass replace=True to change it)")
+    ROLLING_REGISTRY[name] = RollingModel(torque, tuple((parameters or {}).items()))
+    return ROLLING_REGISTRY[name]
+
+
+register("edem", edem)
+register("cdt", cdt)
+register("epsd", epsd)
+register("none", none)

@@ -59,7 +59,8 @@ def expected_classical_runs(replicates: int, verify_replicates: int, n_factors: 
 
 @dataclass
 class ClassicalResult:
-    stages: dict                 # name -> xr.Dataset (pb_design, pb_runs, pb_screening, ascent, bbd_design, bbd_runs, rsm, solution_set, verification)
+    stages: dict                 # name -> xr.Dataset (pb_design, pb_runs, pb_screening, ascent, ascent_runs,
+    #                              bbd_design, bbd_runs, rsm, solution_set, verification)
     screening: object            # surrogate.screening.ScreeningResult
     significant: list
     ascent: pd.DataFrame
@@ -101,25 +102,92 @@ def _light(ds: xr.Dataset) -> xr.Dataset:
         [d for d in ("sphere", "xyz") if d in ds.dims], errors="ignore")
 
 
+@dataclass
+class _Record:
+    """What the stages collect, in stage order: notes, stage Datasets, DEM piles and DEM seconds per stage."""
+
+    notes: list = field(default_factory=list)
+    stages: dict = field(default_factory=dict)
+    runs: dict = field(default_factory=dict)
+    dem_seconds: dict = field(default_factory=dict)
+
+    def dem(self, stage: str, ds: xr.Dataset) -> None:
+        """Count a stage's DEM piles and DEM wall seconds (from its store)."""
+        self.runs[stage], self.dem_seconds[stage] = _piles(ds), _dem_seconds(ds)
+
+
 def classical_procedure(runner: DemRunner, observed: float, *, replicates: int = 2, verify_replicates: int = 3,
                         levels: str = "table2", seed: int = 0, alpha: float = 0.05, n_starts: int = 50,
                         n_iso: int = 2000, log=print) -> ClassicalResult:
-    """Run the classical procedure against the observed angle (see module docstring)."""
-    from surrogate.ascent import ascent_table
-    from surrogate.coding import Factor
-    from surrogate.designs import box_behnken, plackett_burman, steepest_ascent_path
-    from surrogate.optimize import optimize_target
-    from surrogate.rsm import fit_quadratic
-    from surrogate.screening import analyze_pb
+    """Run the classical procedure against the observed angle (the stages of the module docstring).
 
+    Stages: :func:`_screening_stage`, :func:`_ascent_stage`, :func:`_box_behnken_stage`,
+    :func:`_response_surface_stage`, :func:`_verification_stage`.
+
+    Parameters
+    ----------
+    runner : DemRunner
+        The DEM (one resumable store per stage).
+    observed : float
+        The lab's repose angle (deg).
+    replicates, verify_replicates : int
+        Piles per design run; piles at the optimum.
+    levels : str
+        The PB levels (:func:`~inference.virtual.lab.pb_factors`).
+    seed : int
+        Seed of the designs' run order and of the optimiser.
+    alpha : float
+        Significance level named in the log.
+    n_starts, n_iso : int
+        Optimiser starts and iso-surface points (:func:`surrogate.optimize.optimize_target`).
+    log : callable
+        Progress lines.
+
+    Returns
+    -------
+    ClassicalResult
+        Every stage's Dataset, the fitted objects, the estimate and its verification.
+    """
     t0 = time.perf_counter()
-    notes, stages, runs, dem_s = [], {}, {}, {}
+    rec = _Record()
     factors = pb_factors(levels)
     box = {f.name: f for f in factors}
     centre = pb_centre(levels)
-    per_batch = max(1, runner.batch_size // replicates)
+    scr, eff, sig, chosen = _screening_stage(runner, factors, replicates, seed, alpha, log, rec)
+    asc, best_point, best = _ascent_stage(runner, box, eff, chosen, centre, observed, replicates,
+                                          max(1, runner.batch_size // replicates), log, rec)
+    bbd_f, bbd, yb, ok = _box_behnken_stage(runner, box, chosen, centre, best_point, best, replicates, seed, rec)
+    rsm, sol = _response_surface_stage(bbd, yb, ok, bbd_f, observed, seed, n_starts, n_iso, rec)
+    estimate = {**centre, **sol.best}
+    ver = _verification_stage(runner, estimate, sol, observed, verify_replicates, log, rec)
+    return ClassicalResult(stages=rec.stages, screening=scr, significant=sig, ascent=asc, bbd_factors=bbd_f,
+                           rsm=rsm, solution=sol, estimate=estimate, verification=ver, runs=rec.runs,
+                           dem_seconds=rec.dem_seconds, seconds=time.perf_counter() - t0, notes=rec.notes)
 
-    # 1. Plackett-Burman ------------------------------------------------------------------------
+
+def _screening_stage(runner: DemRunner, factors: list, replicates: int, seed: int, alpha: float, log,
+                     rec: _Record):
+    """1. Plackett-Burman: design, DEM, main-effects screening, the three factors to carry on.
+
+    Parameters
+    ----------
+    runner, replicates, seed, alpha, log
+        As :func:`classical_procedure`.
+    factors : list of Factor
+        The nine parameters at the PB levels.
+    rec : _Record
+        Collects the notes, stages (``pb_design``, ``pb_runs``, ``pb_screening``) and piles.
+
+    Returns
+    -------
+    tuple
+        ``(screening, effects of the nine, significant names, chosen names in the paper's order)``.
+    """
+    from surrogate.coding import Factor
+    from surrogate.designs import plackett_burman
+    from surrogate.screening import analyze_pb
+
+    box = {f.name: f for f in factors}
     pb = plackett_burman(factors, n_center=3, n_dummy=2, seed=seed)
     nat = pb["natural"].values
     names_pb = [str(f) for f in pb.factor.values]
@@ -131,31 +199,60 @@ def classical_procedure(runner: DemRunner, observed: float, *, replicates: int =
     if keep.all():
         scr = analyze_pb(nat, y, all_factors, response="repose_angle")
     else:  # 12 factorial runs are needed for 11 columns: without a run, screen the nine without the dummies
-        notes.append(f"PB runs {np.flatnonzero(~keep).tolist()} gave no measurable pile: left out, and the two "
-                     "dummy columns dropped from the screening model")
+        rec.notes.append(f"PB runs {np.flatnonzero(~keep).tolist()} gave no measurable pile: left out, and the two "
+                         "dummy columns dropped from the screening model")
         scr = analyze_pb(nat[keep][:, cols], y[keep], factors, response="repose_angle")
-    pb["repose_angle"] = ("run", y, {"units": "degree", "long_name": "mean silhouette angle over the replicate piles"})
+    pb["repose_angle"] = ("run", y, {"units": "degree",
+                                     "long_name": "mean silhouette angle over the replicate piles"})
     pb["piles_measured"] = ("run", n_ok)
-    stages["pb_design"] = pb
-    stages["pb_runs"] = _light(ds)
-    stages["pb_screening"] = scr.to_dataset()
-    runs["plackett_burman"], dem_s["plackett_burman"] = _piles(ds), _dem_seconds(ds)
+    rec.stages["pb_design"] = pb
+    rec.stages["pb_runs"] = _light(ds)
+    rec.stages["pb_screening"] = scr.to_dataset()
+    rec.dem("plackett_burman", ds)
     eff = scr.effects.loc[[n for n in PARAMETER_NAMES]]
     sig = [n for n in scr.significant if n in PARAMETER_NAMES]
     log(f"  PB: significant (p < {alpha}): {sig or 'none'}; curvature p {scr.curvature['p']:.3g}")
     chosen = list(sig)
     if len(chosen) < 3:
         extra = [n for n in eff.sort_values("p").index if n not in chosen][: 3 - len(chosen)]
-        notes.append(f"screening found {len(sig)} significant parameter(s) ({', '.join(sig) or 'none'}); "
-                     f"a Box-Behnken design needs three: added {', '.join(extra)} (next smallest p)")
+        rec.notes.append(f"screening found {len(sig)} significant parameter(s) ({', '.join(sig) or 'none'}); "
+                         f"a Box-Behnken design needs three: added {', '.join(extra)} (next smallest p)")
         chosen += extra
     chosen = [n for n in PARAMETER_NAMES if n in chosen]  # paper order
+    return scr, eff, sig, chosen
 
-    # 2. steepest ascent (equal steps, stop when the observed angle is reached) -------------------
-    sig_f = [box[n] for n in chosen]
+
+def _ascent_stage(runner: DemRunner, box: dict, eff: pd.DataFrame, chosen: list, centre: dict, observed: float,
+                  replicates: int, per_batch: int, log, rec: _Record):
+    """2. Steepest ascent: equal steps, run in batches until the observed angle is reached; the closest step.
+
+    Parameters
+    ----------
+    runner, observed, replicates, log
+        As :func:`classical_procedure`.
+    box : dict
+        Name -> PB factor.
+    eff : pandas.DataFrame
+        The screening effects (their signs give the directions).
+    chosen : list of str
+        The factors of the path.
+    centre : dict
+        The PB centre (the other parameters).
+    per_batch : int
+        Path points per DEM batch.
+    rec : _Record
+        Collects the notes, stages (``ascent``, ``ascent_runs``) and piles.
+
+    Returns
+    -------
+    tuple
+        ``(ascent table, natural values of the closest step, its index)``.
+    """
+    from surrogate.ascent import ascent_table
+    from surrogate.designs import steepest_ascent_path
+
     directions = [1 if eff.loc[n, "effect"] >= 0 else -1 for n in chosen]
-    path = steepest_ascent_path(sig_f, N_ASCENT_STEPS, directions=directions)
-    pts = path["natural"].values
+    pts = steepest_ascent_path([box[n] for n in chosen], N_ASCENT_STEPS, directions=directions)["natural"].values
     done = 0
     while done < len(pts):
         done = min(len(pts), done + per_batch)
@@ -163,23 +260,52 @@ def classical_procedure(runner: DemRunner, observed: float, *, replicates: int =
         ya, _ = _response(ds_a)
         if np.nanmax(ya) >= observed:
             break
-    asc_df = pd.DataFrame(pts[:done], columns=chosen)
-    asc_df["repose_angle"] = ya
     fin = np.isfinite(ya)
     if not fin.any():
         raise RuntimeError("no ascent step gave a measurable pile")
     if not fin.all():
-        notes.append(f"ascent steps {(np.flatnonzero(~fin) + 1).tolist()} gave no measurable pile (not candidates)")
-    asc = ascent_table(asc_df.assign(repose_angle=np.where(fin, ya, 1e9)), chosen, "repose_angle", observed)
+        rec.notes.append(f"ascent steps {(np.flatnonzero(~fin) + 1).tolist()} gave no measurable pile "
+                         "(not candidates)")
+    asc_df = pd.DataFrame(pts[:done], columns=chosen).assign(repose_angle=np.where(fin, ya, 1e9))
+    asc = ascent_table(asc_df, chosen, "repose_angle", observed)
     asc["repose_angle"] = ya
     asc.loc[~fin, ["relative_error_signed_percent", "relative_error_percent"]] = np.nan
     best = int(np.flatnonzero(asc["best"].to_numpy())[0])
     if np.nanmax(ya) < observed:
-        notes.append(f"the steepest-ascent path never reached the observed {observed:.2f} deg (max {np.nanmax(ya):.2f}); "
-                     f"the closest step is step {best + 1}")
+        rec.notes.append(f"the steepest-ascent path never reached the observed {observed:.2f} deg "
+                         f"(max {np.nanmax(ya):.2f}); the closest step is step {best + 1}")
     elif ya[0] >= observed:
-        notes.append(f"the first ascent step is already at or above the observed angle ({ya[0]:.2f} deg)")
+        rec.notes.append(f"the first ascent step is already at or above the observed angle ({ya[0]:.2f} deg)")
     log(f"  ascent: {done} of {len(pts)} steps, closest step {best + 1} ({ya[best]:.2f} deg)")
+    rec.stages["ascent"] = _ascent_dataset(asc, box, chosen, directions, observed, len(pts), per_batch)
+    rec.stages["ascent_runs"] = _light(ds_a)
+    rec.dem("steepest_ascent", ds_a)
+    return asc, pts[best], best
+
+
+def _ascent_dataset(asc: pd.DataFrame, box: dict, chosen: list, directions: list, observed: float,
+                    steps_planned: int, per_batch: int) -> xr.Dataset:
+    """The ascent stage as a Dataset (dim ``run`` = the steps run; ``factor`` = the path factors).
+
+    Parameters
+    ----------
+    asc : pandas.DataFrame
+        The ascent table (one row per step run).
+    box : dict
+        Name -> PB factor (units).
+    chosen, directions : list
+        The path factors and their directions (+1 / -1).
+    observed : float
+        The target angle.
+    steps_planned, per_batch : int
+        Recorded in the attrs.
+
+    Returns
+    -------
+    xarray.Dataset
+        Natural values, angle, relative errors, ``best``, ``direction`` and the rule in the attrs.
+    """
+    done = len(asc)
     asc_ds = xr.Dataset({n: ("run", asc[n].to_numpy(), {"units": box[n].units}) for n in chosen},
                         coords={"run": np.arange(1, done + 1)})
     for c in ("repose_angle", "relative_error_signed_percent", "relative_error_percent"):
@@ -189,59 +315,151 @@ def classical_procedure(runner: DemRunner, observed: float, *, replicates: int =
     asc_ds = asc_ds.assign_coords(factor=chosen)
     asc_ds.attrs.update(rule="equal coded steps across the PB box (Tao et al. 2023, Table 4), stopped after the "
                              "batch in which the angle reached the observed value; best = smallest relative error",
-                        observed=observed, steps_planned=len(pts), steps_run=done, batch_points=per_batch)
-    stages["ascent"] = asc_ds
-    stages["ascent_runs"] = _light(ds_a)
-    runs["steepest_ascent"], dem_s["steepest_ascent"] = _piles(ds_a), _dem_seconds(ds_a)
+                        observed=observed, steps_planned=steps_planned, steps_run=done, batch_points=per_batch)
+    return asc_ds
 
-    # 3. Box-Behnken around the closest step ---------------------------------------------------
+
+def _bbd_factors(box: dict, chosen: list, best_point, notes: list) -> tuple[list, dict, float]:
+    """The Box-Behnken box: the paper's relative widths around the closest ascent step, inside the PB box.
+
+    Parameters
+    ----------
+    box : dict
+        Name -> PB factor.
+    chosen : list of str
+        The BBD factors.
+    best_point : array_like
+        Natural values of the closest ascent step (in ``chosen`` order).
+    notes : list
+        Collects what was moved or assumed.
+
+    Returns
+    -------
+    tuple
+        ``(BBD factors, relative widths of Table 5, their mean for any other factor)``.
+    """
+    from surrogate.coding import Factor
+
     rel = bbd_relative_widths()
     rel_default = float(np.mean(list(rel.values())))
     bbd_f = []
     for j, n in enumerate(chosen):
         f = box[n]
         w = rel.get(n, rel_default) * (f.high - f.low)
-        c = float(pts[best, j])
+        c = float(best_point[j])
         lo, hi = c - w / 2, c + w / 2
         if lo < f.low or hi > f.high:
             shift = (f.low - lo) if lo < f.low else (f.high - hi)
             notes.append(f"BBD range of {n} [{lo:.4g}, {hi:.4g}] moved by {shift:+.4g} to stay inside the PB box")
             lo, hi = lo + shift, hi + shift
         if n not in rel:
-            notes.append(f"{n} is not a factor of the paper's Table 5: its BBD width is the mean relative width {rel_default:.2f}")
+            notes.append(f"{n} is not a factor of the paper's Table 5: its BBD width is the mean relative width "
+                         f"{rel_default:.2f}")
         bbd_f.append(Factor(n, lo, hi, f.units))
+    return bbd_f, rel, rel_default
+
+
+def _box_behnken_stage(runner: DemRunner, box: dict, chosen: list, centre: dict, best_point, best: int,
+                       replicates: int, seed: int, rec: _Record):
+    """3. Box-Behnken around the closest ascent step, simulated.
+
+    Parameters
+    ----------
+    runner, replicates, seed
+        As :func:`classical_procedure` (the design's run order uses ``seed + 1``).
+    box, chosen, best_point
+        As :func:`_bbd_factors`.
+    centre : dict
+        The PB centre (the other parameters).
+    best : int
+        Index of the closest ascent step (recorded).
+    rec : _Record
+        Collects the notes, stages (``bbd_design``, ``bbd_runs``) and piles.
+
+    Returns
+    -------
+    tuple
+        ``(BBD factors, design Dataset, replicate-mean angles, runs with a measured pile)``.
+    """
+    from surrogate.designs import box_behnken
+
+    bbd_f, rel, rel_default = _bbd_factors(box, chosen, best_point, rec.notes)
     bbd = box_behnken(bbd_f, n_center=5, seed=seed + 1)
     ds_b = runner.run("bbd", "bbd", design_frame(bbd["natural"].values, chosen, centre, 0), replicates)
     yb, nb = _response(ds_b)
     ok = nb > 0
     if not ok.all():
-        notes.append(f"BBD runs {np.flatnonzero(~ok).tolist()} had no measurable pile and were left out of the fit")
-    bbd["repose_angle"] = ("run", yb, {"units": "degree", "long_name": "mean silhouette angle over the replicate piles"})
+        rec.notes.append(f"BBD runs {np.flatnonzero(~ok).tolist()} had no measurable pile and were left out of "
+                         "the fit")
+    bbd["repose_angle"] = ("run", yb, {"units": "degree",
+                                       "long_name": "mean silhouette angle over the replicate piles"})
     bbd["relative_width"] = ("factor", [rel.get(n, rel_default) for n in chosen])
     bbd.attrs.update(centre_from_ascent_step=best + 1, widths="paper Table 5 range / PB range per factor")
-    stages["bbd_design"] = bbd
-    stages["bbd_runs"] = _light(ds_b)
-    runs["box_behnken"], dem_s["box_behnken"] = _piles(ds_b), _dem_seconds(ds_b)
+    rec.stages["bbd_design"] = bbd
+    rec.stages["bbd_runs"] = _light(ds_b)
+    rec.dem("box_behnken", ds_b)
+    return bbd_f, bbd, yb, ok
 
-    # 4. quadratic RSM and target optimisation ------------------------------------------------
+
+def _response_surface_stage(bbd: xr.Dataset, yb, ok, bbd_f: list, observed: float, seed: int, n_starts: int,
+                            n_iso: int, rec: _Record):
+    """4. Quadratic RSM on the replicate means and target optimisation to the observed angle.
+
+    Parameters
+    ----------
+    bbd, yb, ok, bbd_f
+        From :func:`_box_behnken_stage`.
+    observed, seed, n_starts, n_iso
+        As :func:`classical_procedure`.
+    rec : _Record
+        Collects the notes and stages (``rsm``, ``solution_set``).
+
+    Returns
+    -------
+    tuple
+        ``(QuadraticRSM, TargetSolution)``.
+    """
+    from surrogate.optimize import optimize_target
+    from surrogate.rsm import fit_quadratic
+
     rsm = fit_quadratic(bbd["natural"].values[ok], yb[ok], bbd_f, response="repose_angle")
-    stages["rsm"] = rsm.to_dataset()
+    rec.stages["rsm"] = rsm.to_dataset()
     lo_d, hi_d = float(np.min(yb[ok])), float(np.max(yb[ok]))
     kw = {}
     if not lo_d < observed < hi_d:
         kw = dict(low=min(lo_d, observed) - 1.0, high=max(hi_d, observed) + 1.0)
-        notes.append(f"the observed {observed:.2f} deg lies outside the BBD responses [{lo_d:.2f}, {hi_d:.2f}]: "
-                     "desirability limits widened by 1 deg")
+        rec.notes.append(f"the observed {observed:.2f} deg lies outside the BBD responses [{lo_d:.2f}, "
+                         f"{hi_d:.2f}]: desirability limits widened by 1 deg")
     sol = optimize_target(rsm, observed, seed=seed, n_starts=n_starts, n_iso=n_iso, **kw)
     if not sol.reachable:
-        notes.append("the RSM does not reach the observed angle inside the BBD box: optimum = closest approach, "
-                     "empty solution set")
+        rec.notes.append("the RSM does not reach the observed angle inside the BBD box: optimum = closest "
+                         "approach, empty solution set")
     sset = sol.to_dataset()
     sset.attrs["ranges"] = str(sol.ranges)
-    stages["solution_set"] = sset
-    estimate = {**centre, **sol.best}
+    rec.stages["solution_set"] = sset
+    return rsm, sol
 
-    # 5. verification at the optimum ----------------------------------------------------------
+
+def _verification_stage(runner: DemRunner, estimate: dict, sol, observed: float, verify_replicates: int, log,
+                        rec: _Record) -> dict:
+    """5. The optimum (other parameters at the PB centre) on new packings; the paper's relative error.
+
+    Parameters
+    ----------
+    runner, observed, verify_replicates, log
+        As :func:`classical_procedure`.
+    estimate : dict
+        All nine parameters.
+    sol : TargetSolution
+        The optimum (its predicted angle is recorded).
+    rec : _Record
+        Collects the stage ``verification`` and its piles.
+
+    Returns
+    -------
+    dict
+        Angle mean, sd and n, bulk density mean, relative error (%), the RSM's prediction.
+    """
     ds_v = runner.run("verify", "verify", design_frame(np.array([[estimate[n] for n in PARAMETER_NAMES]]),
                                                       PARAMETER_NAMES, {}, 0), verify_replicates)
     va = ds_v[ANGLE].values[0].astype(float)
@@ -253,10 +471,8 @@ def classical_procedure(runner: DemRunner, observed: float, *, replicates: int =
            "rsm_predicted": float(sol.best_predicted)}
     vds = _light(ds_v)
     vds.attrs.update({f"verification_{k}": v for k, v in ver.items()})
-    stages["verification"] = vds
-    runs["verification"], dem_s["verification"] = _piles(ds_v), _dem_seconds(ds_v)
-    log(f"  RSM optimum " + ", ".join(f"{n}={v:.4g}" for n, v in sol.best.items())
+    rec.stages["verification"] = vds
+    rec.dem("verification", ds_v)
+    log("  RSM optimum " + ", ".join(f"{n}={v:.4g}" for n, v in sol.best.items())
         + f"; verification {vm:.2f} deg vs observed {observed:.2f} ({ver['relative_error_percent']:.1f} %)")
-    return ClassicalResult(stages=stages, screening=scr, significant=sig, ascent=asc, bbd_factors=bbd_f, rsm=rsm,
-                           solution=sol, estimate=estimate, verification=ver, runs=runs, dem_seconds=dem_s,
-                           seconds=time.perf_counter() - t0, notes=notes)
+    return ver

@@ -77,36 +77,64 @@ def cell_coords(x, lower, cell_size, shape):
     return jnp.clip(ijk, 0, jnp.asarray(shape, jnp.int32) - 1)
 
 
-def build_pairs(x, radius, body, *, lower, cell_size, shape, max_per_cell, skin, capacity):
-    """Build the half pair list of one copy. Returns (i, j, n_pairs, max_cell).
-
-    x (S, 3), radius (S,), body (S,) int. i, j (capacity,) int32 sorted by key; padding slots
-    hold i = j = 0 and lie at indices >= min(n_pairs, capacity).
-    """
-    S = x.shape[0]
+def _cell_table(x, radius, body, lower, cell_size, shape, skin):
+    """Spheres of one copy binned in the cell grid: cell coordinates ijk (S, 3), first slot ``start``
+    (C,) and occupancy ``count`` (C,) of every cell, and one row per sphere in cell order (S, 6): x, y, z
+    (m), r + skin/2 (m), body, index (as floats): ONE row gather per candidate (XLA's CPU gathers cost
+    per index, not per byte)."""
     nx, ny, nz = shape
-    ncell = nx * ny * nz
     ijk = cell_coords(x, lower, cell_size, shape)
     cid = (ijk[:, 0] * ny + ijk[:, 1]) * nz + ijk[:, 2]
     order = jnp.argsort(cid).astype(jnp.int32)
     # occupancy by a scatter-add and the first slot of each cell by an exclusive cumsum (8x cheaper
     # on XLA CPU than two searchsorted over all cells)
-    count = jnp.zeros(ncell, jnp.int32).at[cid].add(1)
+    count = jnp.zeros(nx * ny * nz, jnp.int32).at[cid].add(1)
     start = jnp.cumsum(count, dtype=jnp.int32) - count
-    max_cell = jnp.max(count)
+    ii = jnp.arange(x.shape[0], dtype=jnp.int32)
+    table = jnp.concatenate([x, (radius + 0.5 * skin)[:, None], body[:, None].astype(x.dtype),
+                             ii[:, None].astype(x.dtype)], axis=1)[order]
+    return ijk, start, count, table
+
+
+def _store_kept(keys, fill, ok, jj, tri, capacity):
+    """Write the pair keys min(i, j) S + max(i, j) of the kept candidates ``ok`` (S, M) (sphere i = row,
+    candidate jj (S, M)) into ``keys`` (capacity,) from slot ``fill`` on. The slot of each kept candidate
+    is the sphere's offset (a cumsum over S) + its rank within the row (a small triangular matmul with
+    ``tri``); a cumsum over all S x M candidates is slow on XLA CPU. Returns (keys, new fill)."""
+    S = ok.shape[0]
+    ii = jnp.arange(S, dtype=jnp.int32)
+    okv = ok.astype(tri.dtype)
+    cnt = jnp.sum(ok, axis=1, dtype=jnp.int32)
+    first = fill + jnp.cumsum(cnt, dtype=jnp.int32) - cnt
+    rank = (okv @ tri).astype(jnp.int32)  # number kept in columns <= k
+    pos = jnp.where(ok, first[:, None] + rank - 1, capacity)
+    a = jnp.minimum(ii[:, None], jj)
+    b = jnp.maximum(ii[:, None], jj)
+    keys = keys.at[pos.ravel()].set((a * S + b).ravel(), mode="drop")
+    return keys, fill + jnp.sum(cnt, dtype=jnp.int32)
+
+
+def build_pairs(x, radius, body, *, lower, cell_size, shape, max_per_cell, skin, capacity):
+    """Build the half pair list of one copy. Returns (i, j, n_pairs, max_cell).
+
+    x (S, 3) m, radius (S,) m, body (S,) int; the static grid (lower corner m, cell_size m, shape),
+    max_per_cell and capacity (ints), skin (m). i, j (capacity,) int32 sorted by key; padding slots hold
+    i = j = 0 and lie at indices >= min(n_pairs, capacity); n_pairs the true count (may exceed the
+    capacity), max_cell the fullest cell's occupancy.
+    """
+    S = x.shape[0]
+    _, ny, nz = shape
+    ijk, start, count, table = _cell_table(x, radius, body, lower, cell_size, shape, skin)
     M = max_per_cell
     kk = jnp.arange(M, dtype=jnp.int32)
     ii = jnp.arange(S, dtype=jnp.int32)
     shape_a = jnp.asarray(shape, jnp.int32)
-    # one row per sphere in cell order (x, y, z, r + skin/2, body, index): ONE row gather per
-    # candidate (XLA's CPU gathers cost per index, not per byte)
-    table = jnp.concatenate([x, (radius + 0.5 * skin)[:, None], body[:, None].astype(x.dtype),
-                             ii[:, None].astype(x.dtype)], axis=1)[order]
     own_r = radius + 0.5 * skin
     own_b = body.astype(x.dtype)
     tri = jnp.triu(jnp.ones((M, M), x.dtype))  # tri[k, l] = 1 for k <= l
 
     def scan_offset(carry, off):
+        """Candidates in the cell at offset ``off`` of every sphere's cell, kept ones stored."""
         keys, fill = carry
         nb = ijk + off[None, :]
         inside = jnp.all((nb >= 0) & (nb < shape_a[None, :]), axis=1)
@@ -122,17 +150,7 @@ def build_pairs(x, radius, body, *, lower, cell_size, shape, max_per_cell, skin,
         d = rows[..., :3] - x[:, None, :]
         cut = own_r[:, None] + rows[..., 3]
         ok = ok & (dot3(d, d) < cut * cut)
-        # slot of each kept candidate: sphere offset (cumsum over S) + rank within the row (a
-        # small triangular matmul); a cumsum over all S x M candidates is slow on XLA CPU
-        okv = ok.astype(x.dtype)
-        cnt = jnp.sum(ok, axis=1, dtype=jnp.int32)
-        first = fill + jnp.cumsum(cnt, dtype=jnp.int32) - cnt
-        rank = (okv @ tri).astype(jnp.int32)  # number kept in columns <= k
-        pos = jnp.where(ok, first[:, None] + rank - 1, capacity)
-        a = jnp.minimum(ii[:, None], jj)
-        b = jnp.maximum(ii[:, None], jj)
-        keys = keys.at[pos.ravel()].set((a * S + b).ravel(), mode="drop")
-        return (keys, fill + jnp.sum(cnt, dtype=jnp.int32)), None
+        return _store_kept(keys, fill, ok, jj, tri, capacity), None
 
     init = (jnp.full(capacity, S * S, jnp.int32), jnp.int32(0))
     (keys, n_pairs), _ = jax.lax.scan(scan_offset, init, jnp.asarray(HALF_STENCIL))
@@ -140,7 +158,7 @@ def build_pairs(x, radius, body, *, lower, cell_size, shape, max_per_cell, skin,
     valid = keys < S * S
     pi = jnp.where(valid, keys // S, 0)
     pj = jnp.where(valid, keys % S, 0)
-    return pi, pj, n_pairs, max_cell
+    return pi, pj, n_pairs, jnp.max(count)
 
 
 def count_pairs_numpy(x, radius, body, skin):

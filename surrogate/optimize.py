@@ -154,10 +154,71 @@ def _project(model, grad, x, target, iters=60, tol=1e-9):
 
 def optimize_target(model, target: float, *, low: float | None = None, high: float | None = None,
                     n_starts: int = 50, n_iso: int = 2000, seed: int = 0, tol: float = 1e-6) -> TargetSolution:
-    """Find settings in the design box whose predicted response equals ``target``; see module docstring."""
+    """Find settings in the design box whose predicted response equals ``target``; see module docstring.
+
+    Steps: check the target and limits (:func:`_check_target`), maximise the desirability from ``n_starts``
+    seeded starts and polish onto the surface (:func:`_local_solutions`), rank them (:func:`_solutions_table`),
+    sample the iso-surface (:func:`_iso_surface`) and find each factor's extremes on it (:func:`_iso_extremes`).
+
+    Parameters
+    ----------
+    model
+        A fitted surface with ``factors`` and ``predict_coded`` (optionally ``gradient_coded``, ``y``, and
+        ``predict_coded(..., return_se=True)``), e.g. :class:`~surrogate.rsm.QuadraticRSM`.
+    target : float
+        The response to hit.
+    low, high : float, optional
+        Desirability limits (default: the observed response range, ``model.y``).
+    n_starts : int
+        Seeded random starts of the optimiser.
+    n_iso : int
+        Random points projected onto the iso-surface.
+    seed : int
+        Seed of the starts and the iso-surface sample.
+    tol : float
+        Relative tolerance of "on the surface" (times ``max(1, |target|)``).
+
+    Returns
+    -------
+    TargetSolution
+        The best solution, every start's solution, the iso-surface sample, ranges and extremes on it.
+    """
     factors = list(model.factors)
     k = len(factors)
     names = [f.name for f in factors]
+    target, low, high = _check_target(model, target, low, high, n_starts)
+    rng = np.random.default_rng(seed)
+    grad = _grad_fn(model, k)
+    sols, pred, se = _local_solutions(model, grad, target, rng.uniform(-1, 1, size=(n_starts, k)))
+    des = desirability_target(pred, target, low, high)
+    order = np.lexsort((se, -np.round(des, 6)))
+    best = order[0]
+    table = _solutions_table(sols, pred, des, se, order, factors)
+    abs_tol = tol * max(1.0, abs(target))
+    iso_x, iso = _iso_surface(model, grad, rng.uniform(-1, 1, size=(n_iso, k)), sols, pred, target, abs_tol,
+                              factors)
+    reachable = bool(len(iso_x))
+    ranges, extremes = _iso_extremes(model, grad, iso_x, target, abs_tol, factors) if reachable else ({}, {})
+    return TargetSolution(target=target, factor_names=names, best_coded=sols[best],
+                          best_natural=to_natural(sols[best], factors), best_predicted=float(pred[best]),
+                          best_desirability=float(des[best]), best_se=float(se[best]), solutions=table,
+                          iso_points=iso, ranges=ranges, extreme_points=extremes, reachable=reachable,
+                          limits=(low, high), seed=int(seed), n_starts=int(n_starts), tol=tol)
+
+
+def _check_target(model, target, low, high, n_starts) -> tuple[float, float, float]:
+    """The target and the desirability limits as floats; refused unless the target lies between the limits.
+
+    Parameters
+    ----------
+    model, target, low, high, n_starts
+        As :func:`optimize_target`.
+
+    Returns
+    -------
+    tuple of float
+        ``(target, low, high)``.
+    """
     target = float(target)
     if not np.isfinite(target):
         raise ValueError(f"target must be a finite number, got {target!r}")
@@ -169,15 +230,35 @@ def optimize_target(model, target: float, *, low: float | None = None, high: flo
                          "(default: the observed response range)")
     if n_starts < 1:
         raise ValueError(f"n_starts must be >= 1, got {n_starts}")
-    rng = np.random.default_rng(seed)
-    grad = _grad_fn(model, k)
-    f = lambda x: float(model.predict_coded(x))
+    return target, low, high
+
+
+def _local_solutions(model, grad, target: float, starts: np.ndarray):
+    """From each start, minimise (predicted - target)^2 in the coded box, then polish onto the surface.
+
+    Parameters
+    ----------
+    model
+        The fitted surface.
+    grad : callable
+        Its gradient in coded units (:func:`_grad_fn`).
+    target : float
+        The response to hit.
+    starts : numpy.ndarray
+        Coded starts (n, k).
+
+    Returns
+    -------
+    tuple of numpy.ndarray
+        ``(solutions (n, k) coded, their predictions, their standard errors of the mean)``; without
+        ``return_se`` the "standard error" is the distance from the centre.
+    """
+    k = starts.shape[1]
 
     def obj(x):
-        r = f(x) - target
+        r = float(model.predict_coded(x)) - target
         return r * r, 2 * r * np.asarray(grad(x), float)
 
-    starts = rng.uniform(-1, 1, size=(n_starts, k))
     sols = []
     for x0 in starts:
         r = spo.minimize(obj, x0, jac=True, method="L-BFGS-B", bounds=[(-1, 1)] * k,
@@ -193,48 +274,106 @@ def optimize_target(model, target: float, *, low: float | None = None, high: flo
         _, se = model.predict_coded(sols, return_se=True)
     except TypeError:
         se = np.linalg.norm(sols, axis=1)
-    des = desirability_target(pred, target, low, high)
-    order = np.lexsort((se, -np.round(des, 6)))
-    best = order[0]
+    return sols, pred, se
+
+
+def _solutions_table(sols, pred, des, se, order, factors: list) -> pd.DataFrame:
+    """Every start's solution (natural and coded), prediction, desirability and SE, best first.
+
+    Parameters
+    ----------
+    sols, pred, des, se : numpy.ndarray
+        Coded solutions and their prediction, desirability and standard error.
+    order : numpy.ndarray
+        The ranking (desirability, then SE).
+    factors : list of Factor
+        The factors.
+
+    Returns
+    -------
+    pandas.DataFrame
+        One row per start.
+    """
+    names = [f.name for f in factors]
     table = pd.DataFrame(to_natural(sols, factors), columns=names)
     for i, n in enumerate(names):
         table[f"coded_{n}"] = sols[:, i]
     table["predicted"] = pred
     table["desirability"] = des
     table["se_mean"] = se
-    table = table.iloc[order].reset_index(drop=True)
+    return table.iloc[order].reset_index(drop=True)
 
-    abs_tol = tol * max(1.0, abs(target))
-    iso_x, iso_r = _project(model, grad, rng.uniform(-1, 1, size=(n_iso, k)), target)
+
+def _iso_surface(model, grad, points, sols, pred, target: float, abs_tol: float, factors: list):
+    """Random points projected onto predict == target (those that land on it), and the solutions on it.
+
+    Parameters
+    ----------
+    model, grad
+        The fitted surface and its gradient.
+    points : numpy.ndarray
+        Random coded points (n_iso, k).
+    sols, pred : numpy.ndarray
+        The optimiser's solutions and their predictions.
+    target, abs_tol : float
+        The response and the absolute tolerance of "on the surface".
+    factors : list of Factor
+        The factors.
+
+    Returns
+    -------
+    tuple
+        ``(coded points on the surface, DataFrame of them in natural units with ``predicted``)``.
+    """
+    k = len(factors)
+    iso_x, iso_r = _project(model, grad, points, target)
     iso_x = np.vstack([iso_x[iso_r < abs_tol], sols[np.abs(pred - target) < abs_tol]])
     reachable = bool(len(iso_x))
-    ranges, extremes = {}, {}
-    iso = pd.DataFrame(to_natural(iso_x, factors) if reachable else np.empty((0, k)), columns=names)
+    iso = pd.DataFrame(to_natural(iso_x, factors) if reachable else np.empty((0, k)),
+                       columns=[f.name for f in factors])
     iso["predicted"] = model.predict_coded(iso_x) if reachable else np.empty(0)
-    if reachable:
-        cons = {"type": "eq", "fun": lambda x: f(x) - target, "jac": lambda x: np.asarray(grad(x), float)}
-        lo_c, hi_c = iso_x.min(0), iso_x.max(0)
-        ext = {i: {"min": iso_x[np.argmin(iso_x[:, i])].copy(), "max": iso_x[np.argmax(iso_x[:, i])].copy()}
-               for i in range(k)}
-        for i in range(k):
-            for sign, x0 in ((1.0, iso_x[np.argmin(iso_x[:, i])]), (-1.0, iso_x[np.argmax(iso_x[:, i])])):
-                e = np.zeros(k)
-                e[i] = sign
-                r = spo.minimize(lambda x: sign * x[i], x0, jac=lambda x: e, constraints=[cons],
-                                 bounds=[(-1, 1)] * k, method="SLSQP", options={"ftol": 1e-12, "maxiter": 200})
-                xr_ = np.clip(r.x, -1, 1)
-                if abs(f(xr_) - target) < abs_tol:
-                    if sign > 0 and xr_[i] < lo_c[i]:
-                        lo_c[i], ext[i]["min"] = xr_[i], xr_
-                    if sign < 0 and xr_[i] > hi_c[i]:
-                        hi_c[i], ext[i]["max"] = xr_[i], xr_
-        lo_n, hi_n = to_natural(lo_c, factors), to_natural(hi_c, factors)
-        ranges = {n: (float(a), float(b)) for n, a, b in zip(names, lo_n, hi_n)}
-        extremes = {names[i]: {key: to_natural(v, factors) for key, v in e.items()} for i, e in ext.items()}
-    else:
-        extremes = {}
-    return TargetSolution(target=target, factor_names=names, best_coded=sols[best],
-                          best_natural=to_natural(sols[best], factors), best_predicted=float(pred[best]),
-                          best_desirability=float(des[best]), best_se=float(se[best]), solutions=table,
-                          iso_points=iso, ranges=ranges, extreme_points=extremes, reachable=reachable, limits=(low, high), seed=int(seed),
-                          n_starts=int(n_starts), tol=tol)
+    return iso_x, iso
+
+
+def _iso_extremes(model, grad, iso_x: np.ndarray, target: float, abs_tol: float, factors: list):
+    """Each factor's smallest and largest value on the iso-surface: the sample's, improved by SLSQP.
+
+    Parameters
+    ----------
+    model, grad
+        The fitted surface and its gradient.
+    iso_x : numpy.ndarray
+        Coded points on the surface (at least one).
+    target, abs_tol : float
+        The response and the absolute tolerance of "on the surface".
+    factors : list of Factor
+        The factors.
+
+    Returns
+    -------
+    tuple of dict
+        ``(ranges {name: (min, max)}, extremes {name: {"min": point, "max": point}})`` in natural units.
+    """
+    k = len(factors)
+    names = [f.name for f in factors]
+    f = lambda x: float(model.predict_coded(x))  # noqa: E731
+    cons = {"type": "eq", "fun": lambda x: f(x) - target, "jac": lambda x: np.asarray(grad(x), float)}
+    lo_c, hi_c = iso_x.min(0), iso_x.max(0)
+    ext = {i: {"min": iso_x[np.argmin(iso_x[:, i])].copy(), "max": iso_x[np.argmax(iso_x[:, i])].copy()}
+           for i in range(k)}
+    for i in range(k):
+        for sign, x0 in ((1.0, iso_x[np.argmin(iso_x[:, i])]), (-1.0, iso_x[np.argmax(iso_x[:, i])])):
+            e = np.zeros(k)
+            e[i] = sign
+            r = spo.minimize(lambda x: sign * x[i], x0, jac=lambda x: e, constraints=[cons],
+                             bounds=[(-1, 1)] * k, method="SLSQP", options={"ftol": 1e-12, "maxiter": 200})
+            xr_ = np.clip(r.x, -1, 1)
+            if abs(f(xr_) - target) < abs_tol:
+                if sign > 0 and xr_[i] < lo_c[i]:
+                    lo_c[i], ext[i]["min"] = xr_[i], xr_
+                if sign < 0 and xr_[i] > hi_c[i]:
+                    hi_c[i], ext[i]["max"] = xr_[i], xr_
+    lo_n, hi_n = to_natural(lo_c, factors), to_natural(hi_c, factors)
+    ranges = {n: (float(a), float(b)) for n, a, b in zip(names, lo_n, hi_n)}
+    extremes = {names[i]: {key: to_natural(v, factors) for key, v in e.items()} for i, e in ext.items()}
+    return ranges, extremes

@@ -408,14 +408,83 @@ def fit_quadratic(natural, y, factors: Sequence[Factor], response: str = "y",
                   canonical_threshold: float | str = "rsm", response_units: str = "") -> QuadraticRSM:
     """Fit the full quadratic model by OLS in coded units; see :class:`QuadraticRSM`.
 
-    ``response_units`` (e.g. ``degree``) are printed by :meth:`QuadraticRSM.summary` (nothing when empty).
+    Steps: check the arrays (:func:`_check_arrays`), code them and build the model matrix
+    (:func:`_quadratic_design`), OLS, the partial-SS ANOVA with lack of fit (:func:`_anova_table`), the
+    fit statistics (:func:`_fit_statistics`), the coded quadratic form and its canonical analysis
+    (:func:`_quadratic_form`, :func:`canonical_analysis`), the natural-unit coefficients.
 
-    ``canonical_threshold``: see :func:`canonical_analysis` (default: R ``rsm``'s rule).
+    Parameters
+    ----------
+    natural : array_like
+        Settings (runs, k) in natural units.
+    y : array_like
+        Responses (runs,).
+    factors : sequence of Factor
+        The k >= 2 factors, in model order (A, B, C, ...).
+    response : str
+        Name of the response.
+    canonical_threshold : float or "rsm"
+        See :func:`canonical_analysis` (default: R ``rsm``'s rule).
+    response_units : str
+        Units (e.g. ``degree``) printed by :meth:`QuadraticRSM.summary` (nothing when empty).
 
-    Raises ValueError for too few runs (n must exceed the p = (k+1)(k+2)/2 terms, so
-    that a residual exists) or a singular design (terms not estimable).
+    Returns
+    -------
+    QuadraticRSM
+        The fitted surface.
+
+    Raises
+    ------
+    ValueError
+        Too few runs (n must exceed the p = (k+1)(k+2)/2 terms, so that a residual exists) or a singular
+        design (terms not estimable), or malformed arrays.
     """
     factors = list(factors)
+    X, y = _check_arrays(natural, y, factors)
+    n, k = X.shape
+    C, M, terms = _quadratic_design(X, factors)
+    p = M.shape[1]
+    res = sm.OLS(y, M).fit()
+    beta = np.asarray(res.params)
+    cov = np.asarray(res.cov_params())
+    bse = np.sqrt(np.diag(cov))
+    fitted = M @ beta
+    resid = y - fitted
+    sse = float(resid @ resid)
+    mse = sse / (n - p)
+    sst = float(((y - y.mean()) ** 2).sum())
+    anova, lack_of_fit, pure_error = _anova_table(M, C, y, terms, sse, sst)
+    fit_stats = _fit_statistics(M, y, fitted, resid, sse, sst, mse)
+    b0, b, B = _quadratic_form(beta, k)
+    canonical = canonical_analysis(b0, b, B, factors, threshold=canonical_threshold)
+    T = _natural_transform(factors)
+    beta_nat = T @ beta
+    cov_nat = T @ cov @ T.T
+    nat_terms = term_names(k, [f.name for f in factors])
+    return QuadraticRSM(
+        factors=factors, response=response, natural_runs=X, coded_runs=C, y=y, terms=terms,
+        params=pd.Series(beta, index=terms), bse=pd.Series(bse, index=terms), cov=cov,
+        params_natural=pd.Series(beta_nat, index=nat_terms),
+        bse_natural=pd.Series(np.sqrt(np.maximum(np.diag(cov_nat), 0)), index=nat_terms),
+        anova=anova, fitted=fitted, resid=resid, **fit_stats, lack_of_fit=lack_of_fit, pure_error=pure_error,
+        canonical=canonical, model_F=float(anova.loc["Model", "F"]), model_p=float(anova.loc["Model", "p"]),
+        _b0=float(b0), _b=b, _B=B, response_units=str(response_units or ""),
+    )
+
+
+def _check_arrays(natural, y, factors: list) -> tuple[np.ndarray, np.ndarray]:
+    """The settings (runs, k) and responses (runs,) as float arrays, refused unless finite, matching, k >= 2.
+
+    Parameters
+    ----------
+    natural, y, factors
+        As :func:`fit_quadratic`.
+
+    Returns
+    -------
+    tuple of numpy.ndarray
+        ``(X, y)``.
+    """
     X = np.asarray(natural, dtype=float)
     y = np.asarray(y, dtype=float).ravel()
     if X.ndim != 2:
@@ -429,28 +498,63 @@ def fit_quadratic(natural, y, factors: Sequence[Factor], response: str = "y",
         raise ValueError("design settings and responses must be finite numbers (no missing values)")
     if k < 2:
         raise ValueError("a quadratic response surface needs at least 2 factors")
+    return X, y
+
+
+def _quadratic_design(X: np.ndarray, factors: list) -> tuple[np.ndarray, np.ndarray, list]:
+    """Coded runs, the full quadratic model matrix and its term names; refused if the terms are not estimable.
+
+    Parameters
+    ----------
+    X : numpy.ndarray
+        Natural settings (runs, k).
+    factors : list of Factor
+        The factors.
+
+    Returns
+    -------
+    tuple
+        ``(coded runs, model matrix (runs, p), term names)``.
+    """
+    n, k = X.shape
     C = to_coded(X, factors)
     M = model_matrix(C)
     p = M.shape[1]
-    terms = term_names(k)
     if n <= p:
-        raise ValueError(f"too few runs for the quadratic model: {n} runs, need more than {p} (terms) for {k} factors")
+        raise ValueError(f"too few runs for the quadratic model: {n} runs, need more than {p} (terms) for "
+                         f"{k} factors")
     rank = np.linalg.matrix_rank(M)
     if rank < p:
         raise ValueError(f"singular design: the quadratic model's {p} terms are not all estimable (rank {rank}); "
                          "a Box-Behnken or central composite design is needed")
-    res = sm.OLS(y, M).fit()
-    beta = np.asarray(res.params)
-    cov = np.asarray(res.cov_params())
-    bse = np.sqrt(np.diag(cov))
-    fitted = M @ beta
-    resid = y - fitted
-    sse = float(resid @ resid)
+    return C, M, term_names(k)
+
+
+def _anova_table(M: np.ndarray, C: np.ndarray, y: np.ndarray, terms: list, sse: float, sst: float):
+    """Partial (Type III) ANOVA: Model, each term, Residual, Lack of Fit, Pure Error, Cor Total.
+
+    Parameters
+    ----------
+    M : numpy.ndarray
+        The model matrix (runs, p).
+    C : numpy.ndarray
+        Coded runs (replicated points give the pure error).
+    y : numpy.ndarray
+        Responses.
+    terms : list of str
+        Term names (``Intercept`` first).
+    sse, sst : float
+        Residual and corrected total sums of squares.
+
+    Returns
+    -------
+    tuple
+        ``(ANOVA DataFrame (ss, df, ms, F, p), lack_of_fit {ss, df, ms, F, p}, pure_error {ss, df, ms})``.
+    """
+    n, p = M.shape
     df_res = n - p
     mse = sse / df_res
-    sst = float(((y - y.mean()) ** 2).sum())
     ss_model = sst - sse
-
     rows = {}
     F, pv = _f_p(ss_model / (p - 1), mse, p - 1, df_res)
     rows["Model"] = (ss_model, p - 1, ss_model / (p - 1), F, pv)
@@ -471,12 +575,34 @@ def fit_quadratic(natural, y, factors: Sequence[Factor], response: str = "y",
     rows["Cor Total"] = (sst, n - 1, np.nan, np.nan, np.nan)
     anova = pd.DataFrame.from_dict(rows, orient="index", columns=["ss", "df", "ms", "F", "p"])
     anova["df"] = anova["df"].astype(int)
+    return (anova, {"ss": ss_lof, "df": int(df_lof), "ms": ms_lof, "F": F_lof, "p": p_lof},
+            {"ss": ss_pe, "df": int(df_pe), "ms": ms_pe})
 
+
+def _fit_statistics(M: np.ndarray, y: np.ndarray, fitted: np.ndarray, resid: np.ndarray, sse: float, sst: float,
+                    mse: float) -> dict:
+    """Design-Expert fit statistics: leverage, PRESS, R^2 (adjusted, predicted), C.V., adequate precision.
+
+    Parameters
+    ----------
+    M : numpy.ndarray
+        The model matrix (runs, p).
+    y, fitted, resid : numpy.ndarray
+        Responses, fitted values, residuals.
+    sse, sst, mse : float
+        Residual and corrected total sums of squares, residual mean square.
+
+    Returns
+    -------
+    dict
+        leverage, r2, adj_r2, pred_r2, press, cv_percent, adeq_precision, std_dev, mean.
+    """
+    n, p = M.shape
     h = np.einsum("ij,jk,ik->i", M, np.linalg.pinv(M.T @ M), M)
     with np.errstate(divide="ignore", invalid="ignore"):
         press = float(np.sum((resid / (1.0 - h)) ** 2)) if np.all(h < 1 - 1e-10) else np.nan
-    r2 = ss_model / sst if sst > 0 else np.nan
-    adj_r2 = 1 - (sse / df_res) / (sst / (n - 1)) if sst > 0 else np.nan
+    r2 = (sst - sse) / sst if sst > 0 else np.nan
+    adj_r2 = 1 - (sse / (n - p)) / (sst / (n - 1)) if sst > 0 else np.nan
     pred_r2 = 1 - press / sst if sst > 0 and np.isfinite(press) else np.nan
     std_dev = float(np.sqrt(mse))
     mean = float(y.mean())
@@ -484,8 +610,25 @@ def fit_quadratic(natural, y, factors: Sequence[Factor], response: str = "y",
     # Design-Expert adequate precision: range of predictions over the design points
     # divided by the average standard deviation of prediction, sqrt(p * MSE / n).
     adeq = (fitted.max() - fitted.min()) / np.sqrt(p * mse / n) if mse > 0 else np.inf
+    return dict(leverage=h, r2=float(r2), adj_r2=float(adj_r2), pred_r2=float(pred_r2), press=press,
+                cv_percent=float(cv), adeq_precision=float(adeq), std_dev=std_dev, mean=mean)
 
-    # coded quadratic form
+
+def _quadratic_form(beta: np.ndarray, k: int) -> tuple[float, np.ndarray, np.ndarray]:
+    """``y = b0 + b.x + x.B.x`` (coded) from the coefficients in term order.
+
+    Parameters
+    ----------
+    beta : numpy.ndarray
+        Coded coefficients: intercept, linear, interactions (``A:B`` ...), squares.
+    k : int
+        Number of factors.
+
+    Returns
+    -------
+    tuple
+        ``(b0, b (k,), B (k, k) symmetric)``.
+    """
     b0 = beta[0]
     b = beta[1:1 + k].copy()
     B = np.zeros((k, k))
@@ -493,26 +636,7 @@ def fit_quadratic(natural, y, factors: Sequence[Factor], response: str = "y",
         B[i, j] = B[j, i] = 0.5 * beta[1 + k + n_]
     for i in range(k):
         B[i, i] = beta[1 + k + k * (k - 1) // 2 + i]
-    canonical = canonical_analysis(b0, b, B, factors, threshold=canonical_threshold)
-
-    T = _natural_transform(factors)
-    beta_nat = T @ beta
-    cov_nat = T @ cov @ T.T
-    names = [f.name for f in factors]
-    nat_terms = term_names(k, names)
-    return QuadraticRSM(
-        factors=factors, response=response, natural_runs=X, coded_runs=C, y=y, terms=terms,
-        params=pd.Series(beta, index=terms), bse=pd.Series(bse, index=terms), cov=cov,
-        params_natural=pd.Series(beta_nat, index=nat_terms),
-        bse_natural=pd.Series(np.sqrt(np.maximum(np.diag(cov_nat), 0)), index=nat_terms),
-        anova=anova, fitted=fitted, resid=resid, leverage=h, r2=float(r2), adj_r2=float(adj_r2),
-        pred_r2=float(pred_r2), press=press, cv_percent=float(cv), adeq_precision=float(adeq),
-        std_dev=std_dev, mean=mean,
-        lack_of_fit={"ss": ss_lof, "df": int(df_lof), "ms": ms_lof, "F": F_lof, "p": p_lof},
-        pure_error={"ss": ss_pe, "df": int(df_pe), "ms": ms_pe},
-        canonical=canonical, model_F=float(rows["Model"][3]), model_p=float(rows["Model"][4]),
-        _b0=float(b0), _b=b, _B=B, response_units=str(response_units or ""),
-    )
+    return b0, b, B
 
 
 def fit_quadratic_table(table, factors: Sequence[Factor], response: str, **kw) -> QuadraticRSM:

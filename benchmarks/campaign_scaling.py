@@ -156,7 +156,8 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default=None, help="folder for the stores (default: a temporary folder)")
     ap.add_argument("--json", action="store_true", help="also print one JSON line with every figure")
     args = ap.parse_args(argv)
-    for name, v, lo in (("--runs", args.runs, 2), ("--batch-size", args.batch_size, 1), ("--tiny-runs", args.tiny_runs, 2)):
+    for name, v, lo in (("--runs", args.runs, 2), ("--batch-size", args.batch_size, 1),
+                        ("--tiny-runs", args.tiny_runs, 2)):
         if v < lo:
             print(f"error: {name} {v} is out of range: allowed >= {lo}", file=sys.stderr)
             return 2

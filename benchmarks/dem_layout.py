@@ -130,10 +130,11 @@ def main(argv=None):
     cases["gather_soa_take"] = (lambda TT, i, j: (nudge(TT, TT[:, i] * TT[:, j]), i, j), (T.T, i, j))
     cases["reduce_axis3_sum"] = (lambda V, W: (nudge(V, jnp.sum(V * W, axis=-1)), W), (V, V + 1))
     cases["reduce_axis3_explicit"] = (lambda V, W: (nudge(V, dot3(V, W)), W), (V, V + 1))
-    cases["scatter_two"] = (lambda F, i, j: (nudge(F, jax.ops.segment_sum(F, i, S) + jax.ops.segment_sum(-F, j, S)), i, j),
-                            (F, i, j))
-    cases["scatter_one"] = (lambda F, i, j: (nudge(F, jax.ops.segment_sum(jnp.concatenate([F, -F]),
-                                                                          jnp.concatenate([i, j]), S)), i, j), (F, i, j))
+    cases["scatter_two"] = (
+        lambda F, i, j: (nudge(F, jax.ops.segment_sum(F, i, S) + jax.ops.segment_sum(-F, j, S)), i, j), (F, i, j))
+    cases["scatter_one"] = (
+        lambda F, i, j: (nudge(F, jax.ops.segment_sum(jnp.concatenate([F, -F]), jnp.concatenate([i, j]), S)), i, j),
+        (F, i, j))
 
     def kernel_aos(T, H, dot3=dot3, norm3=norm3):
         ti, tj = T[i], T[j]

@@ -56,7 +56,8 @@ def child(preset: str, runs: list[int], batch_total: int, out: str):
     ds = simulate_repose({"friction_pp": mu}, preset=preset, run_ids=np.asarray(runs), packing="per_run",
                          progress=False)
     t2 = time.perf_counter()
-    res = {"runs": runs, "import_s": t1 - t0, "simulate_repose_s": t2 - t1, "sphere_steps": int(ds.attrs["sphere_steps"]),
+    res = {"runs": runs, "import_s": t1 - t0, "simulate_repose_s": t2 - t1,
+           "sphere_steps": int(ds.attrs["sphere_steps"]),
            "simulated_time_s": float(ds["simulated_time"].max()), "dt": float(ds.attrs["dt"]),
            "repose_angle": ds["repose_angle"].values.ravel().tolist(),
            "repose_angle_image": ds["repose_angle_image"].values.ravel().tolist(),
@@ -128,7 +129,8 @@ def _versions():
     import jax
 
     try:
-        head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=HERE, capture_output=True, text=True).stdout.strip()
+        head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=HERE, capture_output=True,
+                              text=True).stdout.strip()
     except OSError:
         head = "?"
     return {"jax": jax.__version__, "device": str(jax.devices()[0]), "git": head, "cores": len(os.sched_getaffinity(0))}

@@ -63,7 +63,8 @@ INPUT = LIGGGHTS_DIR / "lifted_cylinder.in"
 DEFAULT_OUT = HERE / "out" / "lifted_cylinder_liggghts"
 NCLASSES = 5  # size classes in lifted_cylinder.in (scale1..5, w1..5)
 CYL_SEGMENTS = 48  # facets around the mesh cylinder (vertices 13 um outside the radius at 12.3 mm)
-CYL_ROW = 10e-3  # m, height of one row of facets (the moving mesh costs per triangle: 96 x 2 mm rows made lift steps 1.4x slower)
+# m, height of one row of facets (the moving mesh costs per triangle: 96 x 2 mm rows made lift steps 1.4x slower)
+CYL_ROW = 10e-3
 PAPER_OPTIMUM = {"friction_pw": 0.31, "friction_pp": 0.424, "rolling_friction_pp": 0.085}
 DEFAULT_SETTINGS = [dict(PAPER_OPTIMUM), {**PAPER_OPTIMUM, "rolling_friction_pp": 0.05},
                     {**PAPER_OPTIMUM, "rolling_friction_pp": 0.12}]
@@ -316,7 +317,8 @@ def find_liggghts():
 
 def liggghts_version(exe) -> str:
     try:
-        res = subprocess.run([exe, "-in", "/dev/null", "-log", "none"], capture_output=True, text=True, errors="replace",
+        res = subprocess.run([exe, "-in", "/dev/null", "-log", "none"], capture_output=True, text=True,
+                             errors="replace",
                              timeout=60)
         m = re.search(r"LIGGGHTS \(Version ([^)]*)\)", res.stdout + res.stderr)
         if m:
@@ -611,7 +613,8 @@ def main(argv=None):
     lig_dir, mpi_dir, jax_dir = out / "liggghts", out / "liggghts_mpi", out / "jaxdem"
     out.mkdir(parents=True, exist_ok=True)
     (out / "scenario.json").write_text(json.dumps(scn, indent=1))
-    log(f"[scenario] {cfg.name}: {cfg.n_seeds} seeds, D = {cfg.cylinder_diameter * 1e3:.1f} mm, dt = {scn['dt']:.4g} s, "
+    log(f"[scenario] {cfg.name}: {cfg.n_seeds} seeds, D = {cfg.cylinder_diameter * 1e3:.1f} mm, "
+        f"dt = {scn['dt']:.4g} s, "
         f"settle <= {scn['nsettle']} steps, rest <= {scn['nrest']} steps, size classes "
         f"{np.round(scn['size_scales'], 4).tolist()}; {len(settings)} settings x {a.replicates} replicates -> {out}")
 
@@ -693,7 +696,8 @@ def main(argv=None):
         if d.exists():
             info = json.loads((mpi_dir / f"s0_r{r}.json").read_text())
             m = measure_pile(*pile_from_dump(d), scn, not a.no_image)
-            piles[f"liggghts_mpi/s0_r{r}"] = dict(wall_s=info["wall_s"], at_rest=info["at_rest"], steps=info["steps"], **m)
+            piles[f"liggghts_mpi/s0_r{r}"] = dict(wall_s=info["wall_s"], at_rest=info["at_rest"],
+                                                  steps=info["steps"], **m)
 
     stored = _pools(lig_dir) + _pools(mpi_dir)
     pools = {mode: [p for p in stored if p["mode"] == mode] for mode in ("jobs", "mpi")}

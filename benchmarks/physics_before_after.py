@@ -69,7 +69,8 @@ def main(argv=None):
     for name, tree in (("before", a.baseline.resolve()), ("after", ROOT)):
         store = a.out / f"{a.preset}_{name}.nc"
         wall[name] = simulate(tree, a.preset, design, store, a.batch)
-    with xr.open_dataset(a.out / f"{a.preset}_after.nc") as after, xr.open_dataset(a.out / f"{a.preset}_before.nc") as before:
+    with (xr.open_dataset(a.out / f"{a.preset}_after.nc") as after,
+          xr.open_dataset(a.out / f"{a.preset}_before.nc") as before):
         res = {k: compare(after[k].values.ravel(), before[k].values.ravel()) for k in ANGLES}
         res["piles"] = {k: {"after": np.round(after[k].values.ravel(), 2).tolist(),
                             "before": np.round(before[k].values.ravel(), 2).tolist()} for k in ANGLES}

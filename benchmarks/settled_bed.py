@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
 import re
 import resource
@@ -362,7 +361,8 @@ def time_jaxdem(kind, bed, dtype, batch, steps, blocks, rolling, pair_capacity=N
     rates = [batch * S * chunk / t for t in times]
     n_pairs = int(np.asarray(state.nbr.n_pairs).max())
     n_near = int(np.asarray(state.nbr.n_c).max()) if sim.config.contact_skin > 0 else None
-    return dict(near_contacts=n_near, contact_skin=sim.config.contact_skin, sphere_steps_per_s=statistics.median(rates), block_sphere_steps_per_s=rates,
+    return dict(near_contacts=n_near, contact_skin=sim.config.contact_skin,
+                sphere_steps_per_s=statistics.median(rates), block_sphere_steps_per_s=rates,
                 total_sphere_steps_per_s=batch * S * chunk * blocks / sum(times), warmup_s=t_compile,
                 cpu_s=cpu, sphere_steps_per_cpu_s=batch * S * chunk * blocks / cpu if cpu > 0 else None,
                 steps=chunk * blocks, batch=batch, dtype=dtype, spheres=S, n_pairs=n_pairs,
@@ -425,7 +425,8 @@ def profile_jaxdem(kind, bed, dtype, rolling, repeats=5, pair_capacity=None, sca
     def build(xs, b):
         return jax.vmap(lambda x, r, bb: NB.build_pairs(
             x, r, bb, lower=cfg.grid_lower, cell_size=cfg.cell_size, shape=cfg.grid_shape,
-            max_per_cell=cfg.max_per_cell, skin=cfg.skin, capacity=cfg.pair_capacity))(xs, b.sphere_radius, b.sphere_body)
+            max_per_cell=cfg.max_per_cell, skin=cfg.skin, capacity=cfg.pair_capacity))(
+                xs, b.sphere_radius, b.sphere_body)
     t, (ni, nj, nn, _) = _median_time(jax.jit(build), (xs, bodies), repeats, "neighbour_build")
     res["neighbour_build"] = t
 
@@ -630,7 +631,8 @@ def main(argv=None):
                 f"(median of {args.blocks} blocks {spread(t['block_sphere_steps_per_s'])}; "
                 f"{fmt(t['sphere_steps_per_cpu_s'])} per CPU-second; "
                 f"{t['steps']} steps, {t['rebuilds']} rebuilds, warm-up+compile {t['warmup_s']:.1f} s, "
-                f"pairs {t['n_pairs']} / capacity {t['pair_capacity']}, near contacts {t['near_contacts']}, KE {t['kinetic_energy_J']:.2g} J)")
+                f"pairs {t['n_pairs']} / capacity {t['pair_capacity']}, near contacts {t['near_contacts']}, "
+                f"KE {t['kinetic_energy_J']:.2g} J)")
         r["jaxdem"] = jd
         best_jd = max([v["sphere_steps_per_s"] for v in jd.values() if "sphere_steps_per_s" in v], default=None)
         f32 = jd.get("float32", {}).get("sphere_steps_per_s")

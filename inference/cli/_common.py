@@ -59,7 +59,8 @@ def read_runs(path: str, replicates: str = "stack", *, at_rest: str = "all", res
     for line in pile_warnings(piles, path):
         print(f"demcal{' ' + command if command else ''}: warning: {line}", file=sys.stderr)
     if df.empty:
-        raise CLIError(f"{path}: no pile came to rest: nothing to analyse with --at-rest only (--at-rest all keeps them)")
+        raise CLIError(f"{path}: no pile came to rest: nothing to analyse with --at-rest only "
+                       "(--at-rest all keeps them)")
     # the design parameters of the store (demcal simulate marks them with their paper symbol)
     df.attrs["parameters"] = [v for v in ds.data_vars if ds[v].dims == ("run",) and "paper_symbol" in ds[v].attrs]
     df.attrs.update(piles)
@@ -246,7 +247,8 @@ def _check_nearest_folder(start: Path, path, option: str):
                 os.close(fd)
                 os.unlink(probe)
             except OSError as exc:
-                raise CLIError(f"{option} {path}: cannot create a file in {a}: {exc.strerror or first_line(exc)}") from None
+                why = exc.strerror or first_line(exc)
+                raise CLIError(f"{option} {path}: cannot create a file in {a}: {why}") from None
             break
 
 

@@ -7,8 +7,9 @@ runs go through a resumable campaign: each finished batch is appended to the net
 a re-run of the same command skips the finished runs (``--out`` is checked before anything is simulated).
 A design may carry named extra columns (``--carry repose_angle``): they are checked, not simulated,
 echoed in the output and stored as run variables (attrs ``carried="true"``; named ``COL_carried`` where a
-simulated variable has the name, e.g. ``repose_angle_carried``); any other unknown column is refused.  The contact model is configuration:
-``--config rolling_model=cdt`` (edem, cdt, epsd, none), ``--config limit_normal_force=true``.
+simulated variable has the name, e.g. ``repose_angle_carried``); any other unknown column is refused.
+The contact model is configuration: ``--config rolling_model=cdt`` (edem, cdt, epsd, none),
+``--config limit_normal_force=true``.
 ``--workers N`` runs the batches on an embedded Dask LocalCluster of N worker processes,
 ``--scheduler ADDRESS`` on an existing Dask cluster (only this process writes the store; with either,
 ``--json`` adds ``workers`` {address: {batches_done, batches_failed, seconds, device}},
@@ -53,7 +54,8 @@ def register(subparsers):
                    help="change a preset field, e.g. cylinder_diameter=0.1 or rest_time=1.5 (repeatable)")
     p.add_argument("--design", default=None, metavar="CSV", help="design CSV: one run per row, parameter columns")
     p.add_argument("--carry", action="append", default=[], metavar="COL[,COL...]",
-                   help="design columns that are not parameters, kept, echoed and stored as run variables (e.g. repose_angle of a paper table, stored as repose_angle_carried)")
+                   help="design columns that are not parameters, kept, echoed and stored as run variables "
+                        "(e.g. repose_angle of a paper table, stored as repose_angle_carried)")
     p.add_argument("--replicates", type=int, default=1, metavar="N", help="random packings per run (default 1)")
     p.add_argument("--seed", type=int, default=0, help="random seed of replicate 0 (default 0)")
     p.add_argument("--packing", default="shared", choices=["shared", "per_run"],
@@ -216,7 +218,8 @@ def run(args) -> int:
     client = _dask_client(args)
     t0 = time.perf_counter()
     if args.design is not None or args.out is not None or client is not None:
-        design = design_df if design_df is not None else {k: [v] for k, v in sets.items()} or {"friction_pp": [PARAMETERS["friction_pp"].default]}
+        design = (design_df if design_df is not None
+                  else {k: [v] for k, v in sets.items()} or {"friction_pp": [PARAMETERS["friction_pp"].default]})
         ds = run_repose_campaign(design, args.out or _tmp_store(), preset=args.preset, replicates=args.replicates,
                                  seed=args.seed, batch_size=args.batch_size, defaults=sets, quiet=args.quiet,
                                  measure_image=not args.no_image, packing=args.packing, client=client,
@@ -234,7 +237,8 @@ def run(args) -> int:
         a = ds[name].mean("replicate").values if name in ds else np.full(ds.sizes["run"], np.nan)
         return [None if not math.isfinite(x) else round(float(x), 4) for x in a]
 
-    sd = ds["repose_angle"].std("replicate", ddof=1).values if ds.sizes["replicate"] > 1 else np.full(ds.sizes["run"], np.nan)
+    sd = (ds["repose_angle"].std("replicate", ddof=1).values if ds.sizes["replicate"] > 1
+          else np.full(ds.sizes["run"], np.nan))
     out = {
         "repose_angle": listify("repose_angle"),
         "repose_angle_image": listify("repose_angle_image"),

@@ -90,14 +90,51 @@ def observation(args) -> tuple:
 
 
 def run(args) -> int:
-    import numpy as np
+    """``demcal calibrate``: check the observation and the options, read the runs, fit the surrogates,
+    calibrate, write the files and print the result.
 
-    from inference.calibration import calibrate, compare_with_optimum, parse_prior_spec, plots
-    from surrogate.gp import fit_gp
-    from surrogate.optimize import optimize_target
-    from surrogate.rsm import fit_quadratic, table_to_arrays
+    Steps: :func:`_checked_observation`, :func:`_read_design`, :func:`_fit_surrogates`, :func:`_calibrate`,
+    :func:`_write_outputs`, :func:`_json_result` or :func:`_print_text`.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed command line.
+
+    Returns
+    -------
+    int
+        0 (errors raise :class:`~inference.cli.CLIError`).
+    """
+    from inference.calibration import compare_with_optimum
 
     check_writable_dir(args.out)
+    observation_ = _checked_observation(args)
+    piles, factors, X, y, priors, outside = _read_design(args)
+    surrogate, optimum, rsm_error = _fit_surrogates(args, X, y, factors, observation_[0])
+    cal = _calibrate(args, surrogate, observation_, priors)
+    cmp_ = compare_with_optimum(cal, optimum) if optimum is not None else None
+    files = _write_outputs(args, cal, cmp_, optimum, observation_[0])
+    if args.json:
+        print_json(_json_result(args, cal, cmp_, files, observation_, piles, rsm_error, outside))
+    else:
+        _print_text(cal, cmp_, files, rsm_error, outside)
+    return 0
+
+
+def _checked_observation(args) -> tuple:
+    """The observation (:func:`observation`) and the sampler options, refused where they cannot be used.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed command line.
+
+    Returns
+    -------
+    tuple
+        ``(mean, sd of one observation, n, source)``.
+    """
     observed, observed_sd, observed_n, obs_source = observation(args)
     finite("--observed", observed)
     finite("--observed-sd", observed_sd, positive=True)
@@ -109,6 +146,28 @@ def run(args) -> int:
         raise CLIError(f"--ensembles must be >= 2 (R-hat compares independent ensembles), got {args.ensembles}")
     if args.max_steps < 200:
         raise CLIError(f"--max-steps must be >= 200, got {args.max_steps}")
+    return observed, observed_sd, observed_n, obs_source
+
+
+def _read_design(args) -> tuple:
+    """The design runs, their factors and the priors.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed command line.
+
+    Returns
+    -------
+    tuple
+        ``(piles {at_rest, single_pile_means}, factors, X (runs, k) natural, y, priors {name: (mu, sd)},
+        names of the factors with runs outside the --factor box)``.
+    """
+    import numpy as np
+
+    from inference.calibration import parse_prior_spec
+    from surrogate.rsm import table_to_arrays
+
     df = read_runs(args.runs, args.replicates, at_rest=args.at_rest, response=args.response, command="calibrate")
     piles = {k: df.attrs.get(k) for k in ("at_rest", "single_pile_means")}
     df = drop_missing(df, args.response, args.missing, "calibrate")
@@ -124,8 +183,37 @@ def run(args) -> int:
         raise CLIError(f"--prior for unknown factor(s) {unknown}; factors are {names}")
     lower = np.array([f.low for f in factors])
     upper = np.array([f.high for f in factors])
-    outside = [n for n, j in zip(names, range(len(names))) if np.any((X[:, j] < lower[j] - 1e-12) | (X[:, j] > upper[j] + 1e-12))]
+    outside = [n for n, j in zip(names, range(len(names)))
+               if np.any((X[:, j] < lower[j] - 1e-12) | (X[:, j] > upper[j] + 1e-12))]
+    return piles, factors, X, y, priors, outside
 
+
+def _fit_surrogates(args, X, y, factors: list, observed: float) -> tuple:
+    """The surrogate to calibrate (GP or RSM) and the RSM target optimum to compare with.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed command line (``--surrogate``, ``--kernel``, ``--seed``, ``--response``).
+    X, y : numpy.ndarray
+        The design runs.
+    factors : list of Factor
+        The factors (their box).
+    observed : float
+        The observed response (the optimiser's target).
+
+    Returns
+    -------
+    tuple
+        ``(surrogate, optimum {name: value} or None, why there is no optimum or None)``.
+    """
+    import numpy as np
+
+    from surrogate.gp import fit_gp
+    from surrogate.optimize import optimize_target
+    from surrogate.rsm import fit_quadratic
+
+    names = [f.name for f in factors]
     rsm, rsm_error, optimum, opt_error = None, None, None, None
     try:
         rsm = fit_quadratic(X, y, factors, response=args.response)
@@ -137,8 +225,8 @@ def run(args) -> int:
         surrogate = rsm
     else:
         try:
-            surrogate = fit_gp(X, y, lower, upper, names, kernel=args.kernel, seed=args.seed,
-                               response=args.response)
+            surrogate = fit_gp(X, y, np.array([f.low for f in factors]), np.array([f.high for f in factors]), names,
+                               kernel=args.kernel, seed=args.seed, response=args.response)
         except ValueError as exc:
             raise CLIError(f"GP cannot be fitted: {exc}") from None
     if rsm is not None:
@@ -146,65 +234,154 @@ def run(args) -> int:
             optimum = optimize_target(rsm, observed, seed=args.seed).best
         except ValueError as exc:
             opt_error = str(exc)
+    return surrogate, optimum, rsm_error or opt_error
+
+
+def _calibrate(args, surrogate, observation_: tuple, priors: dict):
+    """Sample the posterior.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed command line (sampler and likelihood options).
+    surrogate
+        The fitted surrogate.
+    observation_ : tuple
+        ``(mean, sd, n, source)``.
+    priors : dict
+        Informative priors.
+
+    Returns
+    -------
+    Calibration
+        The posterior.
+    """
+    from inference.calibration import calibrate
+
+    observed, observed_sd, observed_n, _ = observation_
     try:
-        cal = calibrate(surrogate, observed, observation_sd=observed_sd, n_observations=observed_n,
-                        simulation_variance="surrogate" if args.sim_sd is None else args.sim_sd**2,
-                        include_surrogate_variance=not args.no_surrogate_variance, priors=priors,
-                        seed=args.seed, response=args.response, n_walkers=args.walkers,
-                        n_ensembles=args.ensembles, max_steps=args.max_steps)
+        return calibrate(surrogate, observed, observation_sd=observed_sd, n_observations=observed_n,
+                         simulation_variance="surrogate" if args.sim_sd is None else args.sim_sd**2,
+                         include_surrogate_variance=not args.no_surrogate_variance, priors=priors,
+                         seed=args.seed, response=args.response, n_walkers=args.walkers,
+                         n_ensembles=args.ensembles, max_steps=args.max_steps)
     except ValueError as exc:
         raise CLIError(str(exc)) from None
-    cmp_ = compare_with_optimum(cal, optimum) if optimum is not None else None
+
+
+def _write_outputs(args, cal, cmp_, optimum, observed: float) -> list:
+    """With ``--out``: posterior.nc, the plots, comparison.nc and comparison.md.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed command line (``--out``, ``--surrogate``).
+    cal : Calibration
+        The posterior.
+    cmp_ : Comparison or None
+        The comparison with the RSM optimum.
+    optimum : dict or None
+        The RSM optimum.
+    observed : float
+        The observed response (the GP surface's contour).
+
+    Returns
+    -------
+    list
+        The files written.
+    """
+    import numpy as np
+
+    from inference.calibration import plots
 
     files = []
-    if args.out:
-        out = Path(args.out)
-        out.mkdir(parents=True, exist_ok=True)
-        files.append(cal.to_netcdf(out / "posterior.nc"))
-        files.append(plots.pair_plot(cal, out / "pair.png", optimum))
-        files.append(plots.marginals_plot(cal, out / "marginals.png", optimum))
-        files.append(plots.predictive_plot(cal, out / "predictive.png", cmp_))
-        if args.surrogate == "gp":
-            at = optimum or {n: float(v) for n, v in zip(cal.names, np.median(cal.samples, 0))}
-            files.append(plots.gp_surface_plot(cal.surrogate, out / "surface.png", at, observed))
-        if cmp_ is not None:
-            cmp_.dataset.to_netcdf(out / "comparison.nc")
-            files.append(str(out / "comparison.nc"))
-            (out / "comparison.md").write_text(cmp_.markdown() + "\n")
-            files.append(str(out / "comparison.md"))
+    if not args.out:
+        return files
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    files.append(cal.to_netcdf(out / "posterior.nc"))
+    files.append(plots.pair_plot(cal, out / "pair.png", optimum))
+    files.append(plots.marginals_plot(cal, out / "marginals.png", optimum))
+    files.append(plots.predictive_plot(cal, out / "predictive.png", cmp_))
+    if args.surrogate == "gp":
+        at = optimum or {n: float(v) for n, v in zip(cal.names, np.median(cal.samples, 0))}
+        files.append(plots.gp_surface_plot(cal.surrogate, out / "surface.png", at, observed))
+    if cmp_ is not None:
+        cmp_.dataset.to_netcdf(out / "comparison.nc")
+        files.append(str(out / "comparison.nc"))
+        (out / "comparison.md").write_text(cmp_.markdown() + "\n")
+        files.append(str(out / "comparison.md"))
+    return files
 
-    rhat_max = float(np.nanmax(cal.rhat))
-    ess_min = float(np.nanmin(cal.ess_bulk))
-    if args.json:
-        tab = cal.summary_table()
-        res = {
-            "posterior": {n: {"median": float(tab.loc[n, "median"]),
-                              "hdi94": [float(tab.loc[n, "hdi94_low"]), float(tab.loc[n, "hdi94_high"])],
-                              "map": float(tab.loc[n, "map"])} for n in cal.names},
-            "rsm_optimum": cmp_.to_json()["rsm_optimum"] if cmp_ else None,
-            "optimum_in_hdi": cmp_.to_json()["optimum_in_hdi"] if cmp_ else None,
-            "rhat_max": rhat_max, "ess_min": ess_min, "converged": bool(cal.converged),
-            "messages": cal.messages,
-            "optimum_in_hdr": bool(int(cmp_.dataset["optimum_in_hdr"])) if cmp_ else None,
-            "seed": args.seed, "surrogate": args.surrogate, "files": files,
-            "observation": {"mean": observed, "sd": observed_sd, "n": observed_n, "source": obs_source},
-            **piles,
-        }
-        if rsm_error or opt_error:
-            res["rsm_error"] = rsm_error or opt_error
-        if outside:
-            res["warning"] = f"runs outside the --factor box for {outside}"
-        print_json(res)
+
+def _json_result(args, cal, cmp_, files: list, observation_: tuple, piles: dict, rsm_error, outside: list) -> dict:
+    """The ``--json`` object (keys in the module docstring).
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed command line.
+    cal, cmp_, files
+        The posterior, the comparison (or None) and the files written.
+    observation_ : tuple
+        ``(mean, sd, n, source)``.
+    piles : dict
+        ``at_rest`` and ``single_pile_means`` of the runs.
+    rsm_error : str or None
+        Why there is no RSM optimum.
+    outside : list
+        Factors with runs outside the box.
+
+    Returns
+    -------
+    dict
+        The object to print.
+    """
+    import numpy as np
+
+    observed, observed_sd, observed_n, obs_source = observation_
+    tab = cal.summary_table()
+    res = {
+        "posterior": {n: {"median": float(tab.loc[n, "median"]),
+                          "hdi94": [float(tab.loc[n, "hdi94_low"]), float(tab.loc[n, "hdi94_high"])],
+                          "map": float(tab.loc[n, "map"])} for n in cal.names},
+        "rsm_optimum": cmp_.to_json()["rsm_optimum"] if cmp_ else None,
+        "optimum_in_hdi": cmp_.to_json()["optimum_in_hdi"] if cmp_ else None,
+        "rhat_max": float(np.nanmax(cal.rhat)), "ess_min": float(np.nanmin(cal.ess_bulk)),
+        "converged": bool(cal.converged),
+        "messages": cal.messages,
+        "optimum_in_hdr": bool(int(cmp_.dataset["optimum_in_hdr"])) if cmp_ else None,
+        "seed": args.seed, "surrogate": args.surrogate, "files": files,
+        "observation": {"mean": observed, "sd": observed_sd, "n": observed_n, "source": obs_source},
+        **piles,
+    }
+    if rsm_error:
+        res["rsm_error"] = rsm_error
+    if outside:
+        res["warning"] = f"runs outside the --factor box for {outside}"
+    return res
+
+
+def _print_text(cal, cmp_, files: list, rsm_error, outside: list) -> None:
+    """The text output: the posterior's summary, the comparison (or why there is none), warnings, files.
+
+    Parameters
+    ----------
+    cal, cmp_, files
+        The posterior, the comparison (or None) and the files written.
+    rsm_error : str or None
+        Why there is no RSM optimum.
+    outside : list
+        Factors with runs outside the box.
+    """
+    print(cal.summary())
+    print()
+    if cmp_ is not None:
+        print("Comparison with the RSM target optimum:")
+        print(cmp_.markdown())
     else:
-        print(cal.summary())
-        print()
-        if cmp_ is not None:
-            print("Comparison with the RSM target optimum:")
-            print(cmp_.markdown())
-        else:
-            print(f"no RSM optimum: {rsm_error or opt_error}")
-        if outside:
-            print(f"warning: runs outside the --factor box for {outside}")
-        for f in files:
-            print(f"wrote {f}")
-    return 0
+        print(f"no RSM optimum: {rsm_error}")
+    if outside:
+        print(f"warning: runs outside the --factor box for {outside}")
+    for f in files:
+        print(f"wrote {f}")

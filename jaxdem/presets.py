@@ -74,7 +74,8 @@ class ReposeConfig:
     (at most ``rest_time`` s).  At rest: the seeds' RMS speed is below ``rest_speed`` m/s (a kinetic
     energy criterion: KE < n m v^2 / 2).  Checks (rest, instability) every ``chunk_steps`` steps.
     Neighbour list: Verlet skin ``skin_fraction`` x the largest sphere radius (smaller: fewer listed
-    pairs per force evaluation, more frequent rebuilds).  Measurement (:mod:`jaxdem.measure`): ``n_slices`` slabs of ``slice_width`` m through the pile axis
+    pairs per force evaluation, more frequent rebuilds).  Measurement (:mod:`jaxdem.measure`): ``n_slices``
+    slabs of ``slice_width`` m through the pile axis
     (geometric angle); ``n_views`` rendered views, of the same slabs (image angle) and of the whole pile
     (silhouette angle).  Contact model: ``rolling_model`` (``edem`` constant directional torque, LIGGGHTS
     ``cdt`` or ``epsd`` (epsd2), ``none``; :data:`jaxdem.physics.contact.ROLLING_REGISTRY`) and
@@ -120,8 +121,8 @@ class ReposeConfig:
             ("dtype", self.dtype in ("float32", "float64"), "float32 or float64"),
             ("skin_fraction", 0 < self.skin_fraction <= 2, "(0, 2]"),
             ("rolling_model", self.rolling_model in _rolling_models(), f"one of {_rolling_models()}"),
-            ("limit_normal_force", isinstance(self.limit_normal_force, (bool, int)) and self.limit_normal_force in (0, 1),
-             "True or False"),
+            ("limit_normal_force",
+             isinstance(self.limit_normal_force, (bool, int)) and self.limit_normal_force in (0, 1), "True or False"),
         ]
         for name, ok, allowed in checks:
             if not ok:

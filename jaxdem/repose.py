@@ -387,7 +387,8 @@ class _Bar:
             from tqdm.auto import tqdm
 
             self.bar = tqdm(total=round(total_time, 4), unit="s(sim)", desc=label, dynamic_ncols=True,
-                            bar_format="{desc}: {n:.3f}/{total:.3f} s simulated |{bar}| {elapsed}<{remaining} {postfix}")
+                            bar_format="{desc}: {n:.3f}/{total:.3f} s simulated |{bar}| {elapsed}<{remaining} "
+                                       "{postfix}")
         self.t = 0.0
 
     def update(self, t, phase):
@@ -452,7 +453,8 @@ def remeasure_repose(ds: xr.Dataset, *, measure_image: bool = True, **config_cha
     angle variables replaced.  Needs ``final_sphere_position`` (``store_positions=True``)."""
     if "final_sphere_position" not in ds:
         raise ValueError("the dataset has no final_sphere_position: it was simulated with store_positions=False")
-    cfg = ReposeConfig(**{k: (tuple(v) if isinstance(v, list) else v) for k, v in json.loads(ds.attrs["config"]).items()})
+    stored = json.loads(ds.attrs["config"])
+    cfg = ReposeConfig(**{k: (tuple(v) if isinstance(v, list) else v) for k, v in stored.items()})
     if config_changes:
         cfg = cfg.replace(**config_changes)
     n_runs, R = ds.sizes["run"], ds.sizes["replicate"]
@@ -648,7 +650,10 @@ def run_protocol(scn: Scenario, phases, progress=True):
         for ph in phases:
             if fill is None and (ph.cylinder_speed != 0 or ph.duration is None):
                 fill = _fill(scn, state)
-            duration = ph.duration if ph.duration is not None else (float(np.max(fill["top"])) + cfg.lift_clearance) / ph.cylinder_speed
+            if ph.duration is not None:
+                duration = ph.duration
+            else:
+                duration = (float(np.max(fill["top"])) + cfg.lift_clearance) / ph.cylinder_speed
             params_b = scn.params.with_wall_velocity(cylinder=0, velocity=(0.0, 0.0, ph.cylinder_speed))
             n_total, done = int(math.ceil(duration / scn.dt)), 0
             while done < n_total:
@@ -696,10 +701,15 @@ def _repose_dataset(scn: Scenario, state, ke, ends, fill, res, wall, store_posit
         "at_rest": (("run", "replicate"), per_copy(np.asarray(ke) < scn.ke_rest)),
         "seeds_on_plate": (("run", "replicate"), per_copy(on_plate).astype(np.int64)),
         "simulated_time": (("run",), np.full(n_runs, t_sim), {"units": "s"}),
-        "fill_height": (("run", "replicate"), per_copy(fill["top"]), {"units": "m", "long_name": "top of the highest seed of the settled fill in the cylinder"}),
-        "fill_level": (("run", "replicate"), per_copy(fill["level"]), {"units": "m", "long_name": "levelled top of the settled fill (median column top inside 0.8 of the cylinder radius, jaxdem.measure.fill_level)"}),
-        **{f"{name}_end_time": (("run",), np.full(n_runs, t), {"units": "s"}) for name, t in ends.items() if name != "rest"},
-        "wall_seconds": (("run",), np.full(n_runs, wall / n_runs), {"units": "s", "long_name": "batch wall time / runs in batch"}),
+        "fill_height": (("run", "replicate"), per_copy(fill["top"]),
+                        {"units": "m", "long_name": "top of the highest seed of the settled fill in the cylinder"}),
+        "fill_level": (("run", "replicate"), per_copy(fill["level"]),
+                       {"units": "m", "long_name": "levelled top of the settled fill (median column top inside 0.8 "
+                                                   "of the cylinder radius, jaxdem.measure.fill_level)"}),
+        **{f"{name}_end_time": (("run",), np.full(n_runs, t), {"units": "s"})
+           for name, t in ends.items() if name != "rest"},
+        "wall_seconds": (("run",), np.full(n_runs, wall / n_runs),
+                         {"units": "s", "long_name": "batch wall time / runs in batch"}),
         "packing_seed": (("run", "replicate"), per_copy(np.asarray(scn.copy_seeds, np.int64)),
                          {"long_name": "random seed of the initial packing (jaxdem.repose.generate_packing)"}),
     }
@@ -787,8 +797,8 @@ def simulate_repose(
     state, ke, ends, fill = run_protocol(scn, phase_protocol(cfg), progress)
     xs = scn.sim.sphere_positions(state)
     res = _measure_piles(xs, np.asarray(scn.bodies.sphere_radius), cfg, scn.n_runs, scn.replicates, measure_image)
-    ds = _repose_dataset(scn, state, ke, ends, {k: np.asarray(v).reshape(-1) for k, v in fill.items()}, res, time.perf_counter() - t_wall0,
-                         store_positions, packing)
+    fill_flat = {k: np.asarray(v).reshape(-1) for k, v in fill.items()}
+    ds = _repose_dataset(scn, state, ke, ends, fill_flat, res, time.perf_counter() - t_wall0, store_positions, packing)
     if return_state:
         return ds, (scn.sim, state, scn.params)
     return ds

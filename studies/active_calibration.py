@@ -123,14 +123,16 @@ def main(argv=None) -> int:
              + " | ".join(f"{n} HDI width" for n in names) + " | max rel. change | sampler |",
              "|---|---|---|---|" + "---|" * (len(names) + 2)]
     for i in range(h.sizes["iteration"]):
-        lines.append(f"| {i} | {int(h.n_runs[i])} | {float(h.predictive_mean[i]):.2f} +- {float(h.predictive_sd[i]):.2f} | "
-                     f"{float(h.sim_at_previous_map[i]):.2f} | "
+        lines.append(f"| {i} | {int(h.n_runs[i])} | {float(h.predictive_mean[i]):.2f} +- "
+                     f"{float(h.predictive_sd[i]):.2f} | {float(h.sim_at_previous_map[i]):.2f} | "
                      + " | ".join(f"{v:.4f}" for v in h.hdi_width.values[i])
-                     + f" | {float(h.max_rel_width_change[i]):.2f} | {'ok' if int(h.sampler_converged[i]) else 'NOT converged'} |")
+                     + f" | {float(h.max_rel_width_change[i]):.2f} | "
+                     f"{'ok' if int(h.sampler_converged[i]) else 'NOT converged'} |")
     lines += ["", ("Stopping rule met after **%d simulator runs**" % res.n_runs_needed) if res.stopped
               else f"Stopping rule NOT met within {args.max_runs} runs.",
               f"Classical pipeline (Tao et al. 2023): {classical} DEM runs ("
-              + ", ".join(f"{k} {v}" for k, v in CLASSICAL_RUNS.items()) + "), ending with one point and no uncertainty. "
+              + ", ".join(f"{k} {v}" for k, v in CLASSICAL_RUNS.items())
+              + "), ending with one point and no uncertainty. "
               "Like for like: this loop starts from the BBD box, which the classical pipeline found only after "
               "screening and steepest ascent (81 runs); within that box the classical count is 17 BBD + 5 "
               "verification = 22 runs, and the screening question (which parameters matter) is not asked here.", ""]
@@ -143,7 +145,8 @@ def main(argv=None) -> int:
         xs = np.column_stack([sol.iso_points[n].to_numpy() for n in names])
         share = float(np.mean(final.log_posterior(xs) >= thr))
         lines += ["Final posterior beside the truth's target optimum (known here):", "", cmp_.markdown(), "",
-                  f"Share of the truth's iso-surface (sampled points) inside the final 94% HPD region: {share:.2f}.", ""]
+                  "Share of the truth's iso-surface (sampled points) inside the final 94% HPD region: "
+                  f"{share:.2f}.", ""]
         plots.pair_plot(final, out / f"{tag}_pair.png", sol.best, solution_set=sol.iso_points,
                         title=f"Active calibration posterior after {len(res.y)} runs (synthetic truth)")
     else:

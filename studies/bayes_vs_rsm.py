@@ -113,7 +113,8 @@ def main(argv=None) -> int:
               "| surrogate | prior | " + " | ".join(names) + " | optimum in HPD | solution set in HPD |",
               "|---|---|" + "---|" * (len(names) + 2)]
     for sur_name, prior_name, cal, ds, share in summary_rows:
-        cells = [f"{float(ds['posterior_median'][j]):.3f} [{float(ds['hdi_low'][j]):.3f}, {float(ds['hdi_high'][j]):.3f}]"
+        cells = [f"{float(ds['posterior_median'][j]):.3f} "
+                 f"[{float(ds['hdi_low'][j]):.3f}, {float(ds['hdi_high'][j]):.3f}]"
                  for j in range(len(names))]
         lines.append(f"| {sur_name} | {prior_name} | " + " | ".join(cells)
                      + f" | {'yes' if int(ds['optimum_in_hdr']) else 'no'} | {share:.2f} |")
@@ -137,7 +138,8 @@ def main(argv=None) -> int:
         xr.Dataset({"hdi_width": (("photo_sd", "parameter"), np.array(sens)[:, 1:1 + len(names)]),
                     "contraction": (("photo_sd", "parameter"), np.array(sens)[:, 1 + len(names):])},
                    coords={"photo_sd": [0.5, 1.0, 2.0], "parameter": names},
-                   attrs={"seed": args.seed, "surrogate": "GP", "prior": "flat"}).to_netcdf(out / "sensitivity_photo_sd.nc")
+                   attrs={"seed": args.seed, "surrogate": "GP", "prior": "flat"}).to_netcdf(
+                       out / "sensitivity_photo_sd.nc")
         lines.append("")
     lines.append(f"Run time {time.time() - t0:.0f} s; seed {args.seed}. Rerun: `python studies/bayes_vs_rsm.py`.")
     (out / "bayes_vs_rsm.md").write_text("\n".join(lines) + "\n")

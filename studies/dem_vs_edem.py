@@ -146,7 +146,8 @@ def main(argv=None):
         results[name] = ds
         ours = ds["repose_angle"].mean("replicate").values
         ours_img = ds["repose_angle_image"].mean("replicate").values
-        sd = ds["repose_angle"].std("replicate", ddof=1).values if ds.sizes["replicate"] > 1 else np.full(len(ours), np.nan)
+        sd = (ds["repose_angle"].std("replicate", ddof=1).values if ds.sizes["replicate"] > 1
+              else np.full(len(ours), np.nan))
         paper = df.set_index("run").loc[ds["run"].values, "repose_angle"].to_numpy()
         for k, run in enumerate(ds["run"].values):
             rows.append({"design": name, "run": int(run), "edem": paper[k], "jaxdem": ours[k], "jaxdem_sd": sd[k],
@@ -167,7 +168,8 @@ def main(argv=None):
             agree["silhouette_minus_geometric_mean"] = float(ds_.mean()) if ds_.size else float("nan")
             agree["silhouette_minus_geometric_sd"] = float(ds_.std(ddof=1)) if ds_.size > 1 else float("nan")
         if ds.sizes["replicate"] > 1:
-            agree["replicate_sd_pooled"] = float(np.sqrt(np.nanmean(ds["repose_angle"].var("replicate", ddof=1).values)))
+            agree["replicate_sd_pooled"] = float(np.sqrt(np.nanmean(
+                ds["repose_angle"].var("replicate", ddof=1).values)))
         summary[name]["measurement"] = agree
     table = pd.DataFrame(rows)
     table.to_csv(out / "comparison.csv", index=False)
@@ -176,14 +178,16 @@ def main(argv=None):
     for name, s in summary.items():
         g, im = s["geometric"], s["image"]
         lines.append(f"- {name.upper()}: n = {g['n']}, RMSE {g['rmse']:.2f} deg, bias {g['bias']:+.2f} deg, "
-                     f"r = {g['pearson_r']:.2f} (image: RMSE {im['rmse']:.2f}, bias {im['bias']:+.2f}, r = {im['pearson_r']:.2f})")
+                     f"r = {g['pearson_r']:.2f} (image: RMSE {im['rmse']:.2f}, bias {im['bias']:+.2f}, "
+                     f"r = {im['pearson_r']:.2f})")
     lines += ["", "## The two measurements of each pile", "",
               "| design | piles | geometric - image: mean | max abs | within 1.5 deg | silhouette - geometric "
               "(mean, sd) | replicate sd (pooled) |", "|---|---|---|---|---|---|---|"]
     for name, s_ in summary.items():
         m = s_["measurement"]
         lines.append(f"| {name.upper()} | {m['piles']} | {m['mean_diff']:+.2f} | {m['max_abs_diff']:.2f} | "
-                     f"{m['within_1.5_deg']}/{m['piles']} | {m.get('silhouette_minus_geometric_mean', float('nan')):+.2f}, "
+                     f"{m['within_1.5_deg']}/{m['piles']} | "
+                     f"{m.get('silhouette_minus_geometric_mean', float('nan')):+.2f}, "
                      f"{m.get('silhouette_minus_geometric_sd', float('nan')):.2f} | "
                      f"{m.get('replicate_sd_pooled', float('nan')):.2f} |")
     lines += ["", f"Geometric: {m_cfg.n_slices} slices of {m_cfg.slice_width * 1e3:g} mm; image: the same slabs "

@@ -149,7 +149,8 @@ def main(argv=None):
         for label, p in (("optimum", OPTIMUM), ("second", SECOND)):
             for preset in ("reduced", "paper"):
                 ds = run_repose_campaign({k: [v] for k, v in p.items()}, out / f"preset_{preset}_{label}.nc",
-                                         preset=preset, replicates=a.replicates, seed=a.seed, batch_size=1, quiet=a.quiet)
+                                         preset=preset, replicates=a.replicates, seed=a.seed, batch_size=1,
+                                         quiet=a.quiet)
                 prow.append(summarize(ds, series="preset", preset=preset, parameters=label))
         pt = pd.DataFrame(prow)
         pt.to_csv(out / "presets.csv", index=False)

@@ -63,8 +63,8 @@ def settings_from_args(a) -> dict:
     s = dict(preset=a.preset, lab_replicates=a.lab_replicates, replicates=a.replicates, batch_size=a.batch_size,
              verify_replicates=a.verify_replicates, ppc_draws=a.ppc_draws, n_initial=a.initial,
              max_points=a.max_points, seed=a.seed, truths=a.truths, config=parse_config_assignments(a.config),
-             truth=parse_assignments(a.truth, "--truth"), levels=a.levels, sampler=DEFAULT_SAMPLER, n_iso=2000, n_starts=50,
-             packing="per_run", workers=a.workers)
+             truth=parse_assignments(a.truth, "--truth"), levels=a.levels, sampler=DEFAULT_SAMPLER, n_iso=2000,
+             n_starts=50, packing="per_run", workers=a.workers)
     if a.quick:
         # machinery only: one shared set of packings and one pile per DEM call, so that the DEM's compiled
         # programs are reused across calls (a new packing or batch size costs a full XLA compile)
@@ -152,16 +152,18 @@ def summarise(truth, lab, cl, by, s) -> xr.Dataset:
          "error": (("method", "parameter"), est - tv[None], {"long_name": "estimate - truth"}),
          "relative_error_of_box": (("method", "parameter"), (est - tv[None]) / width[None],
                                    {"long_name": "(estimate - truth) / PB range"}),
-         "uncertainty_low": (("method", "parameter"), lo, {"long_name": "94 % HDI (Bayes) / RSM solution-set range (classical)"}),
+         "uncertainty_low": (("method", "parameter"), lo,
+                             {"long_name": "94 % HDI (Bayes) / RSM solution-set range (classical)"}),
          "uncertainty_high": (("method", "parameter"), hi),
-         "truth_inside": (("method", "parameter"), inside, {"long_name": "1: theta* inside the stated uncertainty; NaN: "
-                                                                        "parameter not calibrated"}),
+         "truth_inside": (("method", "parameter"), inside,
+                          {"long_name": "1: theta* inside the stated uncertainty; NaN: parameter not calibrated"}),
          "calibrated": (("method", "parameter"), calibrated),
          "truth_in_joint_hpd": ("method", np.array(joint_in), {"long_name": "theta* inside the joint 94 % HPD region"}),
          "dem_runs": ("method", np.array(runs), {"long_name": "DEM piles simulated by the method (the Bayesian "
                                                                "posteriors share their runs)"}),
-         "dem_wall_seconds": ("method", np.array(dem_s), {"units": "s", "long_name": "DEM batch wall time summed over "
-                                                           "the batches (from the stores; with N workers ~N x elapsed)"}),
+         "dem_wall_seconds": ("method", np.array(dem_s),
+                              {"units": "s", "long_name": "DEM batch wall time summed over the batches (from the "
+                                                          "stores; with N workers ~N x elapsed)"}),
          "simulated_angle_at_estimate": ("method", np.array(sim_at), {"units": "degree"}),
          "observed_angle": ((), float(lab["repose_angle_mean"]), {"units": "degree"}),
          "observed_angle_sd": ((), float(lab["repose_angle_sd"]), {"units": "degree"}),
@@ -246,7 +248,8 @@ def run_truth(i, truth, s, out: Path, report_only: bool, log=print, client=None)
     log(f"{truth.label}: " + ", ".join(f"{n}={v:.4g}" for n, v in truth.values.items()))
     lab = L.lab_observation(runner, truth, s["lab_replicates"])
     log(f"  lab: angle {float(lab['repose_angle_mean']):.2f} +- {float(lab['repose_angle_sd']):.2f} deg, bulk density "
-        f"{float(lab['bulk_density_mean']):.1f} +- {float(lab['bulk_density_sd']):.1f} kg/m3 (n={int(lab['repose_angle_n'])})")
+        f"{float(lab['bulk_density_mean']):.1f} +- {float(lab['bulk_density_sd']):.1f} kg/m3 "
+        f"(n={int(lab['repose_angle_n'])})")
     obs = float(lab["repose_angle_mean"])
     log("  classical procedure")
     cl = classical_procedure(runner, obs, replicates=s["replicates"], verify_replicates=s["verify_replicates"],
@@ -287,18 +290,21 @@ def identifiability_lines(r) -> list:
                        "weakly identified" if w[0] > 0.3 else "identified")
             out.append(f"| {n} | {p:.3g} | {w[0]:.2f} | {w[1]:.2f} | {verdict} |")
         else:
-            out.append(f"| {n} | {p:.3g} | fixed | fixed | {'PB: no significant effect' if p >= 0.05 else 'PB: SIGNIFICANT but held fixed by the Bayesian procedure'} |")
+            why = ('PB: no significant effect' if p >= 0.05
+                   else 'PB: SIGNIFICANT but held fixed by the Bayesian procedure')
+            out.append(f"| {n} | {p:.3g} | fixed | fixed | {why} |")
     return out
 
 
 def truth_section(r, s) -> list:
     truth, lab, cl, by, summ = r["truth"], r["lab"], r["cl"], r["by"], r["summary"]
     L_ = [f"## {truth.label}", "", f"theta*: {truth.how}.", "",
-          f"Lab ({s['lab_replicates']} packings of its own): silhouette angle **{float(lab['repose_angle_mean']):.2f} +- "
+          f"Lab ({s['lab_replicates']} packings of its own): silhouette angle "
+          f"**{float(lab['repose_angle_mean']):.2f} +- "
           f"{float(lab['repose_angle_sd']):.2f} deg** (mean +- s.d. of one pile), bulk density of the settled fill "
           f"**{float(lab['bulk_density_mean']):.1f} +- {float(lab['bulk_density_sd']):.1f} kg/m^3**.", "",
-          "| method | DEM piles | DEM batch time (s, summed over workers) | simulated angle at the estimate (deg) | vs observed (deg) | "
-          "theta* in joint 94 % HPD |", "|---|---|---|---|---|---|"]
+          "| method | DEM piles | DEM batch time (s, summed over workers) | simulated angle at the estimate (deg) | "
+          "vs observed (deg) | theta* in joint 94 % HPD |", "|---|---|---|---|---|---|"]
     obs = float(lab["repose_angle_mean"])
     for m, key in enumerate(METHODS):
         sim = float(summ.simulated_angle_at_estimate[m])
@@ -308,7 +314,8 @@ def truth_section(r, s) -> list:
     L_ += ["", "The two Bayesian rows share one set of DEM runs (the loop is driven by the angle; the second "
            "posterior adds the bulk density of the same piles); the MAP and draw checks are run for each.", "",
            "Estimates (classical: RSM optimum, non-significant parameters at the PB centre; Bayes: posterior median) "
-           "and stated uncertainty (classical: range of the RSM solution set; Bayes: 94 % HDI); `in` = theta* inside it:",
+           "and stated uncertainty (classical: range of the RSM solution set; Bayes: 94 % HDI); `in` = theta* "
+           "inside it:",
            "", "| parameter | theta* | " + " | ".join(f"{METHOD_LABEL[k]}" for k in METHODS) + " |",
            "|---|---|" + "---|" * len(METHODS)]
     for j, n in enumerate(summ.parameter.values):
@@ -329,10 +336,12 @@ def truth_section(r, s) -> list:
            f"{', '.join(cl.significant) or 'none'}; curvature test p = {scr.curvature['p']:.3g}; "
            f"factors carried on: {', '.join(f.name for f in cl.bbd_factors)}.",
            "- steepest ascent: " + ", ".join(f"step {int(rn)} {float(a):.2f}" for rn, a in
-                                             zip(cl.stages['ascent'].run.values, cl.stages['ascent'].repose_angle.values))
+                                             zip(cl.stages['ascent'].run.values,
+                                                 cl.stages['ascent'].repose_angle.values))
            + f" deg; closest step {int(np.flatnonzero(cl.stages['ascent'].best.values)[0]) + 1}.",
            "- Box-Behnken box: " + ", ".join(f"{f.name} [{f.low:.4g}, {f.high:.4g}]" for f in cl.bbd_factors)
-           + f"; RSM R^2 {cl.rsm.r2:.3f}, adj. {cl.rsm.adj_r2:.3f}, lack of fit p {cl.rsm.lack_of_fit.get('p', float('nan')):.3g}, "
+           + f"; RSM R^2 {cl.rsm.r2:.3f}, adj. {cl.rsm.adj_r2:.3f}, "
+           f"lack of fit p {cl.rsm.lack_of_fit.get('p', float('nan')):.3g}, "
            f"residual s.d. {cl.rsm.std_dev:.2f} deg.",
            "- target optimisation: optimum " + ", ".join(f"{n} {v:.4g}" for n, v in cl.solution.best.items())
            + ("" if cl.solution.reachable else " (target NOT reachable: closest approach)") + "; solution set "
@@ -356,11 +365,13 @@ def truth_section(r, s) -> list:
         p = by.ppc[key].attrs
         L_.append(f"- posterior predictive check ({key}): {p['fraction_angle_within_2sd']:.2f} of "
                   f"{by.ppc[key].sizes['draw']} posterior draws give an angle within the observed mean +- 2 s.d., "
-                  f"{p['fraction_density_within_2sd']:.2f} a bulk density within it; MAP: {p['map_angle_mean']:.2f} deg, "
+                  f"{p['fraction_density_within_2sd']:.2f} a bulk density within it; "
+                  f"MAP: {p['map_angle_mean']:.2f} deg, "
                   f"{p['map_density_mean']:.1f} kg/m^3.")
     L_ += [f"- note: {n}" for n in by.notes]
     L_ += ["", "How much the bulk density narrows each parameter (94 % HDI width / PB range; 1 = the whole box):", "",
-           "| parameter | PB p | HDI width, angle | HDI width, angle + density | verdict (angle) |", "|---|---|---|---|---|"]
+           "| parameter | PB p | HDI width, angle | HDI width, angle + density | verdict (angle) |",
+           "|---|---|---|---|---|"]
     L_ += identifiability_lines(r)
     L_ += ["", "Figures: `corner.png` (posteriors, theta*, RSM optimum and solution set), `ascent.png`, "
            "`active_history.png`, `check_angle.png`, `check_density.png`.", ""]
@@ -372,8 +383,8 @@ def coverage_lines(results) -> list:
         return []
     S = xr.concat([r["summary"] for r in results], dim="case")
     out = ["## Coverage over the truths", "",
-           f"{len(results)} truths; per method the fraction of calibrated parameters whose truth lies inside the stated "
-           "uncertainty, the joint HPD coverage, the mean absolute error / PB range, and runs used.", "",
+           f"{len(results)} truths; per method the fraction of calibrated parameters whose truth lies inside the "
+           "stated uncertainty, the joint HPD coverage, the mean absolute error / PB range, and runs used.", "",
            "| method | marginal coverage | joint HPD coverage | mean abs. error / PB range | DEM piles (mean) |",
            "|---|---|---|---|---|"]
     for m, key in enumerate(METHODS):
@@ -389,9 +400,11 @@ def coverage_lines(results) -> list:
 
 def write_report(out: Path, results, s, missing, argv, t0) -> Path:
     lines = ["# Virtual calibration: classical vs Bayesian with jaxdem in the loop", "",
-             f"Preset `{s['preset']}`" + (f" with {s['config']}" if s["config"] else "") + f"; lab {s['lab_replicates']} "
+             f"Preset `{s['preset']}`" + (f" with {s['config']}" if s["config"] else "")
+             + f"; lab {s['lab_replicates']} "
              f"packings; {s['replicates']} packings per design point; {s['verify_replicates']} at each estimate; DEM "
-             f"batches of {s['batch_size']} piles" + (f" cut over {s['workers']} Dask workers" if s["workers"] > 1 else "")
+             f"batches of {s['batch_size']} piles"
+             + (f" cut over {s['workers']} Dask workers" if s["workers"] > 1 else "")
              + f"; PB levels {s['levels']}; seed {s['seed']}. Angles: whole-pile "
              "silhouette (photo routine). Published numbers used as references only: the paper's optimum (the default "
              "truth), Table 1/2 PB levels, Table 5 relative BBD widths.", ""]
@@ -401,7 +414,8 @@ def write_report(out: Path, results, s, missing, argv, t0) -> Path:
         lines += ["**Shared packings (`--quick`): every stage, the lab included, used the same packings; the lab is "
                   "not independent of the procedures.**", ""]
     lines += ["Expected DEM piles per truth (upper bounds where the procedure may stop early): "
-              + ", ".join(f"{k} {v}" for k, v in expected_runs(s).items()) + f"; total at most {sum(expected_runs(s).values())}.", ""]
+              + ", ".join(f"{k} {v}" for k, v in expected_runs(s).items())
+              + f"; total at most {sum(expected_runs(s).values())}.", ""]
     for m in missing:
         lines += [f"**{m}**", ""]
     for r in results:
@@ -439,7 +453,8 @@ def main(argv=None) -> int:
                     help="DEM piles per batched call (points x replicates)")
     ap.add_argument("--ppc-draws", type=int, default=DEFAULTS["ppc_draws"])
     ap.add_argument("--initial", type=int, default=DEFAULTS["n_initial"], help="Bayesian start points (LHS)")
-    ap.add_argument("--max-points", type=int, default=DEFAULTS["max_points"], help="Bayesian loop: at most this many points")
+    ap.add_argument("--max-points", type=int, default=DEFAULTS["max_points"],
+                    help="Bayesian loop: at most this many points")
     ap.add_argument("--truth", action="append", default=[], metavar="NAME=VALUE", help="change theta* (SI units)")
     ap.add_argument("--truths", type=int, default=1, help="K truths (K-1 drawn in the PB box): coverage")
     ap.add_argument("--levels", choices=("table2", "table1"), default="table2",

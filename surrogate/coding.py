@@ -71,7 +71,8 @@ class Factor:
             raise ValueError(f"factor name must be a non-empty string, got {self.name!r}")
         lo, hi = float(self.low), float(self.high)
         if not (np.isfinite(lo) and np.isfinite(hi)):
-            raise ValueError(f"factor {self.name!r}: LOW and HIGH must be finite numbers, got {self.low!r}, {self.high!r}")
+            raise ValueError(f"factor {self.name!r}: LOW and HIGH must be finite numbers, "
+                             f"got {self.low!r}, {self.high!r}")
         if not lo < hi:
             raise ValueError(f"factor {self.name!r}: LOW must be < HIGH, got LOW={lo:g} >= HIGH={hi:g}")
         object.__setattr__(self, "low", lo)

@@ -7,9 +7,10 @@ Conventions
   them; ``predict_coded`` takes coded units.
 * Kernel: ``C * Matern(nu=2.5, anisotropic length scales in coded units) + White`` (or Matern 3/2,
   RBF); the default ``"quad+matern52"`` adds a Bayesian quadratic trend ``C * DotProduct(sigma_0)^2``,
-  so the GP reverts to a quadratic, not to a constant, away from the runs; the white term is the simulation's own run-to-run scatter, so replicated runs (centre points)
-  are allowed and inform it.  ``y`` is normalised (zero mean, unit variance) before fitting
-  (scikit-learn ``normalize_y=True``); everything reported is back in response units.
+  so the GP reverts to a quadratic, not to a constant, away from the runs; the white term is the
+  simulation's own run-to-run scatter, so replicated runs (centre points) are allowed and inform it.
+  ``y`` is normalised (zero mean, unit variance) before fitting (scikit-learn ``normalize_y=True``);
+  everything reported is back in response units.
 * ``predict_coded`` returns the predictive mean and standard deviation of the **mean response**
   (the latent function, white noise excluded) unless ``include_noise=True``.
 
@@ -226,8 +227,9 @@ def fit_gp(
 
 def loo_cv(gp: GPRegression, n_restarts: int | None = None) -> xr.Dataset:
     """Leave-one-out CV of a GP: for each run, refit (hyper-parameters included, from the kernel's
-    default start plus ``n_restarts`` random restarts; default: as the fit) on the others and predict it.  Returns per-run prediction, sd (mean response + noise), residual, standardised
-    residual, and ``rmse`` / ``coverage95`` in attrs and variables."""
+    default start plus ``n_restarts`` random restarts; default: as the fit) on the others and predict it.
+    Returns per-run prediction, sd (mean response + noise), residual, standardised residual, and ``rmse`` /
+    ``coverage95`` in attrs and variables."""
     n = len(gp.y)
     nr = gp.n_restarts if n_restarts is None else int(n_restarts)
     pred = np.empty(n)

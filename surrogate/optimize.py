@@ -21,8 +21,8 @@ the predicted mean when the model provides one (otherwise the smallest distance 
 design centre), and (c) ``iso_points``: ``n_iso`` seeded random points of the box
 projected onto the iso-surface (not area-uniform), and ``ranges``: each factor's
 min/max on the iso-surface within the box (from the samples, refined by constrained
-optimisation), with ``extreme_points`` attaining them.  Natural units are the factors' own units; coded units are -1/+1 at the
-factors' low/high.
+optimisation), with ``extreme_points`` attaining them.  Natural units are the factors' own units; coded
+units are -1/+1 at the factors' low/high.
 """
 from __future__ import annotations
 
@@ -76,8 +76,8 @@ class TargetSolution:
         return dict(zip(self.factor_names, map(float, self.best_natural)))
 
     def summary(self) -> str:
-        lines = [f"Target optimisation: response = {self.target:g} (desirability limits {self.limits[0]:g}..{self.limits[1]:g}; "
-                 f"{self.n_starts} starts, seed {self.seed})"]
+        lines = [f"Target optimisation: response = {self.target:g} (desirability limits "
+                 f"{self.limits[0]:g}..{self.limits[1]:g}; {self.n_starts} starts, seed {self.seed})"]
         if not self.reachable:
             lines.append("  target NOT reachable inside the design box; best = closest approach")
         lines.append("  best: " + ", ".join(f"{n}={v:.4g}" for n, v in self.best.items())

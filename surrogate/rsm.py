@@ -41,7 +41,8 @@ from scipy import stats
 from .coding import Factor, to_coded, to_natural
 from .jsonable import jsonable
 
-__all__ = ["QuadraticRSM", "fit_quadratic", "canonical_analysis", "fit_quadratic_table", "term_names", "model_matrix", "table_to_arrays"]
+__all__ = ["QuadraticRSM", "fit_quadratic", "canonical_analysis", "fit_quadratic_table", "term_names", "model_matrix",
+           "table_to_arrays"]
 
 
 def _letters(k: int) -> list[str]:
@@ -237,7 +238,8 @@ class QuadraticRSM:
     def _check(self, x) -> np.ndarray:
         x = np.asarray(x, dtype=float)
         if x.ndim == 0 or x.shape[-1] != self.k:
-            raise ValueError(f"expected an array with last axis of length {self.k} ({self.factor_names}), got shape {x.shape}")
+            raise ValueError(f"expected an array with last axis of length {self.k} ({self.factor_names}), "
+                             f"got shape {x.shape}")
         return x
 
     def predict_coded(self, coded, return_se: bool = False):
@@ -281,20 +283,25 @@ class QuadraticRSM:
         lines.append(self.anova.to_string(float_format=lambda v: f"{v:.4g}"))
         lines.append("")
         u = f" {ru}" if ru else ""
-        lines.append(f"Std. dev. {self.std_dev:.4g}{u}  Mean {self.mean:.4g}{u}  C.V. % {self.cv_percent:.3g}  PRESS {self.press:.4g}")
-        lines.append(f"R^2 {self.r2:.4f}  Adj R^2 {self.adj_r2:.4f}  Pred R^2 {self.pred_r2:.4f}  Adeq precision {self.adeq_precision:.3f}")
+        lines.append(f"Std. dev. {self.std_dev:.4g}{u}  Mean {self.mean:.4g}{u}  C.V. % {self.cv_percent:.3g}  "
+                     f"PRESS {self.press:.4g}")
+        lines.append(f"R^2 {self.r2:.4f}  Adj R^2 {self.adj_r2:.4f}  Pred R^2 {self.pred_r2:.4f}  "
+                     f"Adeq precision {self.adeq_precision:.3f}")
         lines.append("")
         lines.append("Coefficients (coded units)")
         lines.append(self.coefficient_table().to_string(float_format=lambda v: f"{v:.4g}"))
         lines.append("")
         lines.append("Coefficients (natural units)")
-        lines.append(pd.DataFrame({"coef": self.params_natural, "se": self.bse_natural}).to_string(float_format=lambda v: f"{v:.6g}"))
+        lines.append(pd.DataFrame({"coef": self.params_natural, "se": self.bse_natural}).to_string(
+            float_format=lambda v: f"{v:.6g}"))
         c = self.canonical
         lines.append("")
         lines.append(f"Canonical analysis: stationary point is a {c['kind']}")
         lines.append("  coded   " + ", ".join(f"{v:.4g}" for v in c["stationary_coded"]))
-        lines.append("  natural " + ", ".join(f"{n}={v:.4g}" for n, v in zip(self.factor_names, c["stationary_natural"])))
-        lines.append(f"  predicted {c['predicted']:.4g}; eigenvalues " + ", ".join(f"{v:.4g}" for v in c["eigenvalues"]))
+        lines.append("  natural " + ", ".join(f"{n}={v:.4g}"
+                                              for n, v in zip(self.factor_names, c["stationary_natural"])))
+        lines.append(f"  predicted {c['predicted']:.4g}; eigenvalues "
+                     + ", ".join(f"{v:.4g}" for v in c["eigenvalues"]))
         return "\n".join(lines)
 
     def __str__(self) -> str:  # pragma: no cover - convenience
@@ -315,7 +322,8 @@ class QuadraticRSM:
              "eigenvalues": ("eigen", self.canonical["eigenvalues"])},
             coords={"term": self.terms, "natural_term": ("term", list(self.params_natural.index)),
                     "source": list(an.index), "factor": self.factor_names,
-                    "low": ("factor", [f.low for f in self.factors]), "high": ("factor", [f.high for f in self.factors]),
+                    "low": ("factor", [f.low for f in self.factors]),
+                    "high": ("factor", [f.high for f in self.factors]),
                     "units": ("factor", [f.units for f in self.factors])})
         ds["coef_coded"].attrs["description"] = "coefficients in coded units (-1/+1 = low/high)"
         ds["coef_natural"].attrs["description"] = "coefficients in the factors' natural units"

@@ -50,7 +50,8 @@ class Comparison:
         for n, r in df.iterrows():
             meas = "" if not np.isfinite(r["measured"]) else f"{r['measured']:.3f}"
             lines.append(f"| {n} | {r['RSM optimum']:.4f} | {r['posterior median']:.4f} | {r['MAP']:.4f} | "
-                         f"[{r[f'{pct}% HDI low']:.4f}, {r[f'{pct}% HDI high']:.4f}] | {r['quantile of optimum']:.2f} | "
+                         f"[{r[f'{pct}% HDI low']:.4f}, {r[f'{pct}% HDI high']:.4f}] | "
+                         f"{r['quantile of optimum']:.2f} | "
                          f"{'yes' if r['optimum in HDI'] else 'no'} | {meas} | {r['contraction']:.2f} |")
         return "\n".join(lines)
 
@@ -126,7 +127,8 @@ def compare_with_optimum(cal: Calibration, optimum: dict, measured: dict | None 
             "contraction": ("parameter", 1.0 - post_var / prior_var,
                             {"long_name": "1 - posterior variance / prior variance"}),
             "correlation": (("parameter", "parameter_2"), corr),
-            "optimum_in_hdr": ((), int(lp_opt >= thr), {"long_name": f"optimum inside the joint {hdi_prob:.0%} HPD region"}),
+            "optimum_in_hdr": ((), int(lp_opt >= thr),
+                               {"long_name": f"optimum inside the joint {hdi_prob:.0%} HPD region"}),
             "optimum_log_posterior": ((), lp_opt),
             "hdr_log_posterior_threshold": ((), thr),
             "predictive_mean_optimum": ((), float(mu_o[0]), {"units": cal.units}),

@@ -149,7 +149,8 @@ class Calibration:
         r = self.run
         return xr.Dataset(
             {
-                "tau": (("ensemble", "parameter"), r.tau, {"units": "steps", "long_name": "integrated autocorrelation time"}),
+                "tau": (("ensemble", "parameter"), r.tau,
+                        {"units": "steps", "long_name": "integrated autocorrelation time"}),
                 "acceptance_fraction": (("ensemble", "walker"), r.acceptance),
                 "n_steps": ("ensemble", r.n_steps),
                 "burn_in": ("ensemble", r.burn_in, {"units": "steps"}),
@@ -372,7 +373,8 @@ def _posterior_groups(lik, run, prior, full, free, fixed, best_x, prior_draws, r
         mu, sd = c.predictive(full(flat))
         mu_mean, _ = c.mean_variance(full(flat))
         pp[c.response] = (("chain", "draw"), (mu + sd * rng.standard_normal(len(mu))).reshape(E, ND), u)
-        pp[f"{c.response}_mean"] = (("chain", "draw"), mu_mean.reshape(E, ND), {**u, "long_name": "surrogate mean response"})
+        pp[f"{c.response}_mean"] = (("chain", "draw"), mu_mean.reshape(E, ND),
+                                    {**u, "long_name": "surrogate mean response"})
         pmu, psd = c.predictive(full(prior_draws))
         prp[c.response] = (("chain", "draw"), (pmu + psd * rng.standard_normal(len(pmu)))[None], u)
         obs[c.response] = ((f"{c.response}_dim_0",), [float(c.observed)],
@@ -381,7 +383,8 @@ def _posterior_groups(lik, run, prior, full, free, fixed, best_x, prior_draws, r
     prior_coords = {"chain": [0], "draw": np.arange(len(prior_draws))}
     return {
         "posterior": post_ds,
-        "sample_stats": xr.Dataset({"lp": (("chain", "draw"), run.log_prob.reshape(E, ND))}, coords=chains, attrs=common),
+        "sample_stats": xr.Dataset({"lp": (("chain", "draw"), run.log_prob.reshape(E, ND))}, coords=chains,
+                                   attrs=common),
         "posterior_predictive": xr.Dataset(pp, coords=chains, attrs=common),
         "prior": xr.Dataset({n: (("chain", "draw"), prior_draws[None, :, j]) for j, n in enumerate(free)},
                             coords=prior_coords, attrs=common),

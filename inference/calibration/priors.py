@@ -128,9 +128,11 @@ def parse_prior_spec(spec: str) -> tuple[str, tuple[float, float]]:
         kind, mu, sd = rhs.split(":")
         mu, sd = float(mu), float(sd)
     except ValueError:
-        raise ValueError(f"bad prior {spec!r}: expected NAME=normal:MU:SD, e.g. friction_pw=normal:0.326:0.03") from None
+        raise ValueError(f"bad prior {spec!r}: expected NAME=normal:MU:SD, "
+                         "e.g. friction_pw=normal:0.326:0.03") from None
     if kind.strip().lower() != "normal":
-        raise ValueError(f"bad prior {spec!r}: only 'normal' priors are supported (uniform over the box is the default)")
+        raise ValueError(f"bad prior {spec!r}: only 'normal' priors are supported "
+                         "(uniform over the box is the default)")
     if not (np.isfinite(mu) and np.isfinite(sd)) or sd <= 0:
         raise ValueError(f"bad prior {spec!r}: SD must be > 0 and MU finite")
     return name.strip(), (mu, sd)

@@ -1,14 +1,15 @@
-"""``demcal calibrate RUNS --factor NAME:LOW:HIGH ... --response COL (--observed MEAN --observed-sd SD | --observations OBS.nc)``.
+"""``demcal calibrate RUNS --factor NAME:LOW:HIGH ... --response COL
+(--observed MEAN --observed-sd SD | --observations OBS.nc)``.
 
 Bayesian calibration of the factors against one observed response: a surrogate (GP or the quadratic
 RSM) fitted to the design runs (a CSV or the ``.nc`` store of ``demcal simulate``, ``--replicates
 stack|mean``; ``--factor NAME`` alone takes LOW/HIGH from the runs); the observation from the command
-line or from the Dataset of ``demcal observe --out`` (``<quantity>_mean``, ``_sd``, ``_n``); a Gaussian likelihood (observation variance SD^2/N + surrogate
-predictive variance + simulation scatter), uniform priors over the box (or ``--prior NAME=normal:MU:SD``
-truncated to it), emcee sampling until 50 autocorrelation times, and the comparison with the RSM
-target optimum.  ``--json`` prints one object with keys ``posterior`` {NAME: {median, hdi94, map}},
-``rsm_optimum``, ``optimum_in_hdi``, ``rhat_max``, ``ess_min``, ``converged`` (plus ``messages``,
-``optimum_in_hdr``, ``seed``, ``surrogate``, ``files``).
+line or from the Dataset of ``demcal observe --out`` (``<quantity>_mean``, ``_sd``, ``_n``); a Gaussian
+likelihood (observation variance SD^2/N + surrogate predictive variance + simulation scatter), uniform
+priors over the box (or ``--prior NAME=normal:MU:SD`` truncated to it), emcee sampling until 50
+autocorrelation times, and the comparison with the RSM target optimum.  ``--json`` prints one object with
+keys ``posterior`` {NAME: {median, hdi94, map}}, ``rsm_optimum``, ``optimum_in_hdi``, ``rhat_max``,
+``ess_min``, ``converged`` (plus ``messages``, ``optimum_in_hdr``, ``seed``, ``surrogate``, ``files``).
 """
 from __future__ import annotations
 
@@ -37,18 +38,21 @@ def register(subparsers):
     p.add_argument("--observed-n", type=int, default=None, metavar="N",
                    help="number of repeated observations (default 1)")
     p.add_argument("--sim-sd", type=float, default=None, metavar="SD",
-                   help="simulation run-to-run scatter sd (default: from the surrogate: GP white noise / RSM pure error)")
+                   help="simulation run-to-run scatter sd (default: from the surrogate: GP white noise / "
+                        "RSM pure error)")
     p.add_argument("--no-surrogate-variance", action="store_true",
                    help="leave the surrogate's predictive variance out of the likelihood")
     p.add_argument("--surrogate", choices=("gp", "rsm"), default="gp", help="surrogate model (default gp)")
-    p.add_argument("--kernel", default="quad+matern52", help="GP kernel: quad+matern52 (default), matern52, matern32, rbf")
+    p.add_argument("--kernel", default="quad+matern52",
+                   help="GP kernel: quad+matern52 (default), matern52, matern32, rbf")
     p.add_argument("--prior", action="append", default=[], metavar="NAME=normal:MU:SD",
                    help="informative normal prior, truncated to the box (repeatable; others uniform)")
     p.add_argument("--walkers", type=int, default=None, help="walkers per ensemble (default max(32, 8k))")
     p.add_argument("--ensembles", type=int, default=4, help="independent ensembles for R-hat (default 4)")
     p.add_argument("--max-steps", type=int, default=20000, help="maximum steps per ensemble (default 20000)")
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0), recorded in the outputs")
-    p.add_argument("--out", default=None, metavar="DIR", help="write posterior.nc, comparison.nc, comparison.md and PNG plots here "
+    p.add_argument("--out", default=None, metavar="DIR",
+                   help="write posterior.nc, comparison.nc, comparison.md and PNG plots here "
                         "(--json lists every file written)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=run)

@@ -222,8 +222,10 @@ def _write(design, held: dict, path: str, args) -> list:
     levels = ", ".join(f"{f}:{lo:g}:{hi:g}" for f, lo, hi in
                        zip(design.factor.values, design.low.values, design.high.values))
     seed = _seed(design)
-    header = [f"# demcal design {args.kind}: {design.attrs.get('design')} ({design.attrs.get('generator') or 'surrogate.designs'}),"
-              f" {'deterministic (no random run order)' if seed is None else f'seed {seed}'}, {design.sizes['run']} runs",
+    generator = design.attrs.get('generator') or 'surrogate.designs'
+    order = 'deterministic (no random run order)' if seed is None else f'seed {seed}'
+    header = [f"# demcal design {args.kind}: {design.attrs.get('design')} ({generator}),"
+              f" {order}, {design.sizes['run']} runs",
               f"# factors (natural values at coded -1/+1): {levels}"]
     if held:
         header.append("# held constant: " + ", ".join(f"{n}={v:g}" for n, v in held.items()))

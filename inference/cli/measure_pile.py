@@ -37,12 +37,14 @@ def register(subparsers):
     p.add_argument("--format", choices=PILE_FORMATS, default=None, help="file format (default: by the file name)")
     p.add_argument("--center", default=None, metavar="X,Y", help="pile axis (m; default: centroid on the plate)")
     p.add_argument("--plate-radius", type=float, default=None, metavar="R", help="ignore spheres further out (m)")
-    p.add_argument("--plate-z", type=float, default=None, metavar="Z", help="plate height (m; default: lowest sphere bottom)")
+    p.add_argument("--plate-z", type=float, default=None, metavar="Z",
+                   help="plate height (m; default: lowest sphere bottom)")
     p.add_argument("--slices", type=int, default=24, metavar="N", help="slabs through the axis (default 24)")
     p.add_argument("--slice-width", type=float, default=3e-3, metavar="W", help="slab thickness (m; default 0.003)")
     p.add_argument("--views", type=int, default=24, metavar="N", help="rendered views (default 24)")
     p.add_argument("--no-image", action="store_true", help="geometric angle only (no rendering)")
-    p.add_argument("--length-scale", type=float, default=1.0, metavar="S", help="multiply lengths by S to get m (files without units; a CSV header's unit, "
+    p.add_argument("--length-scale", type=float, default=1.0, metavar="S",
+                   help="multiply lengths by S to get m (files without units; a CSV header's unit, "
                         "e.g. [mm], is read without it)")
     p.add_argument("--out", metavar="FILE.nc", help="write the angles as a netCDF Dataset")
     p.add_argument("--json", action="store_true", help="print one JSON object")

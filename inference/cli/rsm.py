@@ -44,7 +44,8 @@ def run(args) -> int:
     try:
         model = fit_quadratic_table(df, factors, args.response,
                                     response_units=(df.attrs.get("units") or {}).get(args.response, ""))
-        sol = optimize_target(model, args.target, n_starts=args.starts, seed=args.seed) if args.target is not None else None
+        sol = (optimize_target(model, args.target, n_starts=args.starts, seed=args.seed)
+               if args.target is not None else None)
     except ValueError as exc:
         raise CLIError(str(exc)) from None
     if args.json:

@@ -17,8 +17,8 @@ import sys
 from pathlib import Path
 
 from inference.cli import CLIError
-from inference.cli._common import (drop_missing, add_factor_argument, add_runs_arguments, check_writable_file, parse_factor_args,
-                                   print_json, read_runs)
+from inference.cli._common import (drop_missing, add_factor_argument, add_runs_arguments, check_writable_file,
+                                   parse_factor_args, print_json, read_runs)
 
 
 def register(subparsers):

@@ -218,7 +218,8 @@ def observations_from_table(table: pd.DataFrame, *, source: str = "user table") 
         elif have_inputs:
             missing = [i for i in inputs if i not in raw]
             if missing:
-                raise ValueError(f"{q} needs raw replicate values of {list(inputs)}; missing or summary-only: {missing}")
+                raise ValueError(f"{q} needs raw replicate values of {list(inputs)}; missing or summary-only: "
+                                 f"{missing}")
             S = _from_raw(q, [raw[i] for i in inputs])
             src = "; ".join(dict.fromkeys(meta[i]["source"] for i in inputs))
             note = "; ".join(dict.fromkeys(meta[i]["note"] for i in inputs if meta[i]["note"]))

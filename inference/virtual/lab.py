@@ -192,7 +192,8 @@ def settled_bulk_density(ds: xr.Dataset, height: str = "auto") -> xr.DataArray:
     solid = t.volume * r3 / float(np.sum(np.asarray(t.radii, float) ** 3))  # m^3, (run, replicate)
     area = math.pi * float(cfg["cylinder_diameter"]) ** 2 / 4.0
     rho = ds["density"] * solid / (area * ds[h_var])
-    rho.attrs.update(units="kg m-3", long_name=f"bulk density of the settled fill (seed mass / cylinder area x {h_var})",
+    rho.attrs.update(units="kg m-3",
+                     long_name=f"bulk density of the settled fill (seed mass / cylinder area x {h_var})",
                      fill_height_used=h_var)
     return rho
 
@@ -343,8 +344,8 @@ def lab_observation(runner: DemRunner, truth: Truth, replicates: int = 6) -> xr.
         out[f"{q}_sd"] = ((), float(np.std(v[ok], ddof=1)) if ok.sum() > 1 else np.nan, {"units": units[q]})
         out[f"{q}_n"] = ((), int(ok.sum()))
     if int(out["repose_angle_n"]) < 2:
-        raise RuntimeError(f"the lab measured only {int(out['repose_angle_n'])} of {replicates} piles (the others too flat "
-                           "to measure): no scatter; use more lab replicates")
+        raise RuntimeError(f"the lab measured only {int(out['repose_angle_n'])} of {replicates} piles (the others "
+                           "too flat to measure): no scatter; use more lab replicates")
     out["repose_angle"].attrs["long_name"] = "whole-pile silhouette repose angle (photo routine), one per lab pile"
     out[DENSITY].attrs["long_name"] = "bulk density of the settled fill, one per lab pile"
     out["packing_seed"] = ("replicate", ds["packing_seed"].values)

@@ -87,7 +87,8 @@ def ascent_plot(ascent_ds, path, observed, observed_sd=None):
         ax.plot(st[b], ascent_ds["repose_angle"].values[b], "s", ms=10, mfc="none", mec="tab:red", label="closest step")
         ax.axhline(observed, color="tab:green", label=f"observed {observed:.2f} deg")
         if observed_sd is not None and np.isfinite(observed_sd):
-            ax.axhspan(observed - observed_sd, observed + observed_sd, color="tab:green", alpha=0.15, label="+- 1 lab s.d.")
+            ax.axhspan(observed - observed_sd, observed + observed_sd, color="tab:green", alpha=0.15,
+                       label="+- 1 lab s.d.")
         ax.set_xlabel("steepest-ascent step (equal steps across the PB box)")
         ax.set_ylabel("silhouette repose angle (deg)")
         ax.legend(frameon=False)

@@ -61,7 +61,7 @@ def main(argv=None) -> int:
              f"inclined-plane values with **ASSUMED** sd {ASSUMED_FRICTION_PRIOR_SD:g}, truncated to the BBD box.",
              f"RSM target optimum (optimiser, seed {args.seed}): "
              + ", ".join(f"{n} {v:.4f}" for n, v in prob.optimum.items())
-             + f"; paper's printed optimum (reference): "
+             + "; paper's printed optimum (reference): "
              + ", ".join(f"{n} {v:g}" for n, v in PAPER_OPTIMUM.items()) + ".", ""]
 
     # 1. surrogates

@@ -267,11 +267,14 @@ def quadratic_terms(x_coded) -> tuple[np.ndarray, list[str]]:
     letters = [chr(ord("A") + i) for i in range(k)]
     cols, names = [np.ones(len(xc))], ["Intercept"]
     for i in range(k):
-        cols.append(xc[:, i]); names.append(letters[i])
+        cols.append(xc[:, i])
+        names.append(letters[i])
     for i, j in combinations(range(k), 2):
-        cols.append(xc[:, i] * xc[:, j]); names.append(f"{letters[i]}:{letters[j]}")
+        cols.append(xc[:, i] * xc[:, j])
+        names.append(f"{letters[i]}:{letters[j]}")
     for i in range(k):
-        cols.append(xc[:, i] ** 2); names.append(f"{letters[i]}^2")
+        cols.append(xc[:, i] ** 2)
+        names.append(f"{letters[i]}^2")
     return np.column_stack(cols), names
 
 

@@ -76,7 +76,7 @@ def _limits(lo, hi, meas):
 def marginals_plot(cal, path, optimum=None, measured=None):
     """Each parameter's posterior density over its prior density."""
     plt = pyplot()
-    names, s, p = list(cal.names), cal.samples, cal.prior_samples
+    names, s = list(cal.names), cal.samples
     k = len(names)
     measured = measured or {}
     with plt.rc_context(RC):

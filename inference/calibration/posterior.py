@@ -38,7 +38,10 @@ def hdi(samples, prob: float = HDI_PROB) -> np.ndarray:
 
 
 def _versions() -> dict:
-    import arviz, emcee, scipy, sklearn
+    import arviz
+    import emcee
+    import scipy
+    import sklearn
     return {"python": platform.python_version(), "numpy": np.__version__, "scipy": scipy.__version__,
             "emcee": emcee.__version__, "arviz": arviz.__version__, "sklearn": sklearn.__version__,
             "xarray": xr.__version__}

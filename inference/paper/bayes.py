@@ -90,9 +90,13 @@ def loo_table(gp_kernels=("quad+matern52", "matern52"), seed: int = 0, n_restart
         g = fit_gp(X, y, [f.low for f in factors], [f.high for f in factors], names, kernel=k, seed=seed,
                    n_restarts=n_restarts, units="degree")
         l = loo_cv(g, n_restarts=n_restarts)
-        rows.append(float(l["rmse"])); labels.append(f"GP {k}"); cover.append(float(l["coverage95"]))
+        rows.append(float(l["rmse"]))
+        labels.append(f"GP {k}")
+        cover.append(float(l["coverage95"]))
     q = quadratic_press(np.column_stack([f.to_coded(bbd[f.name].values) for f in factors]), y)
-    rows.append(float(q["rmse"])); labels.append("quadratic RSM (PRESS)"); cover.append(np.nan)
+    rows.append(float(q["rmse"]))
+    labels.append("quadratic RSM (PRESS)")
+    cover.append(np.nan)
     sst = float(np.sum((y - y.mean()) ** 2))
     return xr.Dataset({"loo_rmse": ("surrogate", rows, {"units": "degree"}),
                        "pred_r2": ("surrogate", [1 - len(y) * r**2 / sst for r in rows]),

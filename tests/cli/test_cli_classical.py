@@ -24,7 +24,8 @@ def run_json(capsys, argv):
 
 
 def test_rsm_json(capsys):
-    d = run_json(capsys, ["rsm", BBD, *BBD_F, "--response", "repose_angle", "--target", "25.34", "--starts", "20", "--json"])
+    d = run_json(capsys, ["rsm", BBD, *BBD_F, "--response", "repose_angle", "--target", "25.34", "--starts", "20",
+                          "--json"])
     for key in ["coefficients", "coefficients_natural", "anova", "r2", "adj_r2", "pred_r2", "cv_percent",
                 "adeq_precision", "lack_of_fit", "pure_error", "stationary_point", "optimum", "solution_ranges"]:
         assert key in d, key
@@ -107,8 +108,8 @@ def test_reproduce(tmp_path, capsys):
     assert main(["reproduce", "--out", str(out)]) == 0
     assert "compared numbers match" in capsys.readouterr().out
     report = (out / "report.md").read_text()
-    for s in ["0.9728", "0.9378", "Lack of fit is significant", "1.26", "S4 (restitution_pp)", "## Bayesian calibration",
-              "25.35"]:
+    for s in ["0.9728", "0.9378", "Lack of fit is significant", "1.26", "S4 (restitution_pp)",
+              "## Bayesian calibration", "25.35"]:
         assert s in report, s
     for f in ["pb_pareto.png", "response_surfaces.png", "predicted_vs_actual.png"]:
         assert (out / f).stat().st_size > 1000

@@ -10,7 +10,8 @@ from inference.cli import main
 
 from paper_factors import PB  # noqa: E402
 from paper_factors import PB9_F as PB_F  # noqa: E402
-F3 = ["--factor", "friction_pw:0.28:0.38", "--factor", "friction_pp:0.30:0.60", "--factor", "rolling_friction_pp:0.05:0.17"]
+F3 = ["--factor", "friction_pw:0.28:0.38", "--factor", "friction_pp:0.30:0.60",
+      "--factor", "rolling_friction_pp:0.05:0.17"]
 
 
 def _json(capsys, argv):
@@ -61,7 +62,8 @@ def test_paper_chain_on_the_bundled_tables(capsys, tmp_path):
     assert d["held"]["poisson_ratio"] == pytest.approx(0.38)
     rng = np.random.default_rng(0)
     b["repose_angle"] = (25.0 + 20 * (b["friction_pp"] - b["friction_pp"].mean())
-                         + 50 * (b["rolling_friction_pp"] - b["rolling_friction_pp"].mean()) + rng.normal(0, 0.1, len(b)))
+                         + 50 * (b["rolling_friction_pp"] - b["rolling_friction_pp"].mean())
+                         + rng.normal(0, 0.1, len(b)))
     b.to_csv(tmp_path / "bbd_runs.csv", index=False)
     names = ["--factor", "friction_pw", "--factor", "friction_pp", "--factor", "rolling_friction_pp"]
     r = _json(capsys, ["rsm", str(tmp_path / "bbd_runs.csv"), *names, "--response", "repose_angle",

@@ -86,6 +86,7 @@ def test_gp_bad_input():
         fit_gp(X, y, [-1, -1], [1, 1], kernel="cubic")
     with pytest.raises(ValueError, match="too few runs"):
         fit_gp(X[:3], y[:3], [-1, -1], [1, 1])
-    y2 = y.copy(); y2[0] = np.nan
+    y2 = y.copy()
+    y2[0] = np.nan
     with pytest.raises(ValueError, match="finite"):
         fit_gp(X, y2, [-1, -1], [1, 1])

@@ -97,7 +97,8 @@ def test_bbd_widths_are_the_papers():
 
     # Table 5 ranges 0.30-0.34, 0.36-0.48, 0.074-0.122 over the PB ranges 0.28-0.38, 0.30-0.60, 0.05-0.17
     w = bbd_relative_widths()
-    assert w == pytest.approx({"friction_pw": 0.04 / 0.10, "friction_pp": 0.12 / 0.30, "rolling_friction_pp": 0.048 / 0.12})
+    assert w == pytest.approx({"friction_pw": 0.04 / 0.10, "friction_pp": 0.12 / 0.30,
+                               "rolling_friction_pp": 0.048 / 0.12})
 
 
 def test_design_frame():
@@ -209,7 +210,8 @@ def test_runner_cuts_each_stage_batch_over_the_workers(tmp_path):
         L.DemRunner(tmp_path, workers=0)
 
 
-@pytest.mark.parametrize("argv, word", [(["--workers", "0"], "--workers 0"), (["--truth", "friction_pp"], "NAME=VALUE")])
+@pytest.mark.parametrize("argv, word", [(["--workers", "0"], "--workers 0"),
+                                        (["--truth", "friction_pp"], "NAME=VALUE")])
 def test_bad_study_arguments_one_line_exit_2_nothing_written(tmp_path, capsys, argv, word):
     out = tmp_path / "out"
     assert _study().main(["--quick", "--out", str(out), *argv]) == 2

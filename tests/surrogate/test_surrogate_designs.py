@@ -29,7 +29,8 @@ def test_plackett_burman_structure():
     np.testing.assert_allclose(c.T @ c, 12 * np.eye(11))  # orthogonal, balanced
     assert np.all(c.sum(0) == 0) and int(d.centre_point.sum()) == 3
     assert d.attrs["seed"] == 5 and d.attrs["randomized"] == 1
-    np.testing.assert_allclose(d.natural.values, to_natural(d.coded.values, f + [Factor("d1", -1, 1), Factor("d2", -1, 1)]))
+    np.testing.assert_allclose(d.natural.values,
+                               to_natural(d.coded.values, f + [Factor("d1", -1, 1), Factor("d2", -1, 1)]))
 
 
 def test_randomisation_is_seeded_and_preserves_rows():
@@ -66,7 +67,8 @@ def test_box_behnken_matches_table5_as_set():
 
 
 def test_equal_step_path_is_table4():
-    f = [Factor("friction_pw", 0.28, 0.38), Factor("friction_pp", 0.30, 0.60), Factor("rolling_friction_pp", 0.05, 0.17)]
+    f = [Factor("friction_pw", 0.28, 0.38), Factor("friction_pp", 0.30, 0.60),
+         Factor("rolling_friction_pp", 0.05, 0.17)]
     p = steepest_ascent_path(f, 6)
     t4 = paper_data.load_table4_ascent()
     np.testing.assert_allclose(p.natural.values, np.column_stack([t4[x.name].values for x in f]), atol=1e-12)

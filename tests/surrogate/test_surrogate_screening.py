@@ -9,8 +9,9 @@ from surrogate.screening import analyze_pb, analyze_pb_table
 # Table 3 as printed: factor -> (SS, F, p)
 TABLE3 = {
     "poisson_ratio": (1.18, 0.73, 0.4564), "density": (0.55, 0.34, 0.6022), "youngs_modulus": (8.57, 5.29, 0.105),
-    "restitution_pp": (1.69, 1.04, 0.3825), "friction_pw": (25.23, 15.58, 0.029), "friction_pp": (134.54, 83.06, 0.0028),
-    "rolling_friction_pp": (69.70, 43.03, 0.0072), "restitution_pw": (1.54, 0.95, 0.4013),
+    "restitution_pp": (1.69, 1.04, 0.3825), "friction_pw": (25.23, 15.58, 0.029),
+    "friction_pp": (134.54, 83.06, 0.0028), "rolling_friction_pp": (69.70, 43.03, 0.0072),
+    "restitution_pw": (1.54, 0.95, 0.4013),
     "rolling_friction_pw": (3.06, 1.89, 0.263), "dummy_1": (4.44, 2.74, 0.1963), "dummy_2": (2.54, 1.57, 0.2993),
 }
 # Table 4 printed relative errors (%) against 25.34 deg
@@ -62,7 +63,8 @@ def test_table1_levels_do_not_fit_table2():
         analyze_pb_table(paper_data.load_table2_pb(), f1, "repose_angle")
     lv = paper_data.pb_levels_used()
     assert list(lv.factor.values[lv.differs.values]) == ["restitution_pp", "rolling_friction_pw"]
-    assert float(lv.low.sel(factor="restitution_pp")) == 0.05 and float(lv.low_table1.sel(factor="restitution_pp")) == 0.10
+    assert float(lv.low.sel(factor="restitution_pp")) == 0.05
+    assert float(lv.low_table1.sel(factor="restitution_pp")) == 0.10
     assert float(lv.high.sel(factor="rolling_friction_pw")) == 0.20
 
 

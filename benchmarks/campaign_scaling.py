@@ -62,8 +62,8 @@ def _code_hash() -> str:
 
 def reduced_part(runs: int, batch: int, out: Path) -> list[dict]:
     """1 vs 2 workers, plain and forced 2-device JAX, on the reduced preset."""
-    from jaxdem.distributed import usable_cores
-    from jaxdem.repose import run_repose_campaign
+    from jaxdem.campaigns.dask import usable_cores
+    from jaxdem.campaigns.run import run_repose_campaign
 
     rows, ref = [], None
     xla0 = os.environ.get("XLA_FLAGS")
@@ -101,8 +101,8 @@ def tiny_part(runs: int, out: Path) -> dict:
     """Seconds per batch that Dask adds (batches of 1 tiny run)."""
     from distributed import Client
 
-    from jaxdem.distributed import local_cluster
-    from jaxdem.repose import run_repose_campaign
+    from jaxdem.campaigns.dask import local_cluster
+    from jaxdem.campaigns.run import run_repose_campaign
 
     kw = dict(preset="tiny", replicates=1, batch_size=1, quiet=True)
     d = _design(runs)

@@ -46,8 +46,8 @@ def child(preset: str, runs: list[int], batch_total: int, out: str):
     if cores:
         os.sched_setaffinity(0, {int(c) for c in cores.split(",")})
     t0 = time.perf_counter()
-    from jaxdem.compile_cache import enable_compilation_cache
-    from jaxdem.repose import simulate_repose
+    from jaxdem.campaigns.compile_cache import enable_compilation_cache
+    from jaxdem.scenarios.lifted_cylinder import simulate_repose
 
     if os.environ.get("JAXDEM_BENCH_CACHE") == "warm":
         enable_compilation_cache()
@@ -95,8 +95,8 @@ def run_mode(preset: str, n_proc: int, batch_total: int, cache: str) -> dict:
 def window_benchmark(preset: str, batch: int, window: float, total_time: float | None):
     import jax
 
-    from jaxdem.presets import get_preset
-    from jaxdem.repose import simulate_repose
+    from jaxdem.scenarios.lifted_cylinder.config import get_preset
+    from jaxdem.scenarios.lifted_cylinder import simulate_repose
 
     cfg = get_preset(preset)
     mu = np.linspace(0.3, 0.6, batch)

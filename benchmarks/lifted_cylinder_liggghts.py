@@ -10,10 +10,11 @@ steel cylinder on a steel plate).  LIGGGHTS runs the same scenario (benchmarks/l
   height as jaxdem's (``col_height + 0.05``), steel plate = ``zplane`` primitive wall at z = 0;
 * materials: seed density, E x ``stiffness_scale``, Poisson; steel = ``jaxdem.physics.materials.Material.steel()``;
   restitution, friction and rolling friction seed-seed and seed-steel of each parameter setting
-  (defaults :data:`jaxdem.repose.DEFAULTS`); Hertz-Mindlin with history, ``rolling_friction cdt``;
-* time step ``jaxdem.repose.time_step`` (the same dt in both codes), neighbour skin
+  (defaults :data:`jaxdem.scenarios.lifted_cylinder.DEFAULTS`); Hertz-Mindlin with history, ``rolling_friction cdt``;
+* time step ``jaxdem.scenarios.lifted_cylinder.time_step`` (the same dt in both codes), neighbour skin
   ``skin_fraction x`` the largest sphere radius;
-* phases (``jaxdem.repose.phase_protocol``): settle (at most ``settle_time``, stopped at rest), lift at
+* phases (``jaxdem.scenarios.lifted_cylinder.phase_protocol``): settle (at most ``settle_time``, stopped at rest),
+  lift at
   ``lift_speed`` (``fix move/mesh ... linear 0 0 v`` from the end of the settle phase) until the bottom
   rim is ``lift_clearance`` above the top of the settled fill, rest (at most ``rest_time``, stopped at
   rest); at rest = kinetic energy (bodies, translational + rotational) below ``n m rest_speed^2 / 2``,
@@ -21,9 +22,10 @@ steel cylinder on a steel plate).  LIGGGHTS runs the same scenario (benchmarks/l
 * insertion: LIGGGHTS' ``fix insert/pack`` (random, non-overlapping) inside the cylinder; jaxdem uses its
   own packing generator (both random loose packings of the same number of seeds).
 
-jaxdem runs ``jaxdem.repose.simulate_repose(..., rolling_model="cdt")`` in batches of ``--batch`` piles
+jaxdem runs ``jaxdem.scenarios.lifted_cylinder.simulate_repose(..., rolling_model="cdt")`` in batches of
+``--batch`` piles
 (one process, as fast as it uses the machine).  Both codes' final piles are measured with THIS
-project's measurement (``jaxdem.measure.pile_angles``: ``repose_angle`` and ``image_repose_angle``, the
+project's measurement (``jaxdem.measure.pile.pile_angles``: ``repose_angle`` and ``image_repose_angle``, the
 preset's n_slices, slice_width, n_views, plate radius).  Every finished pile is stored under ``--out``
 (LIGGGHTS dump + JSON sidecar, jaxdem netCDF); a rerun resumes.
 
@@ -83,10 +85,11 @@ def get_config(preset: str, **changes):
     """The jaxdem preset with ``rolling_model="cdt"`` (the model LIGGGHTS has)."""
     import dataclasses
 
-    from jaxdem.presets import ReposeConfig, get_preset
+    from jaxdem.scenarios.lifted_cylinder.config import ReposeConfig, get_preset
 
     if "rolling_model" not in {f.name for f in dataclasses.fields(ReposeConfig)}:
-        raise RuntimeError("jaxdem.presets.ReposeConfig has no rolling_model field: cannot run jaxdem with cdt")
+        raise RuntimeError("jaxdem.scenarios.lifted_cylinder.config.ReposeConfig has no rolling_model field: "
+                           "cannot run jaxdem with cdt")
     return get_preset(preset, rolling_model="cdt", **changes)
 
 
@@ -95,7 +98,7 @@ def parse_settings(text: str | None) -> list:
     -> the three default settings."""
     if text is None or text.strip() in ("", "default"):
         return [dict(s) for s in DEFAULT_SETTINGS]
-    from jaxdem.repose import PARAMETERS
+    from jaxdem.scenarios.lifted_cylinder import PARAMETERS
 
     out = []
     for part in text.split(";"):
@@ -118,8 +121,8 @@ def setting_label(s: dict) -> str:
 
 
 def full_params(s: dict) -> dict:
-    """All nine parameters of a setting (jaxdem.repose.DEFAULTS for the ones it does not set)."""
-    from jaxdem.repose import DEFAULTS, validate_parameters
+    """All nine parameters of a setting (jaxdem.scenarios.lifted_cylinder.DEFAULTS for the ones it does not set)."""
+    from jaxdem.scenarios.lifted_cylinder import DEFAULTS, validate_parameters
 
     p = validate_parameters({**DEFAULTS, **s})
     return {k: float(v[0]) for k, v in p.items()}
@@ -200,8 +203,8 @@ def read_stl(text: str) -> np.ndarray:
 def scenario(cfg, settings: list, insert_fraction: float = 0.25) -> dict:
     """Everything the LIGGGHTS twin needs from the preset (SI units), the same numbers jaxdem uses."""
     from jaxdem.physics.materials import Material
-    from jaxdem.presets import SETTLED_PACKING
-    from jaxdem.repose import time_step
+    from jaxdem.scenarios.lifted_cylinder.config import SETTLED_PACKING
+    from jaxdem.scenarios.lifted_cylinder import time_step
     from jaxdem.physics.shapes import green_onion_seed
 
     t = green_onion_seed()
@@ -406,7 +409,7 @@ def run_liggghts_pile(exe, scn: dict, params: dict, replicate: int, folder: Path
 
 def read_dump(path: Path):
     """(columns, data (n, k)) of the last snapshot of a LIGGGHTS custom dump."""
-    from jaxdem.pilefiles import read_dump_table
+    from jaxdem.measure.pilefiles import read_dump_table
 
     return read_dump_table(path)
 
@@ -424,9 +427,9 @@ def pile_from_dump(path: Path, seed_type: int = 1):
 # ---- measurement -------------------------------------------------------------------------------
 
 def measure_pile(xyz, radius, scn: dict, measure_image: bool = True) -> dict:
-    """This project's pile angles (jaxdem.measure.pile_angles) with the preset's settings, as jaxdem's
+    """This project's pile angles (jaxdem.measure.pile.pile_angles) with the preset's settings, as jaxdem's
     own measurement of its piles (centre = cylinder axis)."""
-    from jaxdem.measure import pile_angles
+    from jaxdem.measure.pile import pile_angles
 
     return pile_angles(np.asarray(xyz, float), np.asarray(radius, float), center=(0.0, 0.0),
                        plate_radius=scn["plate_extent"], n_slices=scn["n_slices"], slice_width=scn["slice_width"],
@@ -468,7 +471,7 @@ def jaxdem_pool(argv, todo, folder: Path, processes: int):
 def jaxdem_piles(cfg, scn, settings, replicates, folder: Path, batch: int, run: bool = True, subset=None) -> list:
     """Run the missing (setting, replicate) piles with jaxdem in batches of ``batch``; one netCDF per pile.
     ``subset``: only these (setting, replicate) piles."""
-    from jaxdem.repose import simulate_repose
+    from jaxdem.scenarios.lifted_cylinder import simulate_repose
 
     folder.mkdir(parents=True, exist_ok=True)
     todo = [(i, r) for i, s in enumerate(settings) for r in range(replicates)
@@ -625,7 +628,8 @@ def main(argv=None):
     if exe is not None:
         commands["liggghts_example"] = " ".join(liggghts_command(exe, liggghts_variables(
             scn, full_params(settings[0]), 0, lig_dir, "s0_r0")))
-    commands["jaxdem"] = (f"jaxdem.repose.simulate_repose(params, preset={cfg.name!r}, replicates=1, run_ids=r, "
+    commands["jaxdem"] = (f"jaxdem.scenarios.lifted_cylinder.simulate_repose(params, preset={cfg.name!r}, "
+                          f"replicates=1, run_ids=r, "
                           f"packing='per_run', dt={scn['dt']:.6g}, rolling_model='cdt') in batches of {a.batch}")
     commands["benchmark"] = "python benchmarks/lifted_cylinder_liggghts.py " + " ".join(argv if argv is not None
                                                                                          else sys.argv[1:])

@@ -1,7 +1,7 @@
 """Concurrent benchmark processes, each pinned to its own share of the cores with a single-threaded XLA.
 
 Used by ``lifted_cylinder.py`` and ``lifted_cylinder_liggghts.py`` ("N processes" modes).  The Dask
-workers of :mod:`jaxdem.distributed` are pinned too but keep XLA's threading flags untouched (their
+workers of :mod:`jaxdem.campaigns.dask` are pinned too but keep XLA's threading flags untouched (their
 stores must equal a one-process store bit for bit); these benchmark processes need not.
 """
 from __future__ import annotations

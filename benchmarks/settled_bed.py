@@ -202,7 +202,7 @@ def time_liggghts(exe, kind, ranks, steps, warmup, blocks):
 
 def read_dump(path: Path):
     """(columns, data (n, k)) of the last snapshot of a LIGGGHTS custom dump."""
-    from jaxdem.pilefiles import read_dump_table
+    from jaxdem.measure.pilefiles import read_dump_table
 
     return read_dump_table(path)
 

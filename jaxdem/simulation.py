@@ -31,7 +31,8 @@ from .physics.step import batched_step, near_length, resize_pairs
 from .physics.walls import WALL_KINDS, Walls, make_walls, wall_geometry
 
 __all__ = ["Config", "Params", "Simulation", "ROLLING_MODELS", "CONTACT_SKIN_FRACTION", "NEAR_PAIR_SLOTS_PER_SPHERE",
-           "batch_size_of", "broadcast_params", "batched_step", "near_length", "resize_pairs"]
+           "batch_size_of", "broadcast_params", "batched_step", "near_length", "resize_pairs", "cached",
+           "compiled"]
 
 ROLLING_MODELS = tuple(ROLLING_REGISTRY)  # names of the built-in rolling-resistance models
 
@@ -213,21 +214,43 @@ def _broadcast_bodies(b: Bodies, batch: int, dtype) -> Bodies:
     return jax.tree.unflatten(treedef, out)
 
 
-# the ONE cache of compiled programs, keyed by (kind, Config, the registry entries it names): a Config and
-# its models fully determine the traced program (argument shapes and dtypes are jax.jit's own cache);
-# bounded at _COMPILED_MAX (the oldest is dropped)
-_COMPILED: dict = {}
-_COMPILED_MAX = 64
+# the ONE in-process cache of jaxdem, keyed by (kind, key): the compiled programs (kinds "chunk",
+# "energies"; key: the Config and the registry entries it names, which fully determine the traced program;
+# argument shapes and dtypes are jax.jit's own cache) and what scenarios build before them (kinds
+# "template", "packing": jaxdem.scenarios). Bounded at _CACHE_MAX entries per kind (the oldest is dropped).
+_CACHE: dict = {}
+_CACHE_MAX = 64
+
+
+def cached(kind: str, key, make: Callable):
+    """The value ``kind`` / ``key`` from the one in-process cache, made by ``make()`` when missing.
+
+    Parameters
+    ----------
+    kind : str
+        What is cached ("chunk", "energies": compiled programs; "template", "packing": scenario data).
+    key : hashable
+        What identifies the value within its kind.
+    make : callable
+        ``make()`` -> the value (called once per key while it stays cached).
+
+    Returns
+    -------
+    object
+        The cached value.
+    """
+    full = (kind, key)
+    if full not in _CACHE:
+        same = [k for k in _CACHE if k[0] == kind]
+        if len(same) >= _CACHE_MAX:
+            _CACHE.pop(same[0])
+        _CACHE[full] = make()
+    return _CACHE[full]
 
 
 def compiled(kind: str, cfg: Config, make: Callable) -> Callable:
     """The compiled program ``kind`` of ``cfg`` from the cache, made by ``make()`` (jit-ed) when missing."""
-    key = (kind, cfg, contact.models_of(cfg))
-    if key not in _COMPILED:
-        if len(_COMPILED) >= _COMPILED_MAX:
-            _COMPILED.pop(next(iter(_COMPILED)))
-        _COMPILED[key] = make()
-    return _COMPILED[key]
+    return cached(kind, (cfg, contact.models_of(cfg)), make)
 
 
 def _empty_neighbor_list(B: int, P: int, Pn: int, S: int, W: int, K: int, dtype) -> NeighborList:

@@ -14,7 +14,8 @@ Simulators:
 * ``synthetic`` (default): a stand-in for the DEM whose truth is known: the quadratic response surface
   fitted to the paper's Table 5 plus Gaussian scatter with the pure-error sd of its centre points.
   This measures the *algorithm's* run count on a response like the paper's, in seconds.
-* ``jaxdem``: :func:`jaxdem.repose.simulate_repose` (lifted-cylinder test), one batched call per batch.
+* ``jaxdem``: :func:`jaxdem.scenarios.lifted_cylinder.simulate_repose` (lifted-cylinder test), one batched call
+  per batch.
   On CPU only the ``tiny`` preset (24 seeds) is affordable; its piles are far smaller than the paper's,
   so its angles are not the paper's and 25.34 deg may be out of reach (a smoke run of the loop, not a
   calibration of green onion seeds).  Use ``--preset reduced``/``paper`` on a GPU.
@@ -56,7 +57,7 @@ def synthetic_simulator(seed: int = 0):
 
 
 def jaxdem_simulator(preset: str, replicates: int = 1):
-    from jaxdem.repose import simulate_repose
+    from jaxdem.scenarios.lifted_cylinder import simulate_repose
 
     names = ("friction_pw", "friction_pp", "rolling_friction_pp")
 

@@ -1,7 +1,7 @@
 """Our DEM against the paper's EDEM: the 15 Plackett-Burman and 17 Box-Behnken settings of Tao et al. (2023).
 
 Every parameter of each row of Table 2 (PB: S1..S9; Young's modulus converted from MPa to Pa) and Table 5
-(BBD: S5, S6, S7; the other parameters at the defaults of :mod:`jaxdem.repose`, i.e. the measured
+(BBD: S5, S6, S7; the other parameters at the defaults of :mod:`jaxdem.scenarios.lifted_cylinder`, i.e. the measured
 material values and the PB centre point, since the paper does not print them) is simulated with the
 lifted-cylinder test (default preset ``reduced``, 2 replicates), through resumable campaigns (re-run the
 same command to continue after an interruption).  Compared with the EDEM angles printed in Tables 2 and 5:
@@ -28,7 +28,8 @@ import pandas as pd
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from jaxdem.repose import DEFAULTS, PARAMETERS, remeasure_repose, run_repose_campaign  # noqa: E402
+from jaxdem.campaigns.run import run_repose_campaign  # noqa: E402
+from jaxdem.scenarios.lifted_cylinder import DEFAULTS, PARAMETERS, remeasure_repose  # noqa: E402, F401
 
 PAPER_SIGNIFICANCE = {"friction_pp": "**", "rolling_friction_pp": "**", "friction_pw": "*"}  # Table 3
 
@@ -111,7 +112,7 @@ def main(argv=None):
     out = Path(a.out_dir)
     out.mkdir(parents=True, exist_ok=True)
     designs = paper_designs()
-    from jaxdem.presets import get_preset
+    from jaxdem.scenarios.lifted_cylinder.config import get_preset
 
     m_cfg = get_preset(a.preset)  # the measurement settings of the preset as the code has them now
     rows, summary = [], {}

@@ -1,7 +1,7 @@
 """Repose angle vs seed count and cylinder diameter at the paper's optimum, and `reduced` vs `paper`.
 
 At the paper's calibrated optimum (S5 friction_pw 0.310, S6 friction_pp 0.424, S7 rolling_friction_pp
-0.085; other parameters at the defaults of :mod:`jaxdem.repose`):
+0.085; other parameters at the defaults of :mod:`jaxdem.scenarios.lifted_cylinder`):
 
 1. seed count: ``--counts`` seeds in a cylinder they fill to 1.5 diameters (``presets.fill_diameter``),
    the rest of the configuration from ``--preset`` (default ``reduced``);
@@ -29,8 +29,9 @@ import pandas as pd
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from jaxdem.presets import fill_diameter, get_preset  # noqa: E402
-from jaxdem.repose import remeasure_repose, run_repose_campaign  # noqa: E402
+from jaxdem.campaigns.run import run_repose_campaign  # noqa: E402
+from jaxdem.scenarios.lifted_cylinder import remeasure_repose  # noqa: E402
+from jaxdem.scenarios.lifted_cylinder.config import fill_diameter, get_preset  # noqa: E402
 
 OPTIMUM = {"friction_pw": 0.310, "friction_pp": 0.424, "rolling_friction_pp": 0.085}
 SECOND = {"friction_pw": 0.33, "friction_pp": 0.55, "rolling_friction_pp": 0.11}

@@ -19,7 +19,7 @@ simulated.  ``--report-only`` simulates nothing and reports what is on disk.  ``
 with K-1 more truths drawn inside the PB box (coverage of the stated uncertainties).
 
 ``--workers N`` (default: one per core, 1 with ``--quick``) runs the DEM batches on an embedded Dask
-``LocalCluster`` of N pinned worker processes (:mod:`jaxdem.distributed`), kept for the whole study;
+``LocalCluster`` of N pinned worker processes (:mod:`jaxdem.campaigns.dask`), kept for the whole study;
 each stage batch of ``--batch-size`` piles is cut into N Dask tasks.  The stores are the same whatever N.
 
 ``--quick`` runs the whole chain on the ``tiny`` preset with short times, one replicate and a small
@@ -75,7 +75,7 @@ def settings_from_args(a) -> dict:
             if getattr(a, {"n_initial": "initial"}.get(k, k)) == DEFAULTS[k]:
                 s[k] = v
     if s["workers"] is None:
-        from jaxdem.distributed import usable_cores
+        from jaxdem.campaigns.dask import usable_cores
 
         s["workers"] = 1 if a.quick else len(usable_cores())
     if int(s["workers"]) < 1:
@@ -434,7 +434,7 @@ def _dem_client(workers: int, report_only: bool):
 
     if int(workers) <= 1 or report_only:
         return contextlib.nullcontext(None)
-    from jaxdem.distributed import resolve_client
+    from jaxdem.campaigns.dask import resolve_client
 
     print(f"DEM on an embedded Dask LocalCluster of {workers} pinned worker processes", flush=True)
     return resolve_client("local", int(workers))
@@ -444,7 +444,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--preset", default="reduced")
     ap.add_argument("--config", action="append", default=[], metavar="FIELD=VALUE",
-                    help="change a preset field (jaxdem.presets.ReposeConfig), repeatable")
+                    help="change a preset field (jaxdem.scenarios.lifted_cylinder.config.ReposeConfig), repeatable")
     ap.add_argument("--lab-replicates", type=int, default=DEFAULTS["lab_replicates"])
     ap.add_argument("--replicates", type=int, default=DEFAULTS["replicates"], help="packings per design point")
     ap.add_argument("--verify-replicates", type=int, default=DEFAULTS["verify_replicates"],

@@ -113,7 +113,7 @@ def pile_warnings(piles: dict, path) -> list:
 def open_netcdf(path, what: str):
     """Load a netCDF file into memory, or raise CLIError naming it: not found, no permission, or
     ``PATH is damaged or not a netCDF file (...)`` (a truncated file, random bytes, a CSV)."""
-    from jaxdem.campaign import CampaignError, read_netcdf
+    from jaxdem.campaigns.store import CampaignError, read_netcdf
 
     try:
         return read_netcdf(path)
@@ -175,10 +175,10 @@ def parse_assignments(items, what: str) -> dict:
 
 def parse_config_assignments(items, option: str = "--config") -> dict:
     """``["FIELD=VALUE", ...]`` -> {field: value} converted to the type of the
-    :class:`~jaxdem.presets.ReposeConfig` field, or raise CLIError naming the bad item."""
+    :class:`~jaxdem.scenarios.lifted_cylinder.config.ReposeConfig` field, or raise CLIError naming the bad item."""
     import dataclasses
 
-    from jaxdem.presets import ReposeConfig
+    from jaxdem.scenarios.lifted_cylinder.config import ReposeConfig
 
     types = {f.name: str(f.type) for f in dataclasses.fields(ReposeConfig) if f.name != "name"}
     out = {}

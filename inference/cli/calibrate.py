@@ -70,7 +70,8 @@ def observation(args) -> tuple:
     if args.observed is not None or args.observed_n is not None:
         raise CLIError("give either --observations or --observed/--observed-n, not both")
     ds = open_netcdf(args.observations, "observation Dataset")
-    if "run" in ds.dims or (ds.attrs.get("source") or "").startswith(("jaxdem.repose", "demcal simulate")):
+    runs_sources = ("jaxdem.repose", "jaxdem.scenarios", "demcal simulate")  # jaxdem.repose: stores written before #18
+    if "run" in ds.dims or (ds.attrs.get("source") or "").startswith(runs_sources):
         raise CLIError(f"{args.observations} is a runs store (demcal simulate); --observations needs an observations "
                        "file from demcal observe (the runs store is the RUNS argument)")
     if "replicate" in ds.dims and ds.attrs.get("source") == "demcal measure-pile":

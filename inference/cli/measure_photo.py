@@ -1,7 +1,7 @@
 """``demcal measure-photo IMAGE... [--overlay OUT.png] [--json]``: repose angle from side-view photos.
 
 Each photo is thresholded (Otsu by default), the pile (largest dark object) is outlined with
-OpenCV and its left and right flanks are fitted separately (see ``jaxdem.imaging``).
+OpenCV and its left and right flanks are fitted separately (see ``jaxdem.measure.image``).
 Prints one line per photo and, for several photos, their mean, standard deviation and count.
 A missing file or one that is not an image is bad input: a one-line error naming it, exit code 2,
 nothing measured or written.  A photo that is read but cannot be measured (no pile found) gets an

@@ -1,11 +1,11 @@
 """``demcal measure-pile FILE... [--format liggghts|csv] [--center X,Y] [--plate-radius R] [--json]``.
 
 The repose angle of piles from other DEM codes, measured as ``demcal simulate`` measures its own
-(:func:`jaxdem.measure.pile_angles`): geometric (surface profiles in ``--slices`` slabs of
+(:func:`jaxdem.measure.pile.pile_angles`): geometric (surface profiles in ``--slices`` slabs of
 ``--slice-width``), image (the same slabs rendered and measured by the photo routine) and silhouette
 (the whole pile rendered).  FILE is a LIGGGHTS text dump (``dump ... custom ... id type radius x y z``,
 the last snapshot) or a CSV of sphere centres and radii (what EDEM exports; see
-:mod:`jaxdem.pilefiles`); the format follows the file name (``.csv``) unless ``--format`` says.  The
+:mod:`jaxdem.measure.pilefiles`); the format follows the file name (``.csv``) unless ``--format`` says.  The
 plate is at ``--plate-z`` (default: the bottom of the lowest sphere); the pile axis through
 ``--center X,Y`` (default: the centroid of the spheres on the plate); spheres further than
 ``--plate-radius`` from it are ignored.  Lengths in metres: a CSV header's units (``Position X [mm]``;
@@ -29,7 +29,7 @@ ANGLES = ("repose_angle", "repose_angle_image", "repose_angle_silhouette")
 
 
 def register(subparsers):
-    from jaxdem.pilefiles import PILE_FORMATS
+    from jaxdem.measure.pilefiles import PILE_FORMATS
 
     p = subparsers.add_parser("measure-pile", help="repose angle of a pile from a LIGGGHTS dump or a CSV of spheres",
                               description=__doc__.split("\n\n")[0])
@@ -72,7 +72,7 @@ def _settings(args) -> dict:
 
 
 def _read_all(args) -> list:
-    from jaxdem.pilefiles import read_pile
+    from jaxdem.measure.pilefiles import read_pile
 
     piles = []
     for f in args.files:
@@ -96,7 +96,7 @@ def _summary(records) -> dict:
 def _dataset(records, settings):
     import xarray as xr
 
-    from jaxdem.measure import PILE_ANGLE_NAMES
+    from jaxdem.measure.pile import PILE_ANGLE_NAMES
 
     units = {k: "m" if k == "pile_height" else "1" if k.endswith("fit_r2") else "degree" for k in PILE_ANGLE_NAMES}
     ds = xr.Dataset({k: ("replicate", [r[k] for r in records], {"units": units[k]}) for k in PILE_ANGLE_NAMES},
@@ -108,7 +108,7 @@ def _dataset(records, settings):
 
 
 def run(args) -> int:
-    from jaxdem.measure import pile_angles
+    from jaxdem.measure.pile import pile_angles
 
     settings = _settings(args)
     check_writable_file(args.out)

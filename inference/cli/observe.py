@@ -47,7 +47,7 @@ def run(args) -> int:
             e = batch.errors[0]
             raise CLIError(f"{len(batch.errors)} photo(s) failed, first {e.file}: {e.message}")
         ds = with_repose_angle(ds, batch.means, source="photos: " + ", ".join(m.file for m in batch.measurements),
-                               note="measured with jaxdem.imaging.measure_repose_image (default settings)")
+                               note="measured with jaxdem.measure.image.measure_repose_image (default settings)")
     if args.repose_angle_sd is not None:
         if not (math.isfinite(args.repose_angle_sd) and args.repose_angle_sd > 0):
             raise CLIError(f"--repose-angle-sd must be > 0 deg, got {args.repose_angle_sd}")
@@ -55,7 +55,7 @@ def run(args) -> int:
                                n=int(ds["repose_angle_n"]), source=ds["repose_angle_mean"].attrs.get("source", ""),
                                note="sd given on the command line")
     if args.out:
-        from jaxdem.campaign import write_atomic
+        from jaxdem.campaigns.store import write_atomic
 
         write_atomic(ds, args.out)  # a temporary file renamed into place: never a half-written file
     table = observations_table(ds)

@@ -46,6 +46,8 @@ PRESET_CHOICES = ("tiny", "reduced", "medium", "paper", "paper_100mm")
 def register(subparsers):
     p = subparsers.add_parser("simulate", help="lifted-cylinder repose-angle simulation (jaxdem), batched",
                               description=__doc__.split("\n\n")[0])
+    p.add_argument("--scenario", default="lifted_cylinder", metavar="NAME",
+                   help="the virtual test, a name of jaxdem.scenarios.REGISTRY (default lifted_cylinder)")
     p.add_argument("--preset", default="tiny", choices=PRESET_CHOICES,
                    help="configuration (default tiny; see docs/repose.md)")
     p.add_argument("--set", dest="sets", action="append", default=[], metavar="NAME=VALUE",
@@ -125,7 +127,7 @@ def _store_carried(ds, carried: dict, design_df, out):
     runs keep what they had).  Returns (ds, {column: variable name})."""
     import numpy as np
 
-    from jaxdem.campaign import write_atomic
+    from jaxdem.campaigns.store import write_atomic
 
     run_ids = design_df["run"].to_numpy() if "run" in design_df else np.arange(len(design_df))
     simulated = [v for v in ds.data_vars if ds[v].attrs.get("carried") != "true"]
@@ -162,9 +164,11 @@ EXIT_INTERRUPTED = 130
 def run_checked(args) -> int:
     """:func:`run`, with an unstable simulation as a one-line error (run, step, likely cause), a store of
     other settings as a one-line error naming the fields, and Ctrl-C as one line and exit 130."""
-    from jaxdem.campaign import CampaignInterrupted, SimulationUnstable, StoreMismatch
+    from jaxdem.campaigns.run import CampaignInterrupted
+    from jaxdem.campaigns.store import StoreMismatch
+    from jaxdem.scenarios.base import SimulationUnstable
 
-    from jaxdem.compile_cache import enable_compilation_cache
+    from jaxdem.campaigns.compile_cache import enable_compilation_cache
 
     enable_compilation_cache()  # a later command (or Dask worker) reuses the compiled simulation
     try:
@@ -195,7 +199,10 @@ def _interrupted(msg: str) -> int:
 def run(args) -> int:
     import numpy as np
 
-    from jaxdem.repose import PARAMETERS, run_repose_campaign, simulate_repose, validate_parameters
+    from jaxdem.campaigns.run import run_campaign, simulate
+
+    scenario = _scenario(args.scenario)
+    PARAMETERS, validate_parameters = scenario.parameters, scenario.validate
 
     sets = _parse_sets(args.sets, "--set")
     bad = [k for k in sets if k not in PARAMETERS]
@@ -220,14 +227,14 @@ def run(args) -> int:
     if args.design is not None or args.out is not None or client is not None:
         design = (design_df if design_df is not None
                   else {k: [v] for k, v in sets.items()} or {"friction_pp": [PARAMETERS["friction_pp"].default]})
-        ds = run_repose_campaign(design, args.out or _tmp_store(), preset=args.preset, replicates=args.replicates,
-                                 seed=args.seed, batch_size=args.batch_size, defaults=sets, quiet=args.quiet,
-                                 measure_image=not args.no_image, packing=args.packing, client=client,
-                                 workers=args.workers, **configs)
+        ds = run_campaign(scenario.name, design, args.out or _tmp_store(), preset=args.preset,
+                          replicates=args.replicates, seed=args.seed, batch_size=args.batch_size, defaults=sets,
+                          quiet=args.quiet, options=dict(measure_image=not args.no_image, packing=args.packing),
+                          client=client, workers=args.workers, **configs)
     else:
-        ds = simulate_repose(sets, preset=args.preset, replicates=args.replicates, seed=args.seed,
-                             progress=not args.quiet, measure_image=not args.no_image, packing=args.packing,
-                             **configs)
+        ds = simulate(scenario.name, sets, preset=args.preset, replicates=args.replicates, seed=args.seed,
+                      progress=not args.quiet, options=dict(measure_image=not args.no_image, packing=args.packing),
+                      **configs)
     wall = time.perf_counter() - t0
     stored_as = {}
     if carried:
@@ -281,6 +288,15 @@ def run(args) -> int:
     return 0
 
 
+def _scenario(name: str):
+    """The registered scenario ``name`` (:data:`jaxdem.scenarios.REGISTRY`), or CLIError naming the known ones."""
+    from jaxdem.scenarios import REGISTRY
+
+    if name not in REGISTRY:
+        raise CLIError(f"--scenario {name!r} is not known; known: {', '.join(sorted(REGISTRY))}")
+    return REGISTRY[name]
+
+
 def _rested(ds, i: int) -> str | None:
     """``"k/n"`` piles of run index ``i`` that came to rest (None without an ``at_rest`` variable)."""
     import numpy as np
@@ -292,7 +308,7 @@ def _rested(ds, i: int) -> str | None:
 
 
 def _dask_client(args):
-    """``client=`` of run_repose_campaign for --workers / --scheduler (None: no Dask)."""
+    """``client=`` of run_campaign for --workers / --scheduler (None: no Dask)."""
     if args.workers is not None and args.scheduler is not None:
         raise CLIError("--workers and --scheduler exclude each other: --workers N starts a local cluster, "
                        "--scheduler ADDRESS uses an existing one")
@@ -301,7 +317,7 @@ def _dask_client(args):
             raise CLIError(f"--workers {args.workers} is out of range: allowed >= 1")
         return "local"
     if args.scheduler is not None:
-        from jaxdem.distributed import is_address
+        from jaxdem.campaigns.dask import is_address
 
         if not is_address(args.scheduler):
             raise CLIError(f"--scheduler {args.scheduler!r} is not a scheduler address "

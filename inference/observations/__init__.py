@@ -6,11 +6,11 @@
 - :mod:`inference.observations.properties`: Eq. 1-5 of Tao et al. (2023) on
   arrays of repeated measurements.
 - :func:`measure_photo`, :func:`measure_photos`: repose angle of photographed
-  piles (the routine itself is :func:`jaxdem.imaging.measure_repose_image`,
+  piles (the routine itself is :func:`jaxdem.measure.image.measure_repose_image`,
   shared with the simulated piles).
 - :func:`synthetic_pile_image`: test photos with known flank angles.
 """
-from jaxdem.imaging import ImageReposeAngle, measure_repose_image
+from jaxdem.measure.image import ImageReposeAngle, measure_repose_image
 
 from .dataset import (
     QUANTITIES,

@@ -1,6 +1,6 @@
 """Repose angle from photo files: reading, batches, overlays, a Dataset of the results.
 
-The measurement itself is :func:`jaxdem.imaging.measure_repose_image` (the
+The measurement itself is :func:`jaxdem.measure.image.measure_repose_image` (the
 same routine measures jaxdem's rendered silhouettes); this module adds files:
 errors name the file, and in a batch the other photos are still measured.
 """
@@ -14,7 +14,7 @@ import cv2
 import numpy as np
 import xarray as xr
 
-from jaxdem.imaging import ImageReposeAngle, measure_repose_image
+from jaxdem.measure.image import ImageReposeAngle, measure_repose_image
 
 __all__ = [
     "PhotoMeasurement",
@@ -113,7 +113,7 @@ class PhotoBatch:
         s = self.summary()
         ds.attrs.update(
             title="Repose angle measured on side-view photos",
-            method="jaxdem.imaging.measure_repose_image: threshold, largest component, cv2.findContours, "
+            method="jaxdem.measure.image.measure_repose_image: threshold, largest component, cv2.findContours, "
                    "flanks fitted separately on the straight part",
             settings=repr(self.settings),
             summary_mean_deg=s["mean"], summary_std_deg=s["std"], summary_n=s["n"],

@@ -4,7 +4,7 @@
 * :mod:`.lab`: the truth theta*, the "lab" measurement (whole-pile silhouette angle and settled bulk
   density over independent packings), the settled bulk density of a pile, and :class:`DemRunner`, the
   one door to the DEM: every run goes through a resumable campaign store
-  (:func:`jaxdem.repose.run_repose_campaign`), one store per stage.
+  (:func:`jaxdem.campaigns.run.run_campaign` of ``"lifted_cylinder"``), one store per stage.
 * :mod:`.classical`: Plackett-Burman screening -> steepest ascent -> Box-Behnken -> quadratic RSM ->
   target optimisation -> verification, every stage a Dataset (Tao et al. 2023, automated).
 * :mod:`.bayesian`: space-filling start, GP, emcee posterior, active acquisition

@@ -8,12 +8,12 @@ centre for the six others (the centre of the levels of the paper's Table 2,
 
 Lab.  theta* is simulated on ``lab_replicates`` packings of their own (packing seeds no procedure ever
 uses).  The measured angle is what a lab photographs: the whole-pile silhouette angle
-(``repose_angle_silhouette`` of :func:`jaxdem.repose.simulate_repose`, the photo routine on rendered
+(``repose_angle_silhouette`` of :func:`jaxdem.scenarios.lifted_cylinder.simulate_repose`, the photo routine on rendered
 views of the whole pile), its mean and s.d. over the replicates (as the paper's ten photos).  The lab also
 weighs the settled fill: :func:`settled_bulk_density` = seed mass / (cylinder cross-section x fill
 height), the cup-and-balance bulk density.
 
-DEM door.  :class:`DemRunner` runs a design through :func:`jaxdem.repose.run_repose_campaign` into one
+DEM door.  :class:`DemRunner` runs a design through :func:`jaxdem.campaigns.run.run_campaign` into one
 netCDF store per stage (``<root>/<stage>.nc``), with independent packings for every run and replicate
 (``packing="per_run"``: seed ``stage_seed + 1000 run + replicate``; each stage has its own seed block,
 :class:`StageSeeds`), so an interrupted study resumes without redoing a finished batch, and the
@@ -47,9 +47,9 @@ _MPA = {"youngs_modulus": 1e6}  # paper tables print MPa; the DEM takes Pa
 
 
 def _parameters():
-    from jaxdem.repose import PARAMETERS
+    from jaxdem.scenarios import get_scenario
 
-    return PARAMETERS
+    return get_scenario("lifted_cylinder").parameters
 
 
 PARAMETER_NAMES = ("poisson_ratio", "density", "youngs_modulus", "restitution_pp", "friction_pw", "friction_pp",
@@ -98,7 +98,9 @@ class Truth:
     how: str = ""
 
     def __post_init__(self):
-        from jaxdem.repose import validate_parameters
+        from jaxdem.scenarios import get_scenario
+
+        validate_parameters = get_scenario("lifted_cylinder").validate
 
         missing = [n for n in PARAMETER_NAMES if n not in self.values]
         if missing:
@@ -245,8 +247,9 @@ class DemRunner:
     """Every DEM run of a study, through resumable campaign stores (see module docstring).
 
     ``batch_size``: DEM copies (points x replicates) per batched call; the campaign batch is
-    ``max(1, batch_size // replicates)`` points.  ``config``: :class:`~jaxdem.presets.ReposeConfig` changes.
-    ``campaign_kwargs``: passed on to :func:`~jaxdem.repose.run_repose_campaign` (e.g. ``client=``).
+    ``max(1, batch_size // replicates)`` points.  ``config``:
+    :class:`~jaxdem.scenarios.lifted_cylinder.config.ReposeConfig` changes.
+    ``campaign_kwargs``: passed on to :func:`~jaxdem.campaigns.run.run_campaign` (e.g. ``client=``).
     ``workers``: Dask workers behind ``campaign_kwargs["client"]``; a stage's batch of points is then cut
     into ``workers`` campaign batches (one Dask task each) so that every worker has one at a time.
     ``packing="shared"`` (``--quick`` only): every stage uses the same packings (seed ``seeds.base``,
@@ -303,7 +306,7 @@ class DemRunner:
     def run(self, stage: str, kind: str, design: pd.DataFrame, replicates: int) -> xr.Dataset:
         """Simulate (or load) ``design`` with ``replicates`` packings per run into ``<root>/<stage>.nc``;
         returns the runs of the design with :data:`DENSITY` added."""
-        from jaxdem.repose import run_repose_campaign
+        from jaxdem.campaigns.run import run_campaign
 
         self.root.mkdir(parents=True, exist_ok=True)
         ids = design["run"].to_numpy()
@@ -315,10 +318,11 @@ class DemRunner:
                               "nothing simulated)")
         if todo:
             self.log(f"  DEM {stage}: {len(todo)} new runs x {replicates} packings -> {self.store(stage)}")
-        ds = run_repose_campaign(design, self.store(stage), preset=self.preset, replicates=int(replicates),
-                                 seed=self._seed(kind), packing=self.packing,
-                                 batch_size=self.campaign_batch(replicates), quiet=self.quiet,
-                                 measure_image=self.measure_image, **self.campaign_kwargs, **self.config)
+        ds = run_campaign("lifted_cylinder", design, self.store(stage), preset=self.preset,
+                          replicates=int(replicates), seed=self._seed(kind),
+                          batch_size=self.campaign_batch(replicates), quiet=self.quiet,
+                          options=dict(packing=self.packing, measure_image=self.measure_image),
+                          **self.campaign_kwargs, **self.config)
         ds = stage_observables(ds.load())
         ds.attrs.update(stage=stage, stage_kind=kind, truth_index=int(self.truth_index))
         return ds

@@ -1,6 +1,6 @@
 """Campaign batches on Dask (``dask.distributed``): one machine's cores, a lab cluster or an HPC queue.
 
-:func:`jaxdem.campaign.run_campaign` (and :func:`jaxdem.repose.run_repose_campaign`) take
+:func:`jaxdem.campaigns.run.run_batches` (and :func:`jaxdem.campaigns.run.run_campaign`) take
 ``client=``:
 
 - ``None``: no Dask, the batches run one after another in this process (the default);
@@ -52,7 +52,8 @@ import uuid
 
 from distributed.diagnostics.plugin import WorkerPlugin
 
-__all__ = ["is_address", "resolve_client", "local_cluster", "worker_cores", "WorkerSetup", "run_batch_task", "device_slot"]
+__all__ = ["is_address", "resolve_client", "local_cluster", "worker_cores", "WorkerSetup", "run_batch_task",
+           "device_slot"]
 
 _ADDRESS = re.compile(r"^(tcp|tls|ucx|inproc|ws|wss)://|^[\w.\-]+:\d+$")
 
@@ -309,8 +310,8 @@ def run_batch_task(simulate, batch, ids):
     """The Dask task: run one batch on this worker (on its device, see the module doc).
 
     Returns ``(dataset, info)``; ``info``: worker address, pid, device, seconds.  A
-    :class:`~jaxdem.campaign.SimulationUnstable` is re-raised with the run id."""
-    from .campaign import SimulationUnstable, _map_unstable
+    :class:`~jaxdem.scenarios.base.SimulationUnstable` is re-raised with the run id."""
+    from ..scenarios.base import SimulationUnstable, map_unstable
 
     t0 = time.perf_counter()
     try:
@@ -325,7 +326,7 @@ def run_batch_task(simulate, batch, ids):
             out = simulate(batch, lambda text: None)
             device = device or _default_device()
     except SimulationUnstable as exc:
-        mapped = _map_unstable(exc, ids)
+        mapped = map_unstable(exc, ids)
         mapped.worker = address
         raise mapped from None
     return out, {"worker": address, "pid": os.getpid(), "device": device,

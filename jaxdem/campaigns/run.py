@@ -3,7 +3,7 @@
 A *design* is a table of parameter sets, one row per run: an :class:`xarray.Dataset` with dim ``run``
 (one variable per parameter), a :class:`pandas.DataFrame`, a dict of columns, or a path to a CSV
 (header = parameter names; an optional ``run`` column gives the run ids, otherwise 0, 1, ...) or netCDF
-file.  :func:`run_campaign` runs the runs that are not yet in the store, ``batch_size`` at a time, by
+file.  :func:`run_batches` runs the runs that are not yet in the store, ``batch_size`` at a time, by
 calling ``simulate(batch, progress)``; after every finished batch the store is rewritten atomically
 (written to a temporary file in the same folder, then :func:`os.replace`), so an interrupted or failed
 campaign keeps every finished batch and a re-run of the same call skips them and resumes.
@@ -11,129 +11,29 @@ campaign keeps every finished batch and a re-run of the same call skips them and
 ``simulate`` receives the batch as an ``xarray.Dataset`` (dim ``run``, one variable per parameter) and a
 ``progress`` callable (``progress(text)`` updates the progress bar's status, may be ignored), and returns
 an ``xarray.Dataset`` with the same ``run`` coordinate.  A simulation that goes unstable raises
-:class:`SimulationUnstable`; the campaign re-raises it naming the run id and the step.
+:class:`~jaxdem.scenarios.base.SimulationUnstable`; the campaign re-raises it naming the run id and the step.
+
+A *campaign* (:func:`run_campaign`) runs a registered scenario (:data:`jaxdem.scenarios.REGISTRY`) on an engine
+(:data:`jaxdem.campaigns.engines.ENGINES`) through :func:`run_batches`; :func:`simulate` runs one batch of a
+scenario without a store.
 """
 from __future__ import annotations
 
-import contextlib
 import json
-import os
-import signal
-import threading
 import time
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Iterable
 
-import numpy as np
-import pandas as pd
 import xarray as xr
 
-__all__ = ["SimulationUnstable", "CampaignError", "StoreMismatch", "CampaignInterrupted", "load_design", "run_campaign",
-           "write_atomic", "netcdf_attrs", "read_netcdf"]
+from ..scenarios import get_scenario
+from ..scenarios.base import SimulationUnstable, map_unstable
+from .design import load_design
+from .engines import get_engine
+from .store import BatchStore, CampaignError, check_store, clean_stale_tmp, read_store
 
-
-class SimulationUnstable(RuntimeError):
-    """A simulation went unstable (NaN, seeds leaving the domain, energy blow-up).
-
-    ``run`` is the run id (or the index inside the batch, before the campaign maps it), ``step`` the
-    time step at which it was detected, ``reason`` what was seen.
-    """
-
-    def __init__(self, reason: str, *, run=None, step: int | None = None, time: float | None = None):
-        self.reason = reason
-        self.run = run
-        self.step = step
-        self.time = time
-        super().__init__(self._message())
-
-    def _message(self) -> str:
-        where = []
-        if self.run is not None:
-            where.append(f"run {self.run}")
-        if self.step is not None:
-            where.append(f"step {self.step}")
-        if self.time is not None:
-            where.append(f"t = {self.time:.4g} s")
-        return f"simulation unstable ({', '.join(where) or 'unknown run'}): {self.reason}"
-
-    def with_run(self, run) -> "SimulationUnstable":
-        return SimulationUnstable(self.reason, run=run, step=self.step, time=self.time)
-
-    def __reduce__(self):  # picklable with its fields (sent back from Dask workers)
-        return (_unstable, (self.reason, self.run, self.step, self.time), dict(self.__dict__))
-
-
-def _unstable(reason, run, step, time):
-    return SimulationUnstable(reason, run=run, step=step, time=time)
-
-
-def _map_unstable(exc: SimulationUnstable, ids) -> SimulationUnstable:
-    """``exc`` with the run id (``exc.run`` may be the index inside the batch ``ids``)."""
-    run = exc.run
-    if isinstance(run, (int, np.integer)) and run not in ids and 0 <= run < len(ids):
-        run = ids[int(run)]
-    return exc.with_run(run if run is not None else f"one of {ids}")
-
-
-class CampaignError(ValueError):
-    """A design or store that cannot be used (names the file and what is wrong)."""
-
-
-class StoreMismatch(CampaignError):
-    """The store was written with other settings than this call asks for (it is not resumed).
-
-    ``differences``: ``[(name, stored, asked), ...]``; ``stored`` / ``asked`` is :data:`UNSET` where the
-    store (written before the field existed) or this call has no such field, then ``defaults[name]`` (if
-    known) is the value it stands for.  ``str()`` is one line naming every differing field with both
-    values; :meth:`describe` words it for a caller (the CLI says "this command" and ``--out``)."""
-
-    def __init__(self, store, differences, *, defaults: dict | None = None, notes: dict | None = None):
-        self.store = Path(store)
-        self.differences = list(differences)
-        self.defaults = dict(defaults or {})
-        self.notes = dict(notes or {})
-        super().__init__(self.describe())
-
-    def describe(self, asker: str = "this call", remedy: str = "use another store or the same settings") -> str:
-        def item(name, value):
-            if value is UNSET:
-                if name in self.defaults:
-                    return f"{name} unset (the default, {_show(self.defaults[name])})"
-                return f"no {name}"
-            note = self.notes.get(name)
-            return f"{name}={_show(value)}" + (f" ({note})" if note else "")
-
-        stored = ", ".join(item(n, a) for n, a, _ in self.differences)
-        asked = ", ".join(item(n, b) for n, _, b in self.differences)
-        return f"{self.store.name} was written with {stored}, {asker} asks for {asked}; {remedy}"
-
-    def __reduce__(self):
-        return (_mismatch, (self.store, self.differences, self.defaults, self.notes))
-
-
-def _mismatch(store, differences, defaults, notes):
-    return StoreMismatch(store, differences, defaults=defaults, notes=notes)
-
-
-class _Unset:
-    def __repr__(self):
-        return "UNSET"
-
-
-#: a field that a store (or a call) does not have
-UNSET = _Unset()
-
-
-def _show(value) -> str:
-    """A configuration value as the command line writes it: text bare, booleans true/false."""
-    if isinstance(value, str):
-        return value
-    if isinstance(value, float):
-        return f"{value:.10g}"
-    try:
-        return json.dumps(value, default=str)
-    except (TypeError, ValueError):
-        return str(value)
+__all__ = ["CampaignInterrupted", "run_batches", "run_campaign", "simulate", "run_repose_campaign"]
 
 
 class CampaignInterrupted(KeyboardInterrupt):
@@ -161,288 +61,25 @@ class CampaignInterrupted(KeyboardInterrupt):
                 f"({self.runs_kept} of {self.runs_in_design} runs); {resume}")
 
 
-@contextlib.contextmanager
-def deferred_sigint():
-    """Hold a Ctrl-C (SIGINT) back until the block is done, then raise it (KeyboardInterrupt).
+@dataclass
+class _Run:
+    """The state of one :func:`run_batches` call: the design, the batches (lists of run ids), the store, the
+    status counters, the failures ``[(batch index, exception)]`` and the progress bar (None: quiet)."""
 
-    Around the store's write: an interrupt then never leaves the result and the count of finished
-    batches out of step (the write itself is atomic either way).  Outside the main thread, or where
-    SIGINT is not Python's to handle, the block runs as it is."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    try:
-        old = signal.getsignal(signal.SIGINT)
-    except (ValueError, OSError):  # pragma: no cover
-        yield
-        return
-    if not callable(old):  # SIG_IGN / SIG_DFL / not set from Python
-        yield
-        return
-    caught = []
-    signal.signal(signal.SIGINT, lambda signum, frame: caught.append((signum, frame)))
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGINT, old)
-    if caught:
-        old(*caught[0])
+    design: xr.Dataset
+    batches: list
+    sink: BatchStore
+    status: dict
+    bar: object = None
+    failures: list = field(default_factory=list)
+
+    def worker_row(self, name, device=None) -> dict:
+        """The status row of worker ``name`` (made on first use)."""
+        return self.status["workers"].setdefault(str(name), {"batches_done": 0, "batches_failed": 0,
+                                                             "seconds": 0.0, "device": device})
 
 
-def load_design(design, *, allowed: Iterable[str] | None = None, defaults: dict | None = None) -> xr.Dataset:
-    """Read a design into an ``xarray.Dataset`` with dim ``run`` and one float variable per parameter.
-
-    ``allowed``: the parameter names accepted (an unknown column is an error naming it and the allowed
-    ones).  ``defaults``: values for parameters the design does not set (added as constant columns).
-    """
-    if isinstance(design, (str, os.PathLike)):
-        path = Path(design)
-        if not path.exists():
-            raise FileNotFoundError(f"design file not found: {path}")
-        if path.suffix.lower() in (".nc", ".nc4", ".netcdf"):
-            design = read_netcdf(path)
-        else:
-            try:
-                design = pd.read_csv(path, comment="#", skipinitialspace=True)
-            except Exception as exc:  # pandas raises many kinds
-                raise CampaignError(f"cannot read design CSV {path}: {exc}") from exc
-    if isinstance(design, dict):
-        design = pd.DataFrame(design)
-    if isinstance(design, xr.Dataset):
-        if "run" not in design.dims:
-            raise CampaignError(f"design Dataset needs a 'run' dimension, has {tuple(design.dims)}")
-        df = design.to_dataframe().reset_index()
-        df = df[[c for c in df.columns if c == "run" or c in design.data_vars]]
-    elif isinstance(design, pd.DataFrame):
-        df = design.copy()
-    else:
-        raise CampaignError(f"a design must be a CSV/netCDF path, DataFrame, dict or Dataset, got {type(design)}")
-    df.columns = [str(c).strip() for c in df.columns]
-    if len(df) == 0:
-        raise CampaignError("the design has no rows")
-    if "run" in df.columns:
-        runs = df.pop("run").to_numpy()
-        if len(set(runs.tolist())) != len(runs):
-            raise CampaignError("the design's run ids are not unique")
-        try:
-            runs = runs.astype(np.int64)
-        except (TypeError, ValueError) as exc:
-            raise CampaignError(f"run ids must be integers, got {runs[:3]}...") from exc
-    else:
-        runs = np.arange(len(df), dtype=np.int64)
-    if allowed is not None:
-        allowed = list(allowed)
-        bad = [c for c in df.columns if c not in allowed]
-        if bad:
-            raise CampaignError(f"unknown parameter(s) {bad} in the design; allowed: {allowed}")
-    for c in df.columns:
-        try:
-            df[c] = pd.to_numeric(df[c]).astype(float)
-        except (TypeError, ValueError) as exc:
-            raise CampaignError(f"design column {c!r} is not numeric") from exc
-        if not np.all(np.isfinite(df[c].to_numpy())):
-            raise CampaignError(f"design column {c!r} has missing or non-finite values")
-    for k, v in (defaults or {}).items():
-        if k not in df.columns:
-            df[k] = float(v)
-    ds = xr.Dataset({c: ("run", df[c].to_numpy()) for c in df.columns}, coords={"run": runs})
-    return ds
-
-
-def netcdf_attrs(attrs: dict) -> dict:
-    """Attributes made netCDF-safe: dicts/lists/bools become JSON strings, None becomes ''."""
-    out = {}
-    for k, v in attrs.items():
-        if isinstance(v, (dict, list, tuple, bool)) or v is None:
-            out[k] = json.dumps(v, sort_keys=True, default=str)
-        elif isinstance(v, (np.integer, np.floating)):
-            out[k] = v.item()
-        else:
-            out[k] = v
-    return out
-
-
-def write_atomic(ds: xr.Dataset, path) -> Path:
-    """Write ``ds`` to netCDF at ``path`` atomically (temporary file in the same folder + os.replace)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    ds = ds.copy()
-    ds.attrs = netcdf_attrs(ds.attrs)
-    for v in ds.variables.values():
-        v.attrs = netcdf_attrs(v.attrs)
-    try:
-        ds.to_netcdf(tmp)
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
-    return path
-
-
-def read_netcdf(path) -> xr.Dataset:
-    """Load a netCDF file into memory.  Raises FileNotFoundError (no such file), or CampaignError in one
-    line: no permission to read it, or ``PATH is damaged or not a netCDF file (the reader's first line)``
-    for a truncated file, random bytes, a CSV, an empty file."""
-    path = Path(path)
-    if not path.exists():
-        raise FileNotFoundError(f"no such file: {path}")
-    if path.is_dir():
-        raise CampaignError(f"{path} is a folder, not a netCDF file")
-    if not os.access(path, os.R_OK):
-        raise CampaignError(f"{path}: no permission to read the file")
-    try:
-        with xr.open_dataset(path) as ds:
-            return ds.load()
-    except PermissionError:
-        raise CampaignError(f"{path}: no permission to read the file") from None
-    except Exception as exc:  # netCDF4 / h5netcdf / scipy raise many kinds
-        raise CampaignError(f"{path} is damaged or not a netCDF file ({_reader_error(exc, path)})") from None
-
-
-def _reader_error(exc, path) -> str:
-    """The first line of a netCDF reader's error, without the file name it repeats."""
-    if path.stat().st_size == 0:
-        return "the file is empty"
-    text = str(exc).strip()
-    line = text.splitlines()[0] if text else type(exc).__name__
-    if "did not find a match in any of xarray's currently installed IO backends" in line:
-        return "no netCDF reader recognises it"
-    for tail in (f": {str(path)!r}", f": {path.name!r}", f": '{path.resolve()}'", f": b'{path}'"):
-        if line.endswith(tail):
-            line = line[:-len(tail)]
-    return line
-
-
-def _read_store(store: Path) -> xr.Dataset | None:
-    """The store's Dataset (None: no store yet).  A store that cannot be read is refused, never
-    overwritten (CampaignError: ``PATH is damaged or not a netCDF file (...)``; use another file or
-    move it away)."""
-    if not store.exists():
-        return None
-    try:
-        return read_netcdf(store)
-    except CampaignError as exc:
-        raise CampaignError(f"{exc}; it is left as it is (move it away or write to another file)") from None
-
-
-def _flatten(d, prefix: str = "") -> dict:
-    """Nested dicts as ``{"dotted.key": leaf value}``."""
-    out = {}
-    for k, v in d.items():
-        key = f"{prefix}{k}"
-        if isinstance(v, dict) and v:
-            out.update(_flatten(v, key + "."))
-        else:
-            out[key] = v
-    return out
-
-
-def _jsonable(v):
-    """``v`` as it reads back from the store's JSON (tuples as lists, ...)."""
-    return json.loads(json.dumps(v, sort_keys=True, default=str))
-
-
-def config_differences(stored_json: str, asked_json: str, ignore: Iterable[str] = (),
-                       defaults: dict | None = None) -> list:
-    """The fields in which two campaign configurations (JSON) differ: ``[(dotted key, stored, asked)]``,
-    :data:`UNSET` where one side lacks the field; ``[]`` when they agree.
-
-    Compared field by field; the dotted keys ``ignore`` are left out.  A field that the stored one lacks
-    (a store written before the field was added) is taken at ``defaults[key]`` (if given): it agrees when
-    the asked value is that default."""
-    if stored_json == asked_json:
-        return []
-    try:
-        a, b = json.loads(stored_json), json.loads(asked_json)
-    except (TypeError, ValueError):
-        return [("campaign_config", str(stored_json)[:60], "a readable configuration")]
-    if not (isinstance(a, dict) and isinstance(b, dict)):
-        return [] if a == b else [("campaign_config", a, b)]
-    fa, fb = _flatten(a), _flatten(b)
-    ignore = set(ignore)
-    defaults = {k: _jsonable(v) for k, v in (defaults or {}).items()}
-    out = []
-    for key in [*fb, *(k for k in fa if k not in fb)]:
-        if key in ignore or any(key.startswith(i + ".") for i in ignore):
-            continue
-        va, vb = fa.get(key, UNSET), fb.get(key, UNSET)
-        if va is UNSET and vb is not UNSET and key in defaults:
-            va_eff = defaults[key]
-            if va_eff == vb:
-                continue
-        if va != vb:
-            out.append((key, va, vb))
-    return out
-
-
-def _short_names(keys) -> dict:
-    """Dotted keys shown by their last part where that is unique (``repose_config.rolling_model`` ->
-    ``rolling_model``, the name ``--config`` takes)."""
-    last = [k.rsplit(".", 1)[-1] for k in keys]
-    return {k: (s if last.count(s) == 1 else k) for k, s in zip(keys, last)}
-
-
-def _same_config(a_json: str, b_json: str, ignore: Iterable[str] = ()) -> bool:
-    """Whether two campaign configurations (JSON) agree, leaving out the dotted keys ``ignore``."""
-    return not config_differences(a_json, b_json, ignore)
-
-
-def _clean_stale_tmp(store: Path) -> None:
-    """Remove temporary files of the store left by a process that was killed while writing."""
-    for f in store.parent.glob(f".{store.name}.tmp-*"):
-        try:
-            pid = int(f.name.rsplit("-", 1)[1])
-        except ValueError:
-            continue
-        if pid == os.getpid():
-            continue
-        try:
-            os.kill(pid, 0)
-        except ProcessLookupError:
-            f.unlink(missing_ok=True)
-        except PermissionError:  # alive, another user's
-            pass
-
-
-class _Store:
-    """The campaign's result: each finished batch merged in and the store rewritten atomically."""
-
-    def __init__(self, store: Path, existing, cfg_json, attrs, n_design):
-        self.path, self.result, self.cfg_json, self.attrs, self.n_design = store, existing, cfg_json, attrs, n_design
-
-    def append(self, out: xr.Dataset, batch: xr.Dataset, ids, seconds: float) -> None:
-        if not isinstance(out, xr.Dataset) or "run" not in out.dims:
-            raise CampaignError("simulate must return an xarray.Dataset with a 'run' dimension")
-        if sorted(out["run"].values.tolist()) != sorted(ids):
-            raise CampaignError(f"simulate returned runs {out['run'].values.tolist()}, expected {ids}")
-        for name in batch.data_vars:
-            if name not in out:
-                out[name] = batch[name]
-        if "batch_wall_seconds" not in out:
-            out["batch_wall_seconds"] = ("run", np.full(len(ids), seconds))
-        result = self.result
-        if result is None:
-            result = out
-            result.attrs = dict(out.attrs)
-        else:
-            keep_attrs = dict(result.attrs)
-            result = xr.concat([result, out], dim="run", data_vars="all", coords="minimal", compat="override",
-                               join="outer", combine_attrs="override")
-            result.attrs = {**keep_attrs, **{k: v for k, v in result.attrs.items() if k not in keep_attrs}}
-        result = result.sortby("run")
-        if self.attrs:
-            result.attrs.update(self.attrs)
-        if self.cfg_json is not None:
-            result.attrs["campaign_config"] = self.cfg_json
-        result.attrs["campaign_runs_done"] = int(result.sizes["run"])
-        result.attrs["campaign_runs_in_design"] = int(self.n_design)
-        with deferred_sigint():  # a Ctrl-C now comes after the batch is on disk and counted
-            write_atomic(result, self.path)
-            self.result = result
-
-
-def run_campaign(
+def run_batches(
     design,
     simulate: Callable,
     store,
@@ -464,9 +101,9 @@ def run_campaign(
 
     ``config`` (JSON-able) identifies the campaign: it is recorded in the store's attrs
     (``campaign_config``) and a re-run against a store written with another configuration is refused
-    (use another store), raising :class:`StoreMismatch`, which names each differing field with the
-    store's and the asked value; ``config_ignore``: dotted keys (``"repose_config.n_slices"``) left out of
-    that comparison (settings that do not change the simulations, e.g. how the stored piles are
+    (use another store), raising :class:`~jaxdem.campaigns.store.StoreMismatch`, which names each differing
+    field with the store's and the asked value; ``config_ignore``: dotted keys (``"repose_config.n_slices"``)
+    left out of that comparison (settings that do not change the simulations, e.g. how the stored piles are
     measured); ``config_defaults``: {dotted key: value} of fields a store may lack because it was written
     before they existed: such a field counts as that default (resumed when this call asks for the
     default, refused naming the field otherwise); ``config_notes``: {shown name: text} added to a field
@@ -479,121 +116,123 @@ def run_campaign(
 
     ``client``: None (the batches run here, one after another), ``"local"`` (an embedded Dask
     ``LocalCluster`` of ``workers`` processes), a ``dask.distributed.Client``, a cluster object or a
-    scheduler address (see :mod:`jaxdem.distributed`).  With Dask one task is one batch; the workers
+    scheduler address (see :mod:`jaxdem.campaigns.dask`).  With Dask one task is one batch; the workers
     compute and only this process writes the store, one finished batch at a time in completion order
     (the store is the same whatever the number of workers: batches are made from the design order).
     A batch whose worker died is run again by Dask (its ``allowed-failures``), then resubmitted up to
-    ``resubmit`` more times.  A batch that raises :class:`SimulationUnstable` does not stop the others:
-    they finish and are stored, then the first failure (in design order) is raised, naming its run and
+    ``resubmit`` more times.  A batch that raises :class:`~jaxdem.scenarios.base.SimulationUnstable` does not
+    stop the others: they finish and are stored, then the first failure (in design order) is raised, naming its run and
     step (the others are listed in its notes).  The returned Dataset's ``campaign_status`` attr (JSON)
     holds ``workers`` (per worker: ``batches_done``, ``batches_failed``, ``seconds``, ``device``),
     ``batches_done``, ``batches_failed``, ``batches_stored_before``; it is not written to the store.
+
+    Steps: check the arguments, read the design and the store (:func:`~jaxdem.campaigns.store.check_store`),
+    cut the missing runs into batches, run them here or on Dask, raise the first failure, return the runs.
+
+    Returns
+    -------
+    xarray.Dataset
+        The design's runs from the store (dim ``run``), with the ``campaign_status`` attr.
     """
     if int(batch_size) < 1:
         raise CampaignError(f"batch_size must be >= 1, got {batch_size}")
     if int(resubmit) < 0:
         raise CampaignError(f"resubmit must be >= 0, got {resubmit}")
+    if client is None and workers is not None:
+        raise CampaignError("workers= needs client='local' (an embedded Dask LocalCluster)")
     store = Path(store)
     ds_design = load_design(design, allowed=allowed, defaults=defaults)
     cfg_json = json.dumps(config, sort_keys=True, default=str) if config is not None else None
-    existing = _read_store(store)
-    done: set = set()
-    if existing is not None:
-        if "run" not in existing.dims:
-            raise CampaignError(f"the store {store} has no 'run' dimension")
-        done = set(existing["run"].values.tolist())
-        common = sorted(done & set(ds_design["run"].values.tolist()))
-        # the design first: a changed design also changes settings derived from it (a time step)
-        changed, where = [], {}
-        for name in ds_design.data_vars:
-            if common and name in existing:
-                a = ds_design[name].sel(run=common).values
-                b = existing[name].sel(run=common).values
-                bad = ~np.isclose(a, b, rtol=1e-9, atol=0)
-                if bad.any():
-                    k = int(np.argmax(bad))
-                    changed.append((name, float(b[k]), float(a[k])))
-                    where[name] = f"run {common[k]}" + (f" and {int(bad.sum()) - 1} more" if bad.sum() > 1 else "")
-        if changed:
-            raise StoreMismatch(store, changed, notes=where)
-        if cfg_json is not None:
-            diffs = config_differences(existing.attrs.get("campaign_config", cfg_json), cfg_json, config_ignore,
-                                       config_defaults)
-            if diffs:
-                names = _short_names([k for k, _, _ in diffs])
-                shown_defaults = {names[k]: v for k, v in (config_defaults or {}).items() if k in names}
-                raise StoreMismatch(store, [(names[k], a, b) for k, a, b in diffs], defaults=shown_defaults,
-                                    notes=config_notes)
-    _clean_stale_tmp(store)
+    existing = read_store(store)
+    done = check_store(store, existing, ds_design, cfg_json, config_ignore, config_defaults, config_notes)
+    clean_stale_tmp(store)
+    run = _start(ds_design, done, existing, store, cfg_json, attrs, int(batch_size), quiet)
+    try:
+        if client is None:
+            _run_here(run, simulate)
+        elif run.batches:
+            _run_on_dask(run, client, workers, simulate, int(resubmit))
+    except KeyboardInterrupt:
+        raise _interrupted(run, store, done) from None
+    finally:
+        if run.bar is not None:
+            run.bar.close()
+    _raise_failures(run, store)
+    return _result(run)
+
+
+def _start(ds_design, done: set, existing, store: Path, cfg_json, attrs, batch_size: int, quiet: bool) -> _Run:
+    """The batches of the runs not in the store, the store's sink, the status and the progress bar.
+
+    The batches are cut in design order: the stored runs are whole batches, so the composition of the
+    remaining batches on a resume is the same as in the first attempt.
+    """
     todo = [r for r in ds_design["run"].values.tolist() if r not in done]
-    # batches in design order: the stored runs are whole batches, so the composition of the
-    # remaining batches on a resume is the same as in the first attempt
-    batches = [todo[i:i + int(batch_size)] for i in range(0, len(todo), int(batch_size))]
+    batches = [todo[i:i + batch_size] for i in range(0, len(todo), batch_size)]
     n_before = len(existing["run"]) if existing is not None else 0
     status = {"workers": {}, "batches_done": 0, "batches_failed": 0, "batches_resubmitted": 0,
               "batches_to_run": len(batches), "runs_stored_before": n_before}
-    sink = _Store(store, existing, cfg_json, attrs, ds_design.sizes["run"])
     bar = None
     if not quiet and batches:
         from tqdm.auto import tqdm
 
-        bar = tqdm(total=len(batches), unit="batch", desc=f"batches of {int(batch_size)} runs", dynamic_ncols=True)
-    failures: list = []  # (index of the batch, exception)
+        bar = tqdm(total=len(batches), unit="batch", desc=f"batches of {batch_size} runs", dynamic_ncols=True)
+    return _Run(ds_design, batches, BatchStore(store, existing, cfg_json, attrs, ds_design.sizes["run"]), status, bar)
 
-    def worker_row(name, device=None):
-        return status["workers"].setdefault(str(name), {"batches_done": 0, "batches_failed": 0, "seconds": 0.0,
-                                                        "device": device})
 
-    try:
-        if client is None:
-            if workers is not None:
-                raise CampaignError("workers= needs client='local' (an embedded Dask LocalCluster)")
+def _run_here(run: _Run, simulate: Callable) -> None:
+    """The batches one after another in this process (an unstable batch is recorded, the others go on)."""
+    def progress(text: str) -> None:
+        if run.bar is not None:
+            run.bar.set_postfix_str(text, refresh=True)
 
-            def progress(text: str) -> None:
-                if bar is not None:
-                    bar.set_postfix_str(text, refresh=True)
+    for k, ids in enumerate(run.batches):
+        t0 = time.perf_counter()
+        row = run.worker_row("client")
+        try:
+            out = simulate(run.design.sel(run=ids), progress)
+        except SimulationUnstable as exc:
+            run.failures.append((k, map_unstable(exc, ids)))
+            row["batches_failed"] += 1
+            run.status["batches_failed"] += 1
+            _advance(run.bar)
+            continue
+        run.sink.append(out, run.design.sel(run=ids), ids, time.perf_counter() - t0)
+        row["batches_done"] += 1
+        row["seconds"] += time.perf_counter() - t0
+        run.status["batches_done"] += 1
+        _advance(run.bar)
 
-            for k, ids in enumerate(batches):
-                t0 = time.perf_counter()
-                row = worker_row("client")
-                try:
-                    out = simulate(ds_design.sel(run=ids), progress)
-                except SimulationUnstable as exc:
-                    failures.append((k, _map_unstable(exc, ids)))
-                    row["batches_failed"] += 1
-                    status["batches_failed"] += 1
-                    _advance(bar)
-                    continue
-                sink.append(out, ds_design.sel(run=ids), ids, time.perf_counter() - t0)
-                row["batches_done"] += 1
-                row["seconds"] += time.perf_counter() - t0
-                status["batches_done"] += 1
-                _advance(bar)
-        elif batches:
-            _run_on_dask(client, workers, simulate, ds_design, batches, sink, status, worker_row, failures, bar,
-                         int(resubmit))
-    except KeyboardInterrupt:
-        design_runs = set(ds_design["run"].values.tolist())
-        kept = set(sink.result["run"].values.tolist()) & design_runs if sink.result is not None else set()
-        raise CampaignInterrupted(store, runs_kept=len(kept), runs_in_design=len(design_runs),
-                                  runs_stored_before=len(done & design_runs), batches_done=status["batches_done"],
-                                  batches_to_run=len(batches)) from None
-    finally:
-        if bar is not None:
-            bar.close()
-    if failures:
-        failures.sort(key=lambda f: f[0])
-        first = failures[0][1]
-        for _, other in failures[1:]:
-            first.add_note(f"also failed: {other}")
-        first.add_note(f"{status['batches_done']} other batch(es) finished and are stored in {store}")
-        raise first
-    result = sink.result
+
+def _interrupted(run: _Run, store: Path, done: set) -> CampaignInterrupted:
+    """The :class:`CampaignInterrupted` of a Ctrl-C: what is kept in the store."""
+    design_runs = set(run.design["run"].values.tolist())
+    kept = set(run.sink.result["run"].values.tolist()) & design_runs if run.sink.result is not None else set()
+    return CampaignInterrupted(store, runs_kept=len(kept), runs_in_design=len(design_runs),
+                               runs_stored_before=len(done & design_runs), batches_done=run.status["batches_done"],
+                               batches_to_run=len(run.batches))
+
+
+def _raise_failures(run: _Run, store: Path) -> None:
+    """Raise the first failed batch's exception (design order), the others and the stored count in its notes."""
+    if not run.failures:
+        return
+    run.failures.sort(key=lambda f: f[0])
+    first = run.failures[0][1]
+    for _, other in run.failures[1:]:
+        first.add_note(f"also failed: {other}")
+    first.add_note(f"{run.status['batches_done']} other batch(es) finished and are stored in {store}")
+    raise first
+
+
+def _result(run: _Run) -> xr.Dataset:
+    """The design's runs from the store, with the ``campaign_status`` attr (JSON)."""
+    result = run.sink.result
     if result is None:
         raise CampaignError("nothing to run and nothing in the store")
-    design_runs = set(ds_design["run"].values.tolist())
+    design_runs = set(run.design["run"].values.tolist())
     result = result.sel(run=[r for r in result["run"].values.tolist() if r in design_runs])
-    result.attrs["campaign_status"] = json.dumps(status, sort_keys=True)
+    result.attrs["campaign_status"] = json.dumps(run.status, sort_keys=True)
     return result
 
 
@@ -615,12 +254,27 @@ def _advance(bar, status: str | None = None) -> None:
         bar.set_postfix_str(status, refresh=True)
 
 
-def _run_on_dask(client, workers, simulate, ds_design, batches, sink, status, worker_row, failures, bar,
-                 resubmit):
-    """The batches as Dask tasks; results merged into ``sink`` here, in completion order."""
+def _run_on_dask(run: "_Run", client, workers, simulate: Callable, resubmit: int) -> None:
+    """The batches as Dask tasks; results merged into ``run.sink`` here, in completion order.
+
+    Parameters
+    ----------
+    run : _Run
+        The campaign's state.
+    client, workers
+        As :func:`run_batches` (:func:`jaxdem.campaigns.dask.resolve_client`).
+    simulate : callable
+        ``simulate(batch, progress)``, sent to the workers.
+    resubmit : int
+        Resubmissions of a batch whose workers died.
+    """
     from distributed import KilledWorker, as_completed
 
-    from .distributed import resolve_client, run_batch_task, task_key
+    from .dask import resolve_client, run_batch_task, task_key
+
+    ds_design, batches, sink, status, failures, bar = (run.design, run.batches, run.sink, run.status, run.failures,
+                                                       run.bar)
+    worker_row = run.worker_row
 
     with resolve_client(client, workers) as c:
         def submit(k):
@@ -651,7 +305,8 @@ def _run_on_dask(client, workers, simulate, ds_design, batches, sink, status, wo
                     futures[new] = k
                     ac.add(new)
                     continue
-                failures.append((k, CampaignError(f"batch of runs {ids}: its workers died {tries[k] + 1} times ({exc})")))
+                failures.append((k, CampaignError(
+                    f"batch of runs {ids}: its workers died {tries[k] + 1} times ({exc})")))
                 status["batches_failed"] += 1
             except BaseException as exc:
                 # a Ctrl-C with a cluster of our own: closing it stops the tasks (cancelling them first
@@ -668,5 +323,113 @@ def _run_on_dask(client, workers, simulate, ds_design, batches, sink, status, wo
                 status["batches_done"] += 1
             finally:
                 fut.release()
-            _advance(bar, f"{n_workers} workers, runs stored {sink.result.sizes['run'] if sink.result is not None else 0}"
-                          f", failed batches {status['batches_failed']}")
+            stored = sink.result.sizes['run'] if sink.result is not None else 0
+            _advance(bar, f"{n_workers} workers, runs stored {stored}, failed batches {status['batches_failed']}")
+
+
+def run_campaign(scenario, design, store, *, engine: str = "jaxdem", preset=None, replicates: int = 1, seed: int = 0,
+                 batch_size: int = 8, defaults: dict | None = None, quiet: bool = False, options: dict | None = None,
+                 client=None, workers: int | None = None, **config_changes) -> xr.Dataset:
+    """Run a design of a scenario on an engine in batches into a resumable netCDF store (:func:`run_batches`).
+
+    Parameters
+    ----------
+    scenario : str or Scenario
+        A name of :data:`jaxdem.scenarios.REGISTRY` (``"lifted_cylinder"``) or a Scenario.
+    design
+        CSV/netCDF path, DataFrame, dict or Dataset of parameter columns (:func:`~jaxdem.campaigns.design.load_design`).
+    store : path
+        The netCDF store; a re-run with the same arguments skips the finished runs and resumes.
+    engine : str
+        A name of :data:`jaxdem.campaigns.engines.ENGINES` (``"jaxdem"``); unknown: ValueError naming them.
+    preset
+        The scenario's preset name or configuration (None: its default); ``config_changes`` change fields.
+    replicates, seed : int
+        Random packings per run and the seed of the first.
+    batch_size : int
+        Runs simulated together (one compiled program).
+    defaults : dict or None
+        Parameter values the design does not set (else the scenario's defaults).
+    quiet : bool
+        No progress bars.
+    options : dict or None
+        Scenario options passed to every batch (lifted cylinder: ``measure_image``, ``packing``,
+        ``store_positions``); those that identify the store are in its ``campaign_config``.
+    client, workers
+        Dask (:func:`run_batches`, :mod:`jaxdem.campaigns.dask`).
+
+    Returns
+    -------
+    xarray.Dataset
+        The design's runs (dims ``run``, ``replicate``), with the ``campaign_status`` attr.
+    """
+    spec, eng = get_scenario(scenario), get_engine(engine)
+    cfg = spec.make_config(preset, **config_changes)
+    options = dict(options or {})
+    ds_design = load_design(design, allowed=list(spec.parameters), defaults={**spec.defaults, **(defaults or {})})
+    values = {k: ds_design[k].values for k in spec.parameters}
+    spec.validate(values)
+    # one time step for the whole design (its most critical parameter set): the same program for every batch
+    dt = spec.time_step(cfg, values) if spec.time_step is not None else None
+    settings = spec.campaign_settings(cfg, replicates=replicates, seed=seed, dt=dt, options=options)
+
+    def simulate_batch(batch, progress):
+        return eng.simulate(spec, {k: batch[k].values for k in spec.parameters}, preset=cfg, replicates=replicates,
+                            seed=seed, dt=dt, run_ids=batch["run"].values, progress=False if quiet else progress,
+                            **options)
+
+    return run_batches(ds_design, simulate_batch, store, batch_size=batch_size, config=settings.config, quiet=quiet,
+                       allowed=list(spec.parameters), config_ignore=settings.ignore, client=client, workers=workers,
+                       config_defaults=settings.defaults, config_notes=settings.notes)
+
+
+def simulate(scenario, params: dict | None = None, *, engine: str = "jaxdem", preset=None, replicates: int = 1,
+             seed: int = 0, progress=True, options: dict | None = None, **config_changes) -> xr.Dataset:
+    """One batch of a scenario on an engine, without a store.
+
+    Parameters
+    ----------
+    scenario : str or Scenario
+        As :func:`run_campaign`.
+    params : dict or None
+        Name -> scalar or (n_runs,) array (missing names: the scenario's defaults).
+    engine, preset, replicates, seed, options, config_changes
+        As :func:`run_campaign`.
+    progress : bool or callable
+        As :class:`~jaxdem.scenarios.base.ProgressBar`.
+
+    Returns
+    -------
+    xarray.Dataset
+        Dims ``run``, ``replicate``.
+    """
+    spec, eng = get_scenario(scenario), get_engine(engine)
+    cfg = spec.make_config(preset, **config_changes)
+    return eng.simulate(spec, dict(params or {}), preset=cfg, replicates=replicates, seed=seed, dt=None,
+                        run_ids=None, progress=progress, **dict(options or {}))
+
+
+def run_repose_campaign(design, store, *, preset="reduced", replicates: int = 2, seed: int = 0, batch_size: int = 8,
+                        defaults: dict | None = None, quiet: bool = False, measure_image: bool = True,
+                        packing: str = "shared", store_positions: bool = True, client=None, workers: int | None = None,
+                        engine: str = "jaxdem", **config_changes) -> xr.Dataset:
+    """The lifted-cylinder campaign: :func:`run_campaign` of ``"lifted_cylinder"`` with its defaults.
+
+    Parameters
+    ----------
+    design, store, preset, replicates, seed, batch_size, defaults, quiet, client, workers, engine
+        As :func:`run_campaign` (default preset ``reduced``, 2 replicates).
+    measure_image, packing, store_positions
+        The scenario's options (:func:`jaxdem.scenarios.lifted_cylinder.simulate_repose`).
+    **config_changes
+        :class:`~jaxdem.scenarios.lifted_cylinder.config.ReposeConfig` fields to change.
+
+    Returns
+    -------
+    xarray.Dataset
+        The design's runs; the store is the same whatever the number of Dask workers.
+    """
+    return run_campaign("lifted_cylinder", design, store, engine=engine, preset=preset, replicates=replicates,
+                        seed=seed, batch_size=batch_size, defaults=defaults, quiet=quiet, client=client,
+                        workers=workers, options=dict(measure_image=measure_image, packing=packing,
+                                                      store_positions=store_positions), **config_changes)

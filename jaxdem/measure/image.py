@@ -580,6 +580,12 @@ def measure_repose_image(
     min_flank_points
         Fewest boundary columns accepted in each flank fit.
 
+    Returns
+    -------
+    ImageReposeAngle
+        Left, right and mean angle (degrees, from the plate edge), their standard errors, fit R^2, the
+        fitted lines, apex and contour in image pixels, heights in px (and mm when the scale is known).
+
     Raises
     ------
     ValueError
@@ -588,6 +594,41 @@ def measure_repose_image(
     """
     lo_frac, hi_frac = _check_arguments(fit_band, blur_sigma, kernel_size, mm_per_pixel, reference_line,
                                         reference_length_mm)
+    mask = _pile_mask(image, threshold=threshold, dark_pile=dark_pile, mm_per_pixel=mm_per_pixel,
+                      reference_line=reference_line, reference_length_mm=reference_length_mm, blur_sigma=blur_sigma,
+                      kernel_size=kernel_size, flatten_background=flatten_background,
+                      min_area_fraction=min_area_fraction)
+    boundary = _upper_boundary(mask.contour, mask.frame, on_plate_edge=reference_line is not None)
+    smooth = _running_median(boundary.height, window=max(5, int(0.01 * boundary.u.size)))
+    apex_i = _apex_column(smooth)
+    fits = _fit_both_flanks(boundary, apex_i, smooth, (lo_frac, hi_frac), min_flank_points, mask.frame)
+    return _result(fits, boundary, apex_i, mask.frame, mask.contour, mask.filled, threshold=mask.threshold,
+                   mm_per_pixel=mask.mm_per_pixel, fit_band=(lo_frac, hi_frac))
+
+
+@dataclass
+class _PileMask:
+    """The pile found in an image: ``contour`` (K, 2) px of its outer boundary, ``filled`` its filled mask
+    (rows, cols) bool, ``frame`` the plate-edge frame, ``threshold`` the gray level used (NaN for a given
+    mask), ``mm_per_pixel`` the scale (None: unknown)."""
+
+    contour: np.ndarray
+    filled: np.ndarray
+    frame: _BaseFrame
+    threshold: float
+    mm_per_pixel: float | None
+
+
+def _pile_mask(image: np.ndarray, *, threshold, dark_pile: bool, mm_per_pixel, reference_line, reference_length_mm,
+               blur_sigma: float, kernel_size: int, flatten_background: bool, min_area_fraction: float) -> _PileMask:
+    """Steps 1-4 of :func:`measure_repose_image`: gray image (or given mask), plate-edge frame and scale,
+    threshold, opening/closing, the largest component and its outer contour (arguments as there).
+
+    Returns
+    -------
+    _PileMask
+        The pile's contour and mask (image pixels), the frame, the threshold used and the scale (mm/px).
+    """
     gray, mask0 = _to_gray(image)
     rows, cols = (gray if gray is not None else mask0).shape
     if rows < 16 or cols < 16:
@@ -612,13 +653,7 @@ def measure_repose_image(
                                    f"threshold {used_threshold:.4g}, dark_pile={dark_pile}")
     _check_inside_image(box, cols, dark_pile)
     pts, filled = _outer_contour(comp)
-
-    boundary = _upper_boundary(pts, frame, on_plate_edge=reference_line is not None)
-    smooth = _running_median(boundary.height, window=max(5, int(0.01 * boundary.u.size)))
-    apex_i = _apex_column(smooth)
-    fits = _fit_both_flanks(boundary, apex_i, smooth, (lo_frac, hi_frac), min_flank_points, frame)
-    return _result(fits, boundary, apex_i, frame, pts, filled, threshold=used_threshold,
-                   mm_per_pixel=mm_per_pixel, fit_band=(lo_frac, hi_frac))
+    return _PileMask(pts, filled, frame, used_threshold, mm_per_pixel)
 
 
 def _result(fits: dict[str, _FlankFit], boundary: _UpperBoundary, apex_i: int, frame: _BaseFrame,

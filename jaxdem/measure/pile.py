@@ -9,12 +9,12 @@ centres and radii of the sub-spheres (all lengths in metres, angles in degrees):
   sphere part inside the slab.  Each slice gives two flanks (``left``: ``s < 0``, ``right``: ``s > 0``).
   A straight line is fitted to the straight part of every flank: the part of the profile between
   ``fit_range[0]`` and ``fit_range[1]`` of the pile height (default 15-85 %, as the photo routine), so
-  the rounded apex and the toe (and the monolayer of seeds that spreads over the plate) are excluded.  The default uses ``n_slices = 12`` slabs
-  evenly spread over 180 degrees (24 flanks all around the pile); ``n_slices=1`` is the paper's single
-  slice.
+  the rounded apex and the toe (and the monolayer of seeds that spreads over the plate) are excluded.  The
+  default uses ``n_slices = 12`` slabs evenly spread over 180 degrees (24 flanks all around the pile);
+  ``n_slices=1`` is the paper's single slice.
 * :func:`render_silhouette`: an orthographic side projection of the spheres onto a vertical image plane
   (the view a camera far away would see), a dark pile on a white background as in the lab photos.
-  :func:`image_repose_angle` measures such renders with :func:`jaxdem.imaging.measure_repose_image`,
+  :func:`image_repose_angle` measures such renders with :func:`jaxdem.measure.image.measure_repose_image`,
   the routine that measures photos of the physical test, so simulated and physical angles are measured
   the same way.
 
@@ -208,9 +208,9 @@ def fit_flank(rho, h, *, fit_range=(0.15, 0.85), min_points: int = 4, min_height
     apex height ``H`` is the maximum of ``h``.  Going outwards from the apex, the fitted part ends before
     the profile first drops below ``fit_range[0] * H`` (the toe; loose seeds further out are excluded)
     and starts after the last point at or above ``fit_range[1] * H`` before that (so a rounded, flat or
-    dented top is excluded); a least-squares line is fitted to that contiguous run.  This is the rule of the photo routine
-    (:func:`jaxdem.imaging.measure_repose_image`, same default band), so the two measurements differ in
-    their data (sphere profile vs rendered pixels) and fit (least squares vs Huber), not in what
+    dented top is excluded); a least-squares line is fitted to that contiguous run.  This is the rule of the
+    photo routine (:func:`jaxdem.measure.image.measure_repose_image`, same default band), so the two
+    measurements differ in their data (sphere profile vs rendered pixels) and fit (least squares vs Huber), not in what
     they call the flank.  A flank lower than ``min_height`` (m) or with fewer than ``min_points``
     points gives NaN.
     """
@@ -347,9 +347,13 @@ def render_silhouette(
     ``slab_width`` (m): render only the slab of that thickness through ``center`` parallel to the image
     plane (EDEM's clip before a screenshot; the parts of spheres inside it, as in :func:`surface_profile`);
     None: the whole pile, as a camera sees it.
-    """
-    import cv2
 
+    Returns
+    -------
+    Silhouette
+        The uint8 image (rows, cols), its pixel size (m), the image-plane coordinate of column 0 (m), the
+        height of row 0 (m), the plate's row and the azimuth (degrees).
+    """
     pos, rad = _check_spheres(positions, radii)
     pos, rad, center = _pile_spheres(pos, rad, plate_z, plate_radius, center, "nothing to render")
     if pixel_size is None:
@@ -358,39 +362,79 @@ def render_silhouette(
         raise ValueError(f"pixel_size must be > 0 m, got {pixel_size}")
     u, depth = _view_coordinates(pos, center, azimuth)
     if slab_width is not None:
-        if not slab_width > 0:
-            raise ValueError(f"slab_width must be > 0 m (or None for the whole pile), got {slab_width}")
-        gap = np.maximum(np.abs(depth) - 0.5 * slab_width, 0.0)
-        inside = gap < rad
-        if not inside.any():
-            raise ValueError("no sphere inside the slab: nothing to render")
-        u, depth, pos = u[inside], depth[inside], pos[inside]
-        rad = np.sqrt(rad[inside] ** 2 - gap[inside] ** 2)
+        u, depth, pos, rad = _clip_to_slab(u, depth, pos, rad, slab_width)
     z = pos[:, 2]
     umin, umax = float((u - rad).min()), float((u + rad).max())
-    ztop = float((z + rad).max())
     if margin is None:
         margin = 0.1 * (umax - umin) + 4 * pixel_size
     u0 = umin - margin
-    z_top = ztop + margin
+    z_top = float((z + rad).max()) + margin
     width = int(np.ceil((umax - umin + 2 * margin) / pixel_size))
     plate_row = int(np.ceil((z_top - plate_z) / pixel_size))
     height = plate_row + int(np.ceil(margin / pixel_size))
     if width * height > 64_000_000:
         raise ValueError(f"image of {width} x {height} pixels is too large: choose a larger pixel_size")
     img = np.full((height, width), background, dtype=np.uint8)
+    cols, rows, rr = (u - u0) / pixel_size, (z_top - z) / pixel_size, rad / pixel_size
+    _draw_discs(img, cols, rows, rr, depth, gray=gray, background=background, foreground=foreground)
+    img[plate_row:, :] = background  # parts of spheres sunk into the plate are hidden by it
+    return Silhouette(img, float(pixel_size), float(u0), float(z_top), plate_row, float(azimuth))
+
+
+def _clip_to_slab(u, depth, pos, rad, slab_width: float):
+    """The parts of the spheres inside the slab ``|depth| <= slab_width / 2`` (m).
+
+    Parameters
+    ----------
+    u, depth : (n,) arrays
+        Image-plane and depth coordinates of the sphere centres (m).
+    pos : (n, 3) array
+        Sphere centres (m).
+    rad : (n,) array
+        Sphere radii (m).
+    slab_width : float
+        Slab thickness (m), > 0.
+
+    Returns
+    -------
+    tuple
+        ``u``, ``depth``, ``pos`` of the spheres that reach into the slab and their radii (m) in the slab
+        face nearest to their centre (the disc a clip shows).
+    """
+    if not slab_width > 0:
+        raise ValueError(f"slab_width must be > 0 m (or None for the whole pile), got {slab_width}")
+    gap = np.maximum(np.abs(depth) - 0.5 * slab_width, 0.0)
+    inside = gap < rad
+    if not inside.any():
+        raise ValueError("no sphere inside the slab: nothing to render")
+    return u[inside], depth[inside], pos[inside], np.sqrt(rad[inside] ** 2 - gap[inside] ** 2)
+
+
+def _draw_discs(img, cols, rows, rr, depth, *, gray: bool, background: int, foreground: int) -> None:
+    """Draw filled discs into ``img`` (in place; cv2, 4 bits of sub-pixel accuracy).
+
+    Parameters
+    ----------
+    img : (rows, cols) uint8 array
+        The image.
+    cols, rows, rr : (n,) arrays
+        Disc centres (column, row) and radii, in pixels.
+    depth : (n,) array
+        Depth of each sphere (m): with ``gray`` nearer discs are drawn darker and last.
+    gray, background, foreground
+        As in :func:`render_silhouette`.
+    """
+    import cv2
+
     shift = 4
     scale = float(1 << shift)
-    cols = (u - u0) / pixel_size
-    rows = (z_top - z) / pixel_size
-    rr = rad / pixel_size
     if gray:
         order = np.argsort(-depth)  # far first, near drawn last on top
         dn = (depth - depth.min()) / max(np.ptp(depth), 1e-12)
         shade = np.clip(foreground + dn * 60, 0, max(background - 1, 0)).astype(int)  # far: lighter
     else:
-        order = np.arange(len(u))
-        shade = np.full(len(u), foreground, dtype=int)
+        order = np.arange(len(cols))
+        shade = np.full(len(cols), foreground, dtype=int)
     for i in order:
         cv2.circle(
             img,
@@ -401,8 +445,6 @@ def render_silhouette(
             lineType=cv2.LINE_8,
             shift=shift,
         )
-    img[plate_row:, :] = background  # parts of spheres sunk into the plate are hidden by it
-    return Silhouette(img, float(pixel_size), float(u0), float(z_top), plate_row, float(azimuth))
 
 
 @dataclass(frozen=True)
@@ -437,13 +479,14 @@ def image_repose_angle(
 
     ``n_views`` silhouettes at azimuths ``azimuth0 + k * 180 / n_views`` are rendered with
     :func:`render_silhouette` and measured by ``measure`` (default
-    :func:`jaxdem.imaging.measure_repose_image`), which must return an object with ``left``, ``right``
+    :func:`jaxdem.measure.image.measure_repose_image`), which must return an object with ``left``, ``right``
     (degrees) and optionally ``fit_r2``.  A view that cannot be measured (``ValueError``) is skipped and
-    named in ``failed_views``; more than half failing raises ``ValueError``.  ``slab_width`` (m) renders only a slab through the axis
-    (see :func:`render_silhouette`; None: the whole pile).  Extra keyword arguments go to ``measure``.
+    named in ``failed_views``; more than half failing raises ``ValueError``.  ``slab_width`` (m) renders only a
+    slab through the axis (see :func:`render_silhouette`; None: the whole pile).  Extra keyword arguments go to
+    ``measure``.
     """
     if measure is None:
-        from jaxdem.imaging import measure_repose_image as measure
+        from .image import measure_repose_image as measure
     pos, rad = _check_spheres(positions, radii)
     if center is None:
         center = _default_center(pos, rad, plate_z)

@@ -121,7 +121,8 @@ def read_pile_csv(path, length_scale: float = 1.0):
     except UnicodeDecodeError:
         raise ValueError(f"{path}: not a text CSV file") from None
     except Exception as exc:  # pandas parser / empty-file errors
-        raise ValueError(f"{path}: cannot read as CSV ({str(exc).splitlines()[0] if str(exc) else type(exc).__name__})") from None
+        first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise ValueError(f"{path}: cannot read as CSV ({first})") from None
     keys = {_column_key(c): c for c in df.columns}
     if not {"x", "y", "z"} <= set(keys) or not ({"radius", "diameter", "r"} & set(keys)):
         raise ValueError(f"{path}: the CSV needs columns x, y, z and radius (or diameter), has {list(df.columns)}")

@@ -17,25 +17,19 @@ spec.loader.exec_module(LC)
 @pytest.fixture(scope="module", autouse=True)
 def cheap_seed():
     """jaxdem's seed built on a coarser volume grid (its default costs ~4 CPU seconds); the script and
-    jaxdem.repose both look it up in jaxdem.physics.shapes, so every number below comes from the same seed."""
+    jaxdem.scenarios.lifted_cylinder both look it up in jaxdem.physics.shapes, so every number below comes from the same seed."""
     import functools
 
     import jaxdem.physics.shapes as shapes
 
     orig = shapes.green_onion_seed
     shapes.green_onion_seed = functools.partial(orig, resolution=60)
-    try:
-        from jaxdem import repose
+    from jaxdem import simulation
 
-        repose._SIM_CACHE.pop(("template", "green_onion_seed"), None)
-    except (ImportError, AttributeError):
-        pass
+    simulation._CACHE.pop(("template", "green_onion_seed"), None)  # the one in-process cache
     yield
     shapes.green_onion_seed = orig
-    try:
-        repose._SIM_CACHE.pop(("template", "green_onion_seed"), None)
-    except (NameError, AttributeError):
-        pass
+    simulation._CACHE.pop(("template", "green_onion_seed"), None)
 
 
 @pytest.fixture(scope="module")
@@ -78,7 +72,7 @@ def test_input_declares_exactly_the_variables_the_script_passes(reduced):
 
 def test_variables_are_the_jaxdem_numbers(reduced):
     from jaxdem.physics.materials import Material
-    from jaxdem.repose import DEFAULTS, time_step
+    from jaxdem.scenarios.lifted_cylinder import DEFAULTS, time_step
 
     cfg, settings, scn = reduced
     p = LC.full_params(settings[1])

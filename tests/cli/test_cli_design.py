@@ -22,8 +22,8 @@ def _json(capsys, argv):
 @pytest.mark.parametrize("kind, extra, runs", [("pb", ["--center-points", "3"], 7), ("bbd", [], 17),
                                                ("lhs", ["--runs", "9"], 9), ("pb", ["--runs", "8"], 8)])
 def test_designs_are_csvs_that_simulate_takes(capsys, tmp_path, kind, extra, runs):
-    from jaxdem.campaign import load_design
-    from jaxdem.repose import PARAMETERS
+    from jaxdem.campaigns.design import load_design
+    from jaxdem.scenarios.lifted_cylinder import PARAMETERS
 
     out = tmp_path / "d.csv"
     d = _json(capsys, ["design", kind, *F3, *extra, "--seed", "4", "--out", str(out), "--json"])

@@ -70,13 +70,13 @@ def test_observe_out_written_atomically(capsys, tmp_path):
 
 @pytest.mark.parametrize("kind", ["in_a_file", "proc"])
 def test_simulate_out_unwritable_refused_before_simulating(capsys, tmp_path, monkeypatch, kind):
-    import jaxdem.repose
+    import jaxdem.campaigns.run
 
     def never(*a, **k):
         raise AssertionError("simulated although --out cannot be written")
 
-    monkeypatch.setattr(jaxdem.repose, "run_repose_campaign", never)
-    monkeypatch.setattr(jaxdem.repose, "simulate_repose", never)
+    monkeypatch.setattr(jaxdem.campaigns.run, "run_campaign", never)
+    monkeypatch.setattr(jaxdem.campaigns.run, "simulate", never)
     out, msg = _unwritable(tmp_path, kind, "x.nc")
     _one_line_error(capsys, ["simulate", "--preset", "tiny", "--quiet", "--out", out], "--out", msg)
     _nothing_written(tmp_path)
@@ -176,11 +176,11 @@ DASK_CLIENT = """
 import sys
 sys.path[:0] = [{tests!r}, {root!r}]
 from test_repose_distributed import SlowFakeSim, _design, NAMES
-from jaxdem.campaign import CampaignInterrupted, run_campaign
+from jaxdem.campaigns.run import CampaignInterrupted, run_batches
 
 if __name__ == "__main__":
     try:
-        run_campaign(_design(8), SlowFakeSim({marks!r}, 0.5), {store!r}, batch_size=1, allowed=NAMES,
+        run_batches(_design(8), SlowFakeSim({marks!r}, 0.5), {store!r}, batch_size=1, allowed=NAMES,
                      client="local", workers=2, quiet=True)
     except CampaignInterrupted as exc:
         print(exc, file=sys.stderr)
@@ -227,7 +227,8 @@ def test_ctrl_c_with_dask_workers_closes_the_cluster_quietly(tmp_path):
 def test_interrupt_defers_to_after_the_store_write(tmp_path):
     """A KeyboardInterrupt inside a batch: the campaign raises CampaignInterrupted counting what is
     stored; a SIGINT during the store's write waits until the write is done."""
-    from jaxdem.campaign import CampaignInterrupted, deferred_sigint, run_campaign
+    from jaxdem.campaigns.run import CampaignInterrupted, run_batches
+    from jaxdem.campaigns.store import deferred_sigint
 
     calls = []
 
@@ -240,7 +241,7 @@ def test_interrupt_defers_to_after_the_store_write(tmp_path):
 
     design = {"friction_pp": [0.3, 0.4, 0.5, 0.6, 0.7]}
     with pytest.raises(CampaignInterrupted) as exc:
-        run_campaign(design, sim, tmp_path / "s.nc", batch_size=2, quiet=True)
+        run_batches(design, sim, tmp_path / "s.nc", batch_size=2, quiet=True)
     e = exc.value
     assert (e.runs_kept, e.runs_in_design, e.batches_done, e.batches_to_run) == (4, 5, 2, 3)
     assert str(e) == "interrupted: 2 of 3 batches kept in s.nc (4 of 5 runs); rerun the same call to resume"
@@ -248,10 +249,10 @@ def test_interrupt_defers_to_after_the_store_write(tmp_path):
     calls.clear()
     calls.extend([None, None])  # the next batch is the interrupted third call
     with pytest.raises(CampaignInterrupted, match="no batch finished; s.nc still holds 4 of 5 runs"):
-        run_campaign(design, sim, tmp_path / "s.nc", batch_size=2, quiet=True)
+        run_batches(design, sim, tmp_path / "s.nc", batch_size=2, quiet=True)
     with pytest.raises(CampaignInterrupted, match="^interrupted: nothing was finished, nothing written$"):
         calls[:] = [None, None]
-        run_campaign(design, sim, tmp_path / "new.nc", batch_size=2, quiet=True)
+        run_batches(design, sim, tmp_path / "new.nc", batch_size=2, quiet=True)
     assert not (tmp_path / "new.nc").exists()
     done = []
     with pytest.raises(KeyboardInterrupt):
@@ -324,7 +325,7 @@ def test_a_field_the_store_lacks_counts_as_its_default(capsys, tmp_path, interru
 
 
 def test_config_differences_field_by_field():
-    from jaxdem.campaign import UNSET, config_differences
+    from jaxdem.campaigns.store import UNSET, config_differences
 
     a = json.dumps({"repose_config": {"n": 3, "m": "edem"}, "seed": 0})
     assert config_differences(a, a) == []
@@ -375,12 +376,12 @@ def test_calibrate_observations_damaged_is_one_line(capsys, tmp_path):
 
 @pytest.mark.parametrize("how", ["random", "truncated"])
 def test_simulate_refuses_a_damaged_store_and_leaves_it(capsys, tmp_path, monkeypatch, how):
-    from jaxdem import repose
+    from jaxdem.campaigns import engines
 
     def never(*a, **k):
         raise AssertionError("simulated into a damaged store")
 
-    monkeypatch.setattr(repose, "simulate_repose", never)
+    monkeypatch.setitem(engines.ENGINES, "jaxdem", engines.Engine("jaxdem", never))
     store = tmp_path / "runs.nc"
     before = _damage(store, how)
     _one_line_error(capsys, ["simulate", "--preset", "tiny", "--quiet", "--out", str(store)],

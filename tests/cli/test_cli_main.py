@@ -30,12 +30,12 @@ def test_broken_pipe_is_quiet():
 
 
 def test_paper_symbols_agree_and_packages_stay_apart():
-    from jaxdem.repose import PAPER_SYMBOLS
+    from jaxdem.scenarios.lifted_cylinder import PAPER_SYMBOLS
     from surrogate.paper_data import PARAMETER_SYMBOLS
 
     assert {s: n for s, n in PARAMETER_SYMBOLS.items() if not n.startswith("dummy")} == PAPER_SYMBOLS
     assert sorted(PAPER_SYMBOLS, key=lambda s: int(s[1:])) == [f"S{k}" for k in range(1, 10)]
-    for pkg, other in (("jaxdem.repose", "surrogate"), ("surrogate.paper_data", "jaxdem")):
+    for pkg, other in (("jaxdem.scenarios.lifted_cylinder", "surrogate"), ("surrogate.paper_data", "jaxdem")):
         code = f"import sys, {pkg}; print(any(m == '{other}' or m.startswith('{other}.') for m in sys.modules))"
         assert subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                               timeout=120).stdout.strip() == "False", (pkg, other)

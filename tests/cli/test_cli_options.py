@@ -114,18 +114,19 @@ def test_screen_ignores_and_accepts_carried_columns(campaign):
 
 
 def test_scheduler_address_is_the_campaign_client(campaign, monkeypatch):
-    import jaxdem.repose
+    import jaxdem.campaigns.run
 
     seen = {}
 
-    def fake_campaign(design, store, **kw):
+    def fake_campaign(scenario, design, store, **kw):
+        assert scenario == "lifted_cylinder"
         seen.update(kw)
         ds = xr.open_dataset(campaign.store).load()
         ds.attrs["campaign_status"] = json.dumps({"workers": {"tcp://10.0.0.9:40000": {"batches_done": 3}},
                                                   "batches_done": 3, "batches_failed": 0})
         return ds
 
-    monkeypatch.setattr(jaxdem.repose, "run_repose_campaign", fake_campaign)
+    monkeypatch.setattr(jaxdem.campaigns.run, "run_campaign", fake_campaign)
     out = _json(["simulate", *TINY, "--design", campaign.dir / "design.csv", "--carry", "repose_angle,operator",
                  "--scheduler", "tcp://10.0.0.1:8786", "--quiet", "--json"])
     assert seen["client"] == "tcp://10.0.0.1:8786" and seen["workers"] is None

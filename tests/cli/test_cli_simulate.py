@@ -43,7 +43,7 @@ def test_design_columns(capsys, tmp_path):
 
 
 def test_unstable_run_is_one_line_with_the_unit_hint(monkeypatch, capsys):
-    from jaxdem.campaign import SimulationUnstable
+    from jaxdem.scenarios.base import SimulationUnstable
     from inference.cli import simulate
 
     def unstable(args):

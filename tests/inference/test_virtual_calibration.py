@@ -51,7 +51,7 @@ def test_draw_truths_inside_box_and_seeded():
 
 
 def test_stage_packing_seeds_never_shared():
-    from jaxdem.repose import packing_seeds
+    from jaxdem.scenarios.lifted_cylinder import packing_seeds
 
     seeds = StageSeeds = L.StageSeeds(base=0)
     used = []

@@ -12,7 +12,7 @@ import time
 import numpy as np
 
 from inference.observations.synthetic import synthetic_pile_image
-from jaxdem.imaging import measure_repose_image
+from jaxdem.measure.image import measure_repose_image
 
 ANGLES = [(15, 15), (20, 20), (25.34, 25.34), (30, 30), (35, 35), (40, 40), (45, 45), (15, 45), (45, 15), (22, 38)]
 NUISANCES = dict(ragged=True, apex_radius=30, loose_seeds=6, texture=True, lighting=0.5, noise_sd=8, blur_sigma=1.5)

@@ -1,4 +1,4 @@
-"""jaxdem.imaging.measure_repose_image on synthetic photos with known flank angles."""
+"""jaxdem.measure.image.measure_repose_image on synthetic photos with known flank angles."""
 import dataclasses
 
 import cv2
@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from inference.observations.synthetic import synthetic_pile_image
-from jaxdem.imaging import ImageReposeAngle, measure_repose_image
+from jaxdem.measure.image import ImageReposeAngle, measure_repose_image
 
 ANGLES = [(15, 15), (20, 20), (25.34, 25.34), (30, 30), (35, 35), (40, 40), (45, 45),
           (15, 45), (45, 15), (22, 38)]

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from inference.observations.synthetic import synthetic_pile_image
-from jaxdem.imaging import measure_repose_image
+from jaxdem.measure.image import measure_repose_image
 
 NUISANCES = dict(seed_px=8, ragged=True, apex_radius=30, loose_seeds=6, texture=True,
                  lighting=0.5, noise_sd=8, blur_sigma=1.5)
@@ -32,7 +32,7 @@ def _cone_mask():
 
 
 def _shipped_pile_view(pile: int, azimuth: float, slab_width):
-    from jaxdem.measure import render_silhouette
+    from jaxdem.measure.pile import render_silhouette
 
     d = np.load(PILES)
     return render_silhouette(d["positions"][pile].astype(float), d["radii"][pile].astype(float),

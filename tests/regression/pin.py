@@ -37,7 +37,7 @@ def machine() -> dict:
 
 
 def compute() -> dict:
-    from jaxdem.repose import simulate_repose
+    from jaxdem.scenarios.lifted_cylinder import simulate_repose
 
     ds = simulate_repose({k: np.array(v) for k, v in PARAMS.items()}, preset="tiny", replicates=2, seed=0,
                          progress=False, packing="per_run", store_positions=True)

@@ -7,7 +7,10 @@ import numpy as np
 import pytest
 import xarray as xr
 
-from jaxdem.campaign import CampaignError, SimulationUnstable, load_design, run_campaign
+from jaxdem.campaigns.design import load_design
+from jaxdem.campaigns.run import run_batches
+from jaxdem.campaigns.store import CampaignError
+from jaxdem.scenarios.base import SimulationUnstable
 
 NAMES = ["friction_pp", "rolling_friction_pp"]
 
@@ -44,7 +47,7 @@ def design_csv(tmp_path):
 def test_batches_are_stored_and_rerun_skips(tmp_path, design_csv):
     store = tmp_path / "runs.nc"
     sim = FakeSim()
-    ds = run_campaign(design_csv, sim, store, batch_size=3, allowed=NAMES, quiet=True, config={"preset": "fake"})
+    ds = run_batches(design_csv, sim, store, batch_size=3, allowed=NAMES, quiet=True, config={"preset": "fake"})
     assert sim.calls == [[0, 1, 2], [3, 4, 5], [6]]
     assert ds.sizes == {"run": 7, "replicate": 2}
     np.testing.assert_allclose(ds["repose_angle"].sel(replicate=0), 20 + 20 * np.linspace(0.3, 0.6, 7), rtol=1e-3)
@@ -52,7 +55,7 @@ def test_batches_are_stored_and_rerun_skips(tmp_path, design_csv):
     assert on_disk.sizes["run"] == 7 and on_disk["repose_angle"].attrs["units"] == "degree"
     on_disk.close()
     sim2 = FakeSim()
-    ds2 = run_campaign(design_csv, sim2, store, batch_size=3, allowed=NAMES, quiet=True, config={"preset": "fake"})
+    ds2 = run_batches(design_csv, sim2, store, batch_size=3, allowed=NAMES, quiet=True, config={"preset": "fake"})
     assert sim2.calls == []
     xr.testing.assert_allclose(ds2["repose_angle"], ds["repose_angle"])
     assert not list(tmp_path.glob(".*tmp*"))
@@ -62,25 +65,25 @@ def test_failure_keeps_finished_batches_and_resume_continues(tmp_path, design_cs
     store = tmp_path / "runs.nc"
     sim = FakeSim(explode_when=0.5)  # mu > 0.5: runs 5 and 6
     with pytest.raises(SimulationUnstable, match=r"run 5.*step 1234") as err:
-        run_campaign(design_csv, sim, store, batch_size=2, allowed=NAMES, quiet=True)
+        run_batches(design_csv, sim, store, batch_size=2, allowed=NAMES, quiet=True)
     assert err.value.run == 5 and err.value.step == 1234
     with xr.open_dataset(store) as kept:
         assert kept["run"].values.tolist() == [0, 1, 2, 3]
     sim_ok = FakeSim()
-    ds = run_campaign(design_csv, sim_ok, store, batch_size=2, allowed=NAMES, quiet=True)
+    ds = run_batches(design_csv, sim_ok, store, batch_size=2, allowed=NAMES, quiet=True)
     assert sim_ok.calls == [[4, 5], [6]]
     assert ds["run"].values.tolist() == list(range(7))
 
 
 def test_changed_design_or_config_is_refused(tmp_path, design_csv):
     store = tmp_path / "runs.nc"
-    run_campaign(design_csv, FakeSim(), store, batch_size=4, allowed=NAMES, quiet=True, config={"a": 1})
+    run_batches(design_csv, FakeSim(), store, batch_size=4, allowed=NAMES, quiet=True, config={"a": 1})
     with pytest.raises(CampaignError, match="was written with"):
-        run_campaign(design_csv, FakeSim(), store, allowed=NAMES, quiet=True, config={"a": 2})
+        run_batches(design_csv, FakeSim(), store, allowed=NAMES, quiet=True, config={"a": 2})
     other = load_design(design_csv)
     other["friction_pp"] = other["friction_pp"] + 0.01
     with pytest.raises(CampaignError, match="friction_pp"):
-        run_campaign(other, FakeSim(), store, allowed=NAMES, quiet=True, config={"a": 1})
+        run_batches(other, FakeSim(), store, allowed=NAMES, quiet=True, config={"a": 1})
 
 
 def test_load_design_forms_and_errors(tmp_path):
@@ -103,15 +106,15 @@ def test_load_design_forms_and_errors(tmp_path):
 def test_config_ignore_allows_resuming_across_measurement_settings(tmp_path, design_csv):
     store = tmp_path / "runs.nc"
     cfg = {"repose_config": {"n_seeds": 250, "n_slices": 12}, "seed": 0}
-    run_campaign(design_csv, FakeSim(), store, batch_size=3, allowed=NAMES, quiet=True, config=cfg)
+    run_batches(design_csv, FakeSim(), store, batch_size=3, allowed=NAMES, quiet=True, config=cfg)
     changed = {"repose_config": {"n_seeds": 250, "n_slices": 24}, "seed": 0}
     with pytest.raises(CampaignError, match="was written with"):
-        run_campaign(design_csv, FakeSim(), store, batch_size=3, allowed=NAMES, quiet=True, config=changed)
+        run_batches(design_csv, FakeSim(), store, batch_size=3, allowed=NAMES, quiet=True, config=changed)
     sim = FakeSim()
-    run_campaign(design_csv, sim, store, batch_size=3, allowed=NAMES, quiet=True, config=changed,
+    run_batches(design_csv, sim, store, batch_size=3, allowed=NAMES, quiet=True, config=changed,
                  config_ignore=["repose_config.n_slices"])
     assert sim.calls == []
     other = {"repose_config": {"n_seeds": 500, "n_slices": 24}, "seed": 0}
     with pytest.raises(CampaignError, match="was written with"):
-        run_campaign(design_csv, FakeSim(), store, batch_size=3, allowed=NAMES, quiet=True, config=other,
+        run_batches(design_csv, FakeSim(), store, batch_size=3, allowed=NAMES, quiet=True, config=other,
                      config_ignore=["repose_config.n_slices"])

@@ -2,8 +2,8 @@
 limit_normal_force reach the compiled Simulation, are part of its cache key and are recorded."""
 import pytest
 
-from jaxdem.presets import get_preset
-from jaxdem.repose import build_scenario, phase_protocol
+from jaxdem.scenarios.lifted_cylinder.config import get_preset
+from jaxdem.scenarios.lifted_cylinder import build_scenario, phase_protocol
 from jaxdem.simulation import ROLLING_MODELS
 
 
@@ -23,7 +23,10 @@ def test_contact_model_reaches_the_simulation_and_its_cache_key():
     assert edem.sim.config.rolling_model == "edem" and edem.sim.config.limit_normal_force is False
     assert cdt.sim.config.rolling_model == "cdt" and cdt.sim.config.limit_normal_force is True
     assert cdt.sim is not edem.sim
-    assert build_scenario(get_preset("tiny")).sim is edem.sim  # same configuration: the cached program
+    # a Simulation per batch; the same configuration gets the same compiled program from the one cache
+    again = build_scenario(get_preset("tiny"))
+    assert again.sim is not edem.sim and again.sim.config == edem.sim.config
+    assert again.sim._chunk_fn() is edem.sim._chunk_fn() and cdt.sim._chunk_fn() is not edem.sim._chunk_fn()
 
 
 def test_phase_protocol_is_data():

@@ -21,8 +21,10 @@ import numpy as np
 import pytest
 import xarray as xr
 
-from jaxdem.campaign import CampaignError, SimulationUnstable, run_campaign
-from jaxdem.distributed import device_slot, is_address, worker_cores
+from jaxdem.campaigns.run import run_batches
+from jaxdem.campaigns.store import CampaignError
+from jaxdem.scenarios.base import SimulationUnstable
+from jaxdem.campaigns.dask import device_slot, is_address, worker_cores
 
 cloudpickle.register_pickle_by_value(sys.modules[__name__])  # the fake simulators run in the workers
 
@@ -83,14 +85,14 @@ def test_helpers():
     assert [device_slot(n) for n in (0, "1", "node7-3", "tcp://x")] == [0, 1, 3, 0]
     assert is_address("tcp://10.0.0.1:8786") and is_address("node1:8786") and not is_address("lokal")
     with pytest.raises(ValueError, match="scheduler address"):
-        run_campaign(_design(), SlowFakeSim("."), "never.nc", allowed=NAMES, quiet=True, client="lokal")
+        run_batches(_design(), SlowFakeSim("."), "never.nc", allowed=NAMES, quiet=True, client="lokal")
 
 
 def test_fake_campaign_on_two_workers_equals_serial(tmp_path, cluster2):
     (tmp_path / "m").mkdir()
-    serial = run_campaign(_design(), SlowFakeSim(tmp_path / "m", 0.0), tmp_path / "serial.nc", batch_size=2,
+    serial = run_batches(_design(), SlowFakeSim(tmp_path / "m", 0.0), tmp_path / "serial.nc", batch_size=2,
                           allowed=NAMES, quiet=True)
-    ds = run_campaign(_design(), SlowFakeSim(tmp_path / "m", 0.5), tmp_path / "dask.nc", batch_size=2,
+    ds = run_batches(_design(), SlowFakeSim(tmp_path / "m", 0.5), tmp_path / "dask.nc", batch_size=2,
                       allowed=NAMES, quiet=True, client=cluster2)
     status = json.loads(ds.attrs["campaign_status"])
     assert status["batches_done"] == 4 and status["batches_failed"] == 0
@@ -108,7 +110,7 @@ def test_fake_campaign_on_two_workers_equals_serial(tmp_path, cluster2):
 def test_unstable_batch_is_named_and_the_others_are_stored(tmp_path, cluster2):
     (tmp_path / "m").mkdir()
     with pytest.raises(SimulationUnstable, match=r"run 15.*step 777") as err:
-        run_campaign(_design(), SlowFakeSim(tmp_path / "m", 0.2, explode_when=0.5), tmp_path / "runs.nc",
+        run_batches(_design(), SlowFakeSim(tmp_path / "m", 0.2, explode_when=0.5), tmp_path / "runs.nc",
                      batch_size=2, allowed=NAMES, quiet=True, client=cluster2)
     assert err.value.run == 15 and err.value.step == 777  # runs 15 and 16 explode: the first is raised
     assert any("also failed" in n and "run 16" in n for n in err.value.__notes__)
@@ -121,11 +123,11 @@ def test_scheduler_address_resumes_a_partial_store(tmp_path, cluster2):
     with only the missing batches."""
     (tmp_path / "m").mkdir()
     d = _design(6)
-    run_campaign({k: v[:2] for k, v in d.items()}, SlowFakeSim(tmp_path / "m", 0.0), tmp_path / "runs.nc",
+    run_batches({k: v[:2] for k, v in d.items()}, SlowFakeSim(tmp_path / "m", 0.0), tmp_path / "runs.nc",
                  batch_size=2, allowed=NAMES, quiet=True)
     addr = cluster2.scheduler.address
     assert addr.startswith("tcp://")
-    ds = run_campaign(d, SlowFakeSim(tmp_path / "m", 0.0), tmp_path / "runs.nc", batch_size=2, allowed=NAMES,
+    ds = run_batches(d, SlowFakeSim(tmp_path / "m", 0.0), tmp_path / "runs.nc", batch_size=2, allowed=NAMES,
                       quiet=True, client=addr)
     st = json.loads(ds.attrs["campaign_status"])
     assert (st["batches_done"], st["runs_stored_before"]) == (2, 2)
@@ -153,7 +155,7 @@ def test_worker_killed_mid_task_is_run_again(tmp_path, cluster2):
 
     th = threading.Thread(target=killer)
     th.start()
-    ds = run_campaign(_design(5), SlowFakeSim(marks, 1.5), tmp_path / "runs.nc", batch_size=2, allowed=NAMES,
+    ds = run_batches(_design(5), SlowFakeSim(marks, 1.5), tmp_path / "runs.nc", batch_size=2, allowed=NAMES,
                       quiet=True, client=cluster2)
     th.join()
     assert killed, "no worker was killed"
@@ -169,13 +171,13 @@ def test_worker_killed_mid_task_is_run_again(tmp_path, cluster2):
 def test_serial_campaign_also_finishes_the_other_batches(tmp_path):
     (tmp_path / "m").mkdir()
     with pytest.raises(SimulationUnstable, match="run 14"):  # batch [14, 15] fails, [16, 17] still runs
-        run_campaign({**_design(8), "friction_pp": [0.3, 0.3, 0.3, 0.3, 0.6, 0.3, 0.3, 0.3]},
+        run_batches({**_design(8), "friction_pp": [0.3, 0.3, 0.3, 0.3, 0.6, 0.3, 0.3, 0.3]},
                      SlowFakeSim(tmp_path / "m", 0.0, explode_when=0.5), tmp_path / "runs.nc", batch_size=2,
                      allowed=NAMES, quiet=True)
     with xr.open_dataset(tmp_path / "runs.nc") as kept:
         assert kept["run"].values.tolist() == [10, 11, 12, 13, 16, 17]
     with pytest.raises(CampaignError, match="workers= needs client='local'"):
-        run_campaign(_design(), SlowFakeSim(tmp_path / "m"), tmp_path / "x.nc", allowed=NAMES, quiet=True,
+        run_batches(_design(), SlowFakeSim(tmp_path / "m"), tmp_path / "x.nc", allowed=NAMES, quiet=True,
                      workers=2)
 
 
@@ -198,10 +200,10 @@ class DeviceProbeSim:
 def test_local_cluster_one_worker_per_forced_cpu_device_pinned(tmp_path, monkeypatch):
     """client='local' with XLA_FLAGS forcing 2 CPU devices: worker k runs on device k and is pinned to
     its share of this process's cores."""
-    from jaxdem.distributed import usable_cores
+    from jaxdem.campaigns.dask import usable_cores
 
     monkeypatch.setenv("XLA_FLAGS", "--xla_force_host_platform_device_count=2")  # read by the workers' JAX
-    ds = run_campaign(_design(4), DeviceProbeSim(), tmp_path / "runs.nc", batch_size=1, allowed=NAMES,
+    ds = run_batches(_design(4), DeviceProbeSim(), tmp_path / "runs.nc", batch_size=1, allowed=NAMES,
                       quiet=True, client="local")  # workers=None: one per forced device
     status = json.loads(ds.attrs["campaign_status"])
     assert len(status["workers"]) == 2 and status["batches_done"] == 4
@@ -231,8 +233,8 @@ def one_worker_store(tmp_path_factory, jax_cache):
     """The reference: the design on ONE worker (it fills the compilation cache)."""
     from distributed import Client
 
-    from jaxdem.distributed import local_cluster
-    from jaxdem.repose import run_repose_campaign
+    from jaxdem.campaigns.dask import local_cluster
+    from jaxdem.campaigns.run import run_repose_campaign
 
     d = tmp_path_factory.mktemp("one")
     cluster, _ = local_cluster(1, env=jax_cache)
@@ -267,10 +269,10 @@ CLIENT_SCRIPT = """
 import sys
 sys.path[:0] = [{tests!r}, {root!r}]
 from test_repose_distributed import SlowFakeSim, _design, NAMES
-from jaxdem.campaign import run_campaign
+from jaxdem.campaigns.run import run_batches
 
 if __name__ == "__main__":
-    ds = run_campaign(_design(8), SlowFakeSim({marks!r}, 0.4), {store!r}, batch_size=1, allowed=NAMES,
+    ds = run_batches(_design(8), SlowFakeSim({marks!r}, 0.4), {store!r}, batch_size=1, allowed=NAMES,
                       client="local", workers=2, quiet=True)
     print(ds.attrs["campaign_status"])
 """

@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from jaxdem.measure import fit_flank, render_silhouette, repose_angle, surface_profile
+from jaxdem.measure.pile import fit_flank, render_silhouette, repose_angle, surface_profile
 
 
 @pytest.mark.parametrize("angle", [18.0, 27.0, 36.0, 45.0])
@@ -108,8 +108,8 @@ def test_silhouette_of_a_cone_has_the_cone_angle(cone_factory):
 
 
 def test_image_and_geometric_agree_with_photo_routine(cone_factory):
-    imaging = pytest.importorskip("jaxdem.imaging")
-    from jaxdem.measure import image_repose_angle
+    imaging = pytest.importorskip("jaxdem.measure.image")
+    from jaxdem.measure.pile import image_repose_angle
 
     for angle in (22.0, 38.0):
         pos, rad = cone_factory(angle, ragged=1.0, loose=4, seed=int(angle) + 100)
@@ -121,7 +121,7 @@ def test_image_and_geometric_agree_with_photo_routine(cone_factory):
 
 
 def test_slab_silhouette_of_a_cone(cone_factory):
-    from jaxdem.measure import image_repose_angle
+    from jaxdem.measure.pile import image_repose_angle
 
     pos, rad = cone_factory(28.0, ragged=1.0, seed=11)
     img = image_repose_angle(pos, rad, n_views=6, slab_width=3e-3)
@@ -146,7 +146,7 @@ def test_geometric_and_image_agree_on_real_jaxdem_piles():
     """Two final piles of the `reduced` preset (shipped data): the geometric slices and the same slabs
     rendered and measured by the photo routine agree within 1.5 deg (the old flank rule differed by 4.5 deg
     on the second pile)."""
-    from jaxdem.measure import image_repose_angle
+    from jaxdem.measure.pile import image_repose_angle
 
     xs, rad = _reduced_piles()
     for x, r in zip(xs, rad):
@@ -158,8 +158,8 @@ def test_geometric_and_image_agree_on_real_jaxdem_piles():
 
 
 def test_image_angle_skips_unmeasurable_views(cone_factory):
-    from jaxdem.imaging import measure_repose_image
-    from jaxdem.measure import image_repose_angle
+    from jaxdem.measure.image import measure_repose_image
+    from jaxdem.measure.pile import image_repose_angle
 
     pos, rad = cone_factory(30.0, seed=9)
     calls = []
@@ -184,7 +184,7 @@ def test_image_angle_skips_unmeasurable_views(cone_factory):
 def test_fill_level_is_the_levelled_top_not_the_highest_seed():
     """A flat layer of spheres (radius r, centres at z0) in a cylinder: the level is z0 + r exactly; one
     sphere standing proud moves the highest top, not the level; columns outside 0.8 R are ignored."""
-    from jaxdem.measure import fill_level
+    from jaxdem.measure.pile import fill_level
 
     r, z0, R = 0.5e-3, 4e-3, 6e-3
     g = np.arange(-R, R + 1e-12, 2 * r)

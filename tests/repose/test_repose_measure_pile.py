@@ -7,8 +7,8 @@ import pytest
 import xarray as xr
 
 from inference.cli import main
-from jaxdem.measure import pile_angles
-from jaxdem.pilefiles import read_liggghts_dump, read_pile_csv
+from jaxdem.measure.pile import pile_angles
+from jaxdem.measure.pilefiles import read_liggghts_dump, read_pile_csv
 
 FAST = ["--slices", "4", "--views", "4"]
 

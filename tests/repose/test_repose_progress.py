@@ -9,8 +9,8 @@ import time
 import numpy as np
 import xarray as xr
 
-from jaxdem.campaign import run_campaign
-from jaxdem.repose import _Bar
+from jaxdem.campaigns.run import run_batches
+from jaxdem.scenarios.base import ProgressBar
 
 
 def _drawn_lines(err: str) -> list[str]:
@@ -19,7 +19,7 @@ def _drawn_lines(err: str) -> list[str]:
 
 
 def test_simulated_time_bar_ends_once_at_the_time_reached(capsys):
-    bar = _Bar(True, 0.3, 1, "tiny x1")
+    bar = ProgressBar(True, 0.3, 1, "tiny x1")
     for t, phase in ((0.1, "settle"), (0.2, "lift"), (0.25, "rest")):
         bar.update(t, phase)
     bar.close("done")
@@ -30,7 +30,7 @@ def test_simulated_time_bar_ends_once_at_the_time_reached(capsys):
 
 
 def test_a_stopped_bar_says_so_once(capsys):
-    bar = _Bar(True, 0.3, 1, "tiny x1")
+    bar = ProgressBar(True, 0.3, 1, "tiny x1")
     bar.update(0.1, "settle")
     bar.close()
     lines = _drawn_lines(capsys.readouterr().err)
@@ -47,7 +47,7 @@ def _fake_sim(batch, progress):
 
 def test_campaign_bar_ends_once(tmp_path, capsys):
     design = {"friction_pp": np.linspace(0.3, 0.6, 3)}
-    run_campaign(design, _fake_sim, tmp_path / "runs.nc", batch_size=2, allowed=["friction_pp"], quiet=False,
+    run_batches(design, _fake_sim, tmp_path / "runs.nc", batch_size=2, allowed=["friction_pp"], quiet=False,
                  config={"preset": "fake"})
     lines = _drawn_lines(capsys.readouterr().err)
     assert lines.count(lines[-1]) == 1, lines

@@ -8,12 +8,12 @@ import numpy as np
 import pytest
 import xarray as xr
 
-from jaxdem.presets import PRESETS, SETTLED_PACKING, fill_diameter, get_preset
-from jaxdem.repose import (
+from jaxdem.scenarios.lifted_cylinder.config import PRESETS, SETTLED_PACKING, fill_diameter, get_preset
+from jaxdem.scenarios.base import find_unstable
+from jaxdem.scenarios.lifted_cylinder import (
     DEFAULTS,
     PAPER_SYMBOLS,
     PARAMETERS,
-    find_unstable,
     packing_seeds,
     remeasure_repose,
     generate_packing,
@@ -64,7 +64,7 @@ def test_presets_geometry():
 
 
 def test_packing_has_no_overlaps_and_stays_inside(cone_factory):
-    from jaxdem.repose import _template
+    from jaxdem.scenarios.lifted_cylinder.build import _template
 
     t = _template(get_preset("tiny"))  # the cached nine-sphere seed
     pk = generate_packing(30, t, 4e-3, seed=3)

@@ -2,7 +2,7 @@
 
 A :class:`ReposeConfig` is static (hashable): array sizes, geometry, time stepping and stopping rules.
 The traced contact/material parameters (friction, restitution, moduli, ...) are not part of it; they
-come per run from a design (see :mod:`jaxdem.repose`).  SI units: m, s, kg.
+come per run from a design (see :mod:`jaxdem.scenarios.lifted_cylinder.parameters`).  SI units: m, s, kg.
 
 Cylinder size for the ``paper`` preset
 --------------------------------------
@@ -32,7 +32,7 @@ import dataclasses
 import math
 from dataclasses import dataclass
 
-__all__ = ["ReposeConfig", "PRESETS", "get_preset", "fill_diameter", "SETTLED_PACKING"]
+__all__ = ["ReposeConfig", "PRESETS", "get_preset", "resolve_config", "fill_diameter", "SETTLED_PACKING"]
 
 
 #: Packing fraction of the settled nine-sphere seeds in the cylinder, MEASURED with jaxdem (not the
@@ -54,7 +54,7 @@ def fill_diameter(n_seeds: int, seed_volume: float = 2.295e-9, packing: float = 
 
 
 def _rolling_models() -> tuple:
-    from .physics.contact import ROLLING_REGISTRY
+    from ...physics.contact import ROLLING_REGISTRY
 
     return tuple(ROLLING_REGISTRY)
 
@@ -74,7 +74,7 @@ class ReposeConfig:
     (at most ``rest_time`` s).  At rest: the seeds' RMS speed is below ``rest_speed`` m/s (a kinetic
     energy criterion: KE < n m v^2 / 2).  Checks (rest, instability) every ``chunk_steps`` steps.
     Neighbour list: Verlet skin ``skin_fraction`` x the largest sphere radius (smaller: fewer listed
-    pairs per force evaluation, more frequent rebuilds).  Measurement (:mod:`jaxdem.measure`): ``n_slices``
+    pairs per force evaluation, more frequent rebuilds).  Measurement (:mod:`jaxdem.measure.pile`): ``n_slices``
     slabs of ``slice_width`` m through the pile axis
     (geometric angle); ``n_views`` rendered views, of the same slabs (image angle) and of the whole pile
     (silhouette angle).  Contact model: ``rolling_model`` (``edem`` constant directional torque, LIGGGHTS
@@ -177,3 +177,23 @@ def get_preset(name: str, **changes) -> ReposeConfig:
         raise ValueError(f"unknown preset {name!r}: allowed {sorted(PRESETS)}")
     cfg = PRESETS[name]
     return cfg.replace(**changes) if changes else cfg
+
+
+def resolve_config(preset: "str | ReposeConfig", **changes) -> ReposeConfig:
+    """The configuration of a run: a preset name (:func:`get_preset`) or a :class:`ReposeConfig`, with
+    ``changes`` (field -> value) applied.
+
+    Parameters
+    ----------
+    preset : str or ReposeConfig
+        One of :data:`PRESETS` or a configuration.
+    **changes
+        Fields to change (unknown ones: ValueError naming them).
+
+    Returns
+    -------
+    ReposeConfig
+    """
+    if isinstance(preset, str):
+        return get_preset(preset, **changes)
+    return preset.replace(**changes) if changes else preset

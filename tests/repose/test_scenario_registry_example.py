@@ -110,3 +110,11 @@ def test_unknown_scenario_and_engine_are_clear_errors(registered, tmp_path):
     with pytest.raises(ValueError, match=r"unknown engine 'liggghts': known \['jaxdem'\]"):
         run_campaign("drop", {"density": [1000.0]}, tmp_path / "x.nc", engine="liggghts")
     assert not (tmp_path / "x.nc").exists()
+
+
+def test_cli_looks_the_scenario_up_in_the_registry(capsys):
+    from inference.cli import main
+
+    assert main(["simulate", "--scenario", "nope", "--quiet"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--scenario 'nope' is not known; known: lifted_cylinder" in err[0], err

@@ -98,7 +98,9 @@ def test_carried_columns_are_run_variables_kept_across_the_resume(campaign):
 
 
 def test_progress_final_line_is_printed_once(campaign):
-    lines = [s.strip() for s in campaign.err.replace("\n", "\r").split("\r") if s.strip()]
+    # the progress bar's updates; warnings (piles not at rest) may follow it on their own lines
+    lines = [s.strip() for s in campaign.err.replace("\n", "\r").split("\r")
+             if s.strip() and not s.startswith("demcal simulate: warning:")]
     assert lines, "no progress shown without --quiet"
     assert lines.count(lines[-1]) == 1, lines[-2:]
     assert "2/2" in lines[-1] and all("2/2" not in line for line in lines[:-1])

@@ -197,13 +197,33 @@ def _interrupted(msg: str) -> int:
 
 
 def run(args) -> int:
-    import numpy as np
-
-    from jaxdem.campaigns.run import run_campaign, simulate
-
+    """Check the arguments, run the design (a resumable campaign with ``--out``, ``--design`` or Dask;
+    else one batch), then print the summary (JSON or a table) and the warnings about unrested piles."""
     scenario = _scenario(args.scenario)
-    PARAMETERS, validate_parameters = scenario.parameters, scenario.validate
+    sets, configs, design_df, carried = _checked_inputs(args, scenario.parameters, scenario.validate)
+    client = _dask_client(args)
+    t0 = time.perf_counter()
+    ds = _simulate(args, scenario, sets, configs, design_df, client)
+    wall = time.perf_counter() - t0
+    stored_as = {}
+    if carried:
+        ds, stored_as = _store_carried(ds, carried, design_df, args.out)
+    from surrogate.runs import pile_summary
 
+    piles = pile_summary(ds)
+    out = _summary(ds, args, scenario.parameters, wall, carried, stored_as) | {"at_rest": piles["at_rest"]}
+    if args.json:
+        print_json(out)
+    else:
+        _print_table(ds, out, args, wall)
+    for line in pile_warnings(piles, args.out or "this run"):
+        print(f"demcal simulate: warning: {line}", file=sys.stderr)
+    return 0
+
+
+def _checked_inputs(args, PARAMETERS, validate_parameters):
+    """``(sets, configs, design_df, carried)`` from the arguments, or CLIError naming the bad value; the
+    output is checked for writing and a Young's modulus that looks like MPa is warned about."""
     sets = _parse_sets(args.sets, "--set")
     bad = [k for k in sets if k not in PARAMETERS]
     if bad:
@@ -222,38 +242,47 @@ def run(args) -> int:
         raise CLIError(f"--replicates {args.replicates} is out of range: allowed >= 1")
     if args.batch_size < 1:
         raise CLIError(f"--batch-size {args.batch_size} is out of range: allowed >= 1")
-    client = _dask_client(args)
-    t0 = time.perf_counter()
-    if args.design is not None or args.out is not None or client is not None:
-        design = (design_df if design_df is not None
-                  else {k: [v] for k, v in sets.items()} or {"friction_pp": [PARAMETERS["friction_pp"].default]})
-        ds = run_campaign(scenario.name, design, args.out or _tmp_store(), preset=args.preset,
-                          replicates=args.replicates, seed=args.seed, batch_size=args.batch_size, defaults=sets,
-                          quiet=args.quiet, options=dict(measure_image=not args.no_image, packing=args.packing),
-                          client=client, workers=args.workers, **configs)
-    else:
-        ds = simulate(scenario.name, sets, preset=args.preset, replicates=args.replicates, seed=args.seed,
-                      progress=not args.quiet, options=dict(measure_image=not args.no_image, packing=args.packing),
-                      **configs)
-    wall = time.perf_counter() - t0
-    stored_as = {}
-    if carried:
-        ds, stored_as = _store_carried(ds, carried, design_df, args.out)
+    return sets, configs, design_df, carried
 
-    def listify(name):
-        a = ds[name].mean("replicate").values if name in ds else np.full(ds.sizes["run"], np.nan)
-        return [None if not math.isfinite(x) else round(float(x), 4) for x in a]
+
+def _simulate(args, scenario, sets, configs, design_df, client):
+    """The runs Dataset: a campaign into ``--out`` (or a temporary store) when there is a design, a store
+    or a Dask client; else one batch of the ``--set`` values."""
+    from jaxdem.campaigns.run import run_campaign, simulate
+
+    options = dict(measure_image=not args.no_image, packing=args.packing)
+    if args.design is None and args.out is None and client is None:
+        return simulate(scenario.name, sets, preset=args.preset, replicates=args.replicates, seed=args.seed,
+                        progress=not args.quiet, options=options, **configs)
+    default = {"friction_pp": [scenario.parameters["friction_pp"].default]}
+    design = design_df if design_df is not None else {k: [v] for k, v in sets.items()} or default
+    return run_campaign(scenario.name, design, args.out or _tmp_store(), preset=args.preset,
+                        replicates=args.replicates, seed=args.seed, batch_size=args.batch_size, defaults=sets,
+                        quiet=args.quiet, options=options, client=client, workers=args.workers, **configs)
+
+
+def _finite_list(values) -> list:
+    return [None if not math.isfinite(x) else round(float(x), 4) for x in values]
+
+
+def _summary(ds, args, PARAMETERS, wall, carried, stored_as) -> dict:
+    """The ``--json`` object (replicate means of the angles, their sd, the parameters, the contact model,
+    the campaign status when there was one)."""
+    import numpy as np
+
+    def mean(name):
+        return _finite_list(ds[name].mean("replicate").values if name in ds else np.full(ds.sizes["run"], np.nan))
 
     sd = (ds["repose_angle"].std("replicate", ddof=1).values if ds.sizes["replicate"] > 1
           else np.full(ds.sizes["run"], np.nan))
     out = {
-        "repose_angle": listify("repose_angle"),
-        "repose_angle_image": listify("repose_angle_image"),
-        "repose_angle_silhouette": listify("repose_angle_silhouette"),
+        "repose_angle": mean("repose_angle"),
+        "repose_angle_image": mean("repose_angle_image"),
+        "repose_angle_silhouette": mean("repose_angle_silhouette"),
         "runs": int(ds.sizes["run"]),
         "replicates": int(ds.sizes["replicate"]),
         "wall_seconds": round(wall, 3),
-        "repose_angle_sd": [None if not math.isfinite(x) else round(float(x), 4) for x in sd],
+        "repose_angle_sd": _finite_list(sd),
         "run": [int(r) for r in ds["run"].values],
         "preset": args.preset,
         "out": args.out,
@@ -266,26 +295,21 @@ def run(args) -> int:
     if "campaign_status" in ds.attrs:  # per-worker status of the campaign (Dask or this process)
         status = json.loads(ds.attrs["campaign_status"])
         out.update({k: status[k] for k in ("workers", "batches_done", "batches_failed")})
-    from surrogate.runs import pile_summary
+    return out
 
-    piles = pile_summary(ds)
-    out["at_rest"] = piles["at_rest"]
-    if args.json:
-        print_json(out)
-    else:
-        print(f"preset {args.preset}: {out['runs']} run(s) x {out['replicates']} replicate(s), {wall:.1f} s wall")
-        rows = [dict(run=r, geom=a, image=b, silhouette=c, rest=_rested(ds, i))
-                for i, (r, a, b, c) in enumerate(zip(out["run"], out["repose_angle"], out["repose_angle_image"],
-                                                     out["repose_angle_silhouette"]))]
-        cols = [("run", "run", 5, "d"), ("geom", "angle (geom)", 13, ".2f"), ("image", "angle (image)", 14, ".2f"),
-                ("silhouette", "silhouette", 11, ".2f"), ("rest", "at rest", 8, "s")]
-        for line in text_table(rows, cols, "(deg)"):
-            print(line)
-        if args.out:
-            print(f"stored: {args.out}")
-    for line in pile_warnings(piles, args.out or "this run"):
-        print(f"demcal simulate: warning: {line}", file=sys.stderr)
-    return 0
+
+def _print_table(ds, out: dict, args, wall: float) -> None:
+    """The text summary: one row per run (angles without the all-NaN columns, piles at rest)."""
+    print(f"preset {args.preset}: {out['runs']} run(s) x {out['replicates']} replicate(s), {wall:.1f} s wall")
+    rows = [dict(run=r, geom=a, image=b, silhouette=c, rest=_rested(ds, i))
+            for i, (r, a, b, c) in enumerate(zip(out["run"], out["repose_angle"], out["repose_angle_image"],
+                                                 out["repose_angle_silhouette"]))]
+    cols = [("run", "run", 5, "d"), ("geom", "angle (geom)", 13, ".2f"), ("image", "angle (image)", 14, ".2f"),
+            ("silhouette", "silhouette", 11, ".2f"), ("rest", "at rest", 8, "s")]
+    for line in text_table(rows, cols, "(deg)"):
+        print(line)
+    if args.out:
+        print(f"stored: {args.out}")
 
 
 def _scenario(name: str):

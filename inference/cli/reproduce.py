@@ -2,7 +2,7 @@
 
 Writes ``DIR/report.md`` (every reproduced number beside the paper's, with differences and
 the paper's inconsistencies), netCDF datasets, PNG plots and ``summary.json``; see
-:mod:`inference.reproduce`.
+:mod:`inference.paper.reproduce`.
 """
 from __future__ import annotations
 

@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
-spec = importlib.util.spec_from_file_location("lifted_cylinder_liggghts", ROOT / "benchmarks" / "lifted_cylinder_liggghts.py")
+spec = importlib.util.spec_from_file_location("lifted_cylinder_liggghts",
+                                              ROOT / "benchmarks" / "lifted_cylinder_liggghts.py")
 LC = importlib.util.module_from_spec(spec)
 spec.loader.exec_module(LC)
 
@@ -17,7 +18,8 @@ spec.loader.exec_module(LC)
 @pytest.fixture(scope="module", autouse=True)
 def cheap_seed():
     """jaxdem's seed built on a coarser volume grid (its default costs ~4 CPU seconds); the script and
-    jaxdem.scenarios.lifted_cylinder both look it up in jaxdem.physics.shapes, so every number below comes from the same seed."""
+    jaxdem.scenarios.lifted_cylinder both look it up in jaxdem.physics.shapes, so every number below comes from
+    the same seed."""
     import functools
 
     import jaxdem.physics.shapes as shapes
@@ -85,7 +87,8 @@ def test_variables_are_the_jaxdem_numbers(reduced):
     assert float(v["E_seed"]) == pytest.approx(DEFAULTS["youngs_modulus"] * cfg.stiffness_scale)
     steel = Material.steel()
     assert float(v["E_steel"]) == float(steel.youngs_modulus) and float(v["nu_steel"]) == float(steel.poisson_ratio)
-    assert float(v["mur_pp"]) == 0.05 and float(v["mu_pw"]) == 0.31 and float(v["mur_pw"]) == DEFAULTS["rolling_friction_pw"]
+    assert float(v["mur_pp"]) == 0.05 and float(v["mu_pw"]) == 0.31
+    assert float(v["mur_pw"]) == DEFAULTS["rolling_friction_pw"]
     assert float(v["e_pp"]) == DEFAULTS["restitution_pp"] and v["rolling"] == "cdt"
     assert int(v["nseeds"]) == 250
     seed = int(v["seed"])

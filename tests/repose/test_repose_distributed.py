@@ -92,6 +92,7 @@ def test_fake_campaign_on_two_workers_equals_serial(tmp_path, cluster2):
     (tmp_path / "m").mkdir()
     serial = run_batches(_design(), SlowFakeSim(tmp_path / "m", 0.0), tmp_path / "serial.nc", batch_size=2,
                           allowed=NAMES, quiet=True)
+    assert "campaign_status" in serial.attrs and serial.sizes["run"] == 7
     ds = run_batches(_design(), SlowFakeSim(tmp_path / "m", 0.5), tmp_path / "dask.nc", batch_size=2,
                       allowed=NAMES, quiet=True, client=cluster2)
     status = json.loads(ds.attrs["campaign_status"])
@@ -103,8 +104,9 @@ def test_fake_campaign_on_two_workers_equals_serial(tmp_path, cluster2):
         np.testing.assert_array_equal(a["repose_angle"].values, b["repose_angle"].values)
         np.testing.assert_array_equal(a["friction_pp"].values, b["friction_pp"].values)
     # the batches were those of the design order, whatever the worker
-    assert sorted(p.name.rsplit("-", 1)[0] for p in (tmp_path / "m").iterdir() if int(p.name.rsplit("-", 1)[1]) != os.getpid()) \
-        == ["10_11", "12_13", "14_15", "16"]
+    on_workers = [p.name.rsplit("-", 1)[0] for p in (tmp_path / "m").iterdir()
+                  if int(p.name.rsplit("-", 1)[1]) != os.getpid()]
+    assert sorted(on_workers) == ["10_11", "12_13", "14_15", "16"]
 
 
 def test_unstable_batch_is_named_and_the_others_are_stored(tmp_path, cluster2):
@@ -158,6 +160,7 @@ def test_worker_killed_mid_task_is_run_again(tmp_path, cluster2):
     ds = run_batches(_design(5), SlowFakeSim(marks, 1.5), tmp_path / "runs.nc", batch_size=2, allowed=NAMES,
                       quiet=True, client=cluster2)
     th.join()
+    assert ds["run"].values.tolist() == list(range(10, 15))
     assert killed, "no worker was killed"
     batch, pid = killed[0]
     starts = [p.name.rsplit("-", 1)[0] for p in marks.iterdir()]

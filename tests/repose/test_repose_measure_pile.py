@@ -60,7 +60,8 @@ def test_measure_pile_json_matches_the_library(cone, tmp_path, capsys):
 def test_measure_pile_text_several_and_options(cone, tmp_path, capsys):
     pos, rad = cone
     write_dump(tmp_path / "a.dump", pos, rad)
-    (tmp_path / "b.txt").write_text("x,y,z,diameter\n" + "\n".join(f"{a},{b},{c},{2 * d}" for (a, b, c), d in zip(pos, rad)))
+    rows = (f"{a},{b},{c},{2 * d}" for (a, b, c), d in zip(pos, rad))
+    (tmp_path / "b.txt").write_text("x,y,z,diameter\n" + "\n".join(rows))
     argv = ["measure-pile", str(tmp_path / "a.dump"), *FAST, "--center", "0.01,-0.02", "--plate-radius", "0.03",
             "--plate-z", "0.005", "--slice-width", "0.003", "--no-image"]
     assert main(argv) == 0

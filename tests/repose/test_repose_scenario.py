@@ -86,9 +86,11 @@ def test_packing_has_no_overlaps_and_stays_inside(cone_factory):
 def test_find_unstable():
     pos = np.zeros((3, 4, 3)) + 1e-3
     assert find_unstable(pos, np.ones(3), ke_max=10) == (None, None)
-    p = pos.copy(); p[1, 2, 0] = np.nan
+    p = pos.copy()
+    p[1, 2, 0] = np.nan
     assert find_unstable(p)[0] == 1 and "NaN" in find_unstable(p)[1]
-    p = pos.copy(); p[2, 0, 2] = -1.0
+    p = pos.copy()
+    p[2, 0, 2] = -1.0
     assert find_unstable(p, z_range=(-2e-3, 1.0))[0] == 2
     b, why = find_unstable(pos, np.array([1.0, 50.0, 1.0]), ke_max=10)
     assert b == 1 and "kinetic energy" in why
@@ -192,7 +194,8 @@ def test_tiny_stores_final_piles_and_remeasures_them(tiny_ds):
     ds = tiny_ds
     cfg = get_preset("tiny")
     n_spheres = ds.sizes["sphere"]
-    assert ds["final_sphere_position"].shape == (1, 1, n_spheres, 3) and ds["final_sphere_position"].attrs["units"] == "m"
+    assert ds["final_sphere_position"].shape == (1, 1, n_spheres, 3)
+    assert ds["final_sphere_position"].attrs["units"] == "m"
     assert n_spheres == 9 * cfg.n_seeds and float(ds["sphere_radius"].min()) > 0
     again = remeasure_repose(ds)
     for name in ("repose_angle", "repose_angle_image", "repose_angle_silhouette"):

@@ -13,12 +13,13 @@ keys ``posterior`` {NAME: {median, hdi94, map}}, ``rsm_optimum``, ``optimum_in_h
 """
 from __future__ import annotations
 
+import json
 import math
 from pathlib import Path
 
 from inference.cli import CLIError
 from inference.cli._common import (drop_missing, add_factor_argument, add_runs_arguments, check_writable_dir, finite,
-                                   open_netcdf, parse_factor_args, print_json, read_runs)
+                                   open_netcdf, parse_factor_args, pile_warnings, print_json, read_runs)
 
 
 def register(subparsers):
@@ -119,7 +120,7 @@ def run(args) -> int:
     surrogate, optimum, rsm_error = _fit_surrogates(args, X, y, factors, observation_[0])
     cal = _calibrate(args, surrogate, observation_, priors)
     cmp_ = compare_with_optimum(cal, optimum) if optimum is not None else None
-    files = _write_outputs(args, cal, cmp_, optimum, observation_[0])
+    files = _write_outputs(args, cal, cmp_, optimum, observation_[0], piles)
     if args.json:
         print_json(_json_result(args, cal, cmp_, files, observation_, piles, rsm_error, outside))
     else:
@@ -274,8 +275,9 @@ def _calibrate(args, surrogate, observation_: tuple, priors: dict):
         raise CLIError(str(exc)) from None
 
 
-def _write_outputs(args, cal, cmp_, optimum, observed: float) -> list:
-    """With ``--out``: posterior.nc, the plots, comparison.nc and comparison.md.
+def _write_outputs(args, cal, cmp_, optimum, observed: float, piles: dict | None = None) -> list:
+    """With ``--out``: posterior.nc, the plots, comparison.nc and comparison.md (both posterior.nc's
+    attrs and comparison.md say which piles never came to rest and what was done with them).
 
     Parameters
     ----------
@@ -289,6 +291,8 @@ def _write_outputs(args, cal, cmp_, optimum, observed: float) -> list:
         The RSM optimum.
     observed : float
         The observed response (the GP surface's contour).
+    piles : dict or None
+        ``at_rest`` and ``single_pile_means`` of the runs (:func:`surrogate.runs.pile_summary`).
 
     Returns
     -------
@@ -304,6 +308,9 @@ def _write_outputs(args, cal, cmp_, optimum, observed: float) -> list:
         return files
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
+    notes = pile_warnings(piles or {}, args.runs)
+    cal.idata.posterior.attrs["runs_piles"] = json.dumps(piles or {}, default=str)
+    cal.idata.posterior.attrs["runs_piles_note"] = "; ".join(notes) or "every pile came to rest"
     files.append(cal.to_netcdf(out / "posterior.nc"))
     files.append(plots.pair_plot(cal, out / "pair.png", optimum))
     files.append(plots.marginals_plot(cal, out / "marginals.png", optimum))
@@ -314,7 +321,8 @@ def _write_outputs(args, cal, cmp_, optimum, observed: float) -> list:
     if cmp_ is not None:
         cmp_.dataset.to_netcdf(out / "comparison.nc")
         files.append(str(out / "comparison.nc"))
-        (out / "comparison.md").write_text(cmp_.markdown() + "\n")
+        runs_note = "\n".join(f"- {line}" for line in notes) or "- every pile of the runs came to rest"
+        (out / "comparison.md").write_text(cmp_.markdown() + "\n\nRuns:\n\n" + runs_note + "\n")
         files.append(str(out / "comparison.md"))
     return files
 

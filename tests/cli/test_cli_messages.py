@@ -264,3 +264,18 @@ def test_the_readme_analysis_examples_run(tmp_path, name, table):
         assert len(d["effects"]) == 9 and d["significant"][:2] == ["friction_pp", "rolling_friction_pp"]
     else:
         assert d["optimum"]["predicted"] == pytest.approx(25.34, abs=1e-6)
+
+
+def test_calibrate_reports_say_which_piles_never_came_to_rest(stores, tmp_path):
+    out = tmp_path / "cal"
+    d, err = _ok(["calibrate", stores["bbd"], "--response", "repose_angle", "--missing", "drop", "--surrogate", "rsm",
+                  "--observed", "25.34", "--observed-sd", "1.0", "--walkers", "16", "--ensembles", "2",
+                  "--max-steps", "400", "--out", str(out), "--json"])
+    md = (out / "comparison.md").read_text()
+    assert "3 of 34 piles" in md and "run 7 replicates 0, 1 (2 of 2 piles)" in md and "--at-rest all" in md
+    import xarray as xr
+
+    post = xr.open_dataset(out / "posterior.nc", group="posterior")
+    assert json.loads(post.attrs["runs_piles"])["at_rest"]["not_at_rest"] == 3
+    assert "3 of 34 piles" in post.attrs["runs_piles_note"]
+    post.close()

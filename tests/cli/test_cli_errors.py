@@ -109,8 +109,13 @@ def test_output_check_creates_a_file_for_real(tmp_path, monkeypatch):
 DESIGN = "friction_pp\n0.40\n0.42\n0.44\n"
 
 
+#: tiny cut down further (machinery, not physics; as tests/cli/test_cli_options.py's TINY): short batches
+CUT_DOWN = [f"--config={k}={v}" for k, v in dict(n_seeds=6, settle_time=0.004, rest_time=0.004, lift_speed=2.0,
+                                                  chunk_steps=100).items()]
+
+
 def _simulate_cmd(design, store, *extra):
-    return [sys.executable, "-m", "inference.cli", "simulate", "--preset", "tiny", "--design", str(design),
+    return [sys.executable, "-m", "inference.cli", "simulate", "--preset", "tiny", *CUT_DOWN, "--design", str(design),
             "--batch-size", "1", "--no-image", "--quiet", "--out", str(store), *extra]
 
 
@@ -272,7 +277,7 @@ def _copy_store(interrupted, tmp_path):
 
 
 def _argv(interrupted, store, *extra):
-    return ["simulate", "--preset", "tiny", "--design", str(interrupted["design"]), "--batch-size", "1",
+    return ["simulate", "--preset", "tiny", *CUT_DOWN, "--design", str(interrupted["design"]), "--batch-size", "1",
             "--no-image", "--quiet", "--out", str(store), *extra]
 
 

@@ -54,6 +54,11 @@ def main(argv: list[str] | None = None) -> int:
         # the reader went away (``demcal rsm ... | head``): not an error of ours
         _silence_stdout()
         return 0
+    except KeyboardInterrupt:
+        # Ctrl-C: one line, as a shell reports it (simulate says itself what its store kept)
+        print(f"demcal {args.command}: interrupted (files this command was writing may be incomplete)",
+              file=sys.stderr)
+        return 130
     return int(rc or 0)
 
 

@@ -393,3 +393,17 @@ def test_simulate_refuses_a_damaged_store_and_leaves_it(capsys, tmp_path, monkey
                     f"{store} is damaged or not a netCDF file (", "it is left as it is")
     assert store.read_bytes() == before
     assert sorted(p.name for p in tmp_path.iterdir()) == ["runs.nc"]
+
+
+def test_ctrl_c_in_any_command_is_one_line_and_exit_130(monkeypatch, capsys, tmp_path):
+    """Ctrl-C in a command other than simulate (calibrate, reproduce, ...): one line, exit 130."""
+    import inference.cli.reproduce as rep
+    from inference.cli import main
+
+    def interrupted(args):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(rep, "run", interrupted)
+    rc = main(["reproduce", "--out", str(tmp_path / "r")])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 130 and err == ["demcal reproduce: interrupted (files this command was writing may be incomplete)"]

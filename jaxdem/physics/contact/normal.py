@@ -28,6 +28,8 @@ from typing import Callable, NamedTuple
 
 import jax.numpy as jnp
 
+from ._registry import add_entry
+
 SQ56 = 2.0 * math.sqrt(5.0 / 6.0)
 
 
@@ -91,10 +93,8 @@ def register(name: str, force: Callable, energy: Callable, parameters: dict | No
     ``parameters``: name -> default (None = required) of the model's own parameters. An existing name
     is refused unless ``replace``.
     """
-    if name in NORMAL_REGISTRY and not replace:
-        raise ValueError(f"normal model {name!r} is already registered (pass replace=True to change it)")
-    NORMAL_REGISTRY[name] = NormalModel(force, energy, tuple((parameters or {}).items()))
-    return NORMAL_REGISTRY[name]
+    entry = NormalModel(force, energy, tuple((parameters or {}).items()))
+    return add_entry(NORMAL_REGISTRY, "normal", name, entry, replace)
 
 
 register("hertz", hertz, hertz_energy)

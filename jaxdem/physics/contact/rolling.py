@@ -27,6 +27,7 @@ from typing import Callable, NamedTuple
 import jax.numpy as jnp
 
 from .._vec import dot3, norm3
+from ._registry import add_entry
 
 
 class RollingModel(NamedTuple):
@@ -114,10 +115,8 @@ ROLLING_REGISTRY: dict = {}
 def register(name: str, torque: Callable, parameters: dict | None = None, replace: bool = False) -> RollingModel:
     """Register the rolling model ``name``; ``parameters``: name -> default (None = required) of its own
     parameters. An existing name is refused unless ``replace``. Returns the entry."""
-    if name in ROLLING_REGISTRY and not replace:
-        raise ValueError(f"rolling model {name!r} is already registered (pass replace=True to change it)")
-    ROLLING_REGISTRY[name] = RollingModel(torque, tuple((parameters or {}).items()))
-    return ROLLING_REGISTRY[name]
+    entry = RollingModel(torque, tuple((parameters or {}).items()))
+    return add_entry(ROLLING_REGISTRY, "rolling", name, entry, replace)
 
 
 register("edem", edem)

@@ -29,6 +29,7 @@ import jax.numpy as jnp
 
 from .._vec import dot3, norm3
 from .normal import SQ56
+from ._registry import add_entry
 
 
 class TangentialModel(NamedTuple):
@@ -78,10 +79,8 @@ TANGENTIAL_REGISTRY: dict = {}
 def register(name: str, force: Callable, parameters: dict | None = None, replace: bool = False) -> TangentialModel:
     """Register the tangential model ``name``; ``parameters``: name -> default (None = required) of its
     own parameters. An existing name is refused unless ``replace``. Returns the entry."""
-    if name in TANGENTIAL_REGISTRY and not replace:
-        raise ValueError(f"tangential model {name!r} is already registered (pass replace=True to change it)")
-    TANGENTIAL_REGISTRY[name] = TangentialModel(force, tuple((parameters or {}).items()))
-    return TANGENTIAL_REGISTRY[name]
+    entry = TangentialModel(force, tuple((parameters or {}).items()))
+    return add_entry(TANGENTIAL_REGISTRY, "tangential", name, entry, replace)
 
 
 register("mindlin", mindlin)

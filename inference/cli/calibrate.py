@@ -189,7 +189,7 @@ def _read_design(args) -> tuple:
         raise CLIError(f"--prior for unknown factor(s) {unknown}; factors are {names}")
     lower = np.array([f.low for f in factors])
     upper = np.array([f.high for f in factors])
-    outside = [n for n, j in zip(names, range(len(names)))
+    outside = [n for j, n in enumerate(names)
                if np.any((X[:, j] < lower[j] - 1e-12) | (X[:, j] > upper[j] + 1e-12))]
     return piles, factors, X, y, priors, outside
 

@@ -1,4 +1,7 @@
-"""The paper's bundled tables and factor boxes as demcal arguments, shared by the CLI tests."""
+"""The paper's bundled tables and factor boxes as demcal arguments, and ``run_main`` (demcal in process,
+output captured), shared by the CLI tests."""
+import contextlib
+import io
 from pathlib import Path
 
 DATA = Path(__file__).resolve().parents[2] / "surrogate" / "data"
@@ -16,3 +19,13 @@ PB_BOX = [("poisson_ratio", 0.28, 0.48), ("density", 885, 1285), ("youngs_modulu
 PB_F = [a for n, lo, hi in [*PB_BOX, ("dummy_1", -1, 1), ("dummy_2", -1, 1)] for a in ("--factor", f"{n}:{lo}:{hi}")]
 #: the nine only
 PB9_F = [a for n, lo, hi in PB_BOX for a in ("--factor", f"{n}:{lo}:{hi}")]
+
+
+def run_main(argv) -> tuple[int, str, str]:
+    """``inference.cli.main(argv)`` with stdout and stderr captured: (exit code, stdout, stderr)."""
+    from inference.cli import main
+
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        rc = main([str(a) for a in argv])
+    return rc, out.getvalue(), err.getvalue()

@@ -8,8 +8,6 @@ built here in the layout of ``demcal simulate --out`` (no DEM is run).
 """
 from __future__ import annotations
 
-import contextlib
-import io
 import json
 import re
 import shlex
@@ -20,19 +18,14 @@ import pandas as pd
 import pytest
 import xarray as xr
 
-from inference.cli import main
 
-from paper_factors import ASCENT, BBD, BBD_F, PB, PB_F  # noqa: E402
+from paper_factors import ASCENT, BBD, BBD_F, PB, PB_F, run_main  # noqa: E402
 
 README = Path(__file__).resolve().parents[2] / "README.md"
 MCMC = ["--walkers", "16", "--ensembles", "2", "--max-steps", "200"]
 
 
-def _run(argv) -> tuple[int, str, str]:
-    out, err = io.StringIO(), io.StringIO()
-    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
-        rc = main([str(a) for a in argv])
-    return rc, out.getvalue(), err.getvalue()
+_run = run_main
 
 
 def _ok(argv) -> tuple[dict | str, list]:

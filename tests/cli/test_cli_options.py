@@ -7,8 +7,6 @@ run on small runs stores built from the bundled tables in the layout of ``demcal
 """
 from __future__ import annotations
 
-import contextlib
-import io
 import json
 from pathlib import Path
 from types import SimpleNamespace
@@ -19,9 +17,8 @@ import pandas as pd
 import pytest
 import xarray as xr
 
-from inference.cli import main
 
-from paper_factors import ASCENT, BBD, BBD_F, PB, PB_F  # noqa: E402
+from paper_factors import ASCENT, BBD, BBD_F, PB, PB_F, run_main  # noqa: E402
 # the cut-down tiny DEM of tests/repose/test_repose_distributed.py: machinery, not physics
 TINY = ["--preset", "tiny", "--no-image", *(f"--config={k}={v}" for k, v in
                                             dict(n_seeds=6, settle_time=0.004, rest_time=0.004, lift_speed=2.0,
@@ -29,12 +26,7 @@ TINY = ["--preset", "tiny", "--no-image", *(f"--config={k}={v}" for k, v in
 MCMC = ["--walkers", "16", "--ensembles", "2", "--max-steps", "200"]
 
 
-def _run(argv) -> tuple[int, str, str]:
-    """main(argv) with stdout and stderr captured: (exit code, stdout, stderr)."""
-    out, err = io.StringIO(), io.StringIO()
-    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
-        rc = main([str(a) for a in argv])
-    return rc, out.getvalue(), err.getvalue()
+_run = run_main
 
 
 def _json(argv) -> dict:

@@ -229,10 +229,8 @@ def config_differences(stored_json: str, asked_json: str, ignore: Iterable[str] 
         if key in ignore or any(key.startswith(i + ".") for i in ignore):
             continue
         va, vb = fa.get(key, UNSET), fb.get(key, UNSET)
-        if va is UNSET and vb is not UNSET and key in defaults:
-            va_eff = defaults[key]
-            if va_eff == vb:
-                continue
+        if va is UNSET and key in defaults and defaults[key] == vb:
+            continue  # a store written before the field existed ran with its default
         if va != vb:
             out.append((key, va, vb))
     return out
@@ -243,11 +241,6 @@ def _short_names(keys) -> dict:
     ``rolling_model``, the name ``--config`` takes)."""
     last = [k.rsplit(".", 1)[-1] for k in keys]
     return {k: (s if last.count(s) == 1 else k) for k, s in zip(keys, last)}
-
-
-def _same_config(a_json: str, b_json: str, ignore: Iterable[str] = ()) -> bool:
-    """Whether two campaign configurations (JSON) agree, leaving out the dotted keys ``ignore``."""
-    return not config_differences(a_json, b_json, ignore)
 
 
 def clean_stale_tmp(store: Path) -> None:

@@ -84,7 +84,8 @@ def pile_summary(ds, response: str | None = None, replicates: str = "stack", at_
     """What :func:`runs_table` with the same arguments does with the piles of ``ds``.
 
     Returns ``{"at_rest": {...} | None, "single_pile_means": [run, ...] | None}``: ``at_rest`` (None when
-    the Dataset has no ``at_rest`` variable) has ``mode``, ``piles`` (all piles), ``not_at_rest`` (count),
+    the Dataset has no ``at_rest`` variable) has ``mode``, ``piles`` (all piles), ``piles_per_run`` (the
+    replicates of a run), ``not_at_rest`` (count),
     ``share`` (of all piles), ``unrested`` ``[{"run", "replicate"}]``, ``share_by_run`` ``{run: share}``
     (the runs with a pile not at rest), ``left_out`` (piles left out: ``not_at_rest`` for ``"only"``, else
     0) and ``runs_left_out`` (``"only"``: runs without a pile at rest); ``single_pile_means``
@@ -101,7 +102,8 @@ def pile_summary(ds, response: str | None = None, replicates: str = "stack", at_
         bad = ~r2
         unrested = [{"run": runs[i], "replicate": reps[j]} for i, j in zip(*np.nonzero(bad))]
         n, total = int(bad.sum()), int(bad.size)
-        info = {"mode": at_rest, "piles": total, "not_at_rest": n, "share": n / total if total else 0.0,
+        info = {"mode": at_rest, "piles": total, "piles_per_run": int(r2.shape[1]), "not_at_rest": n,
+                "share": n / total if total else 0.0,
                 "unrested": unrested,
                 "share_by_run": {runs[i]: float(bad[i].mean()) for i in np.flatnonzero(bad.any(1))},
                 "left_out": n if at_rest == "only" else 0,

@@ -92,9 +92,8 @@ def pile_warnings(piles: dict, path) -> list:
             by_run.setdefault(u["run"], []).append(u["replicate"])
         per = []
         for run, reps in by_run.items():
-            n_run = round(len(reps) / info["share_by_run"][run])
             which = "" if reps == [None] else f" replicate{'s' if len(reps) > 1 else ''} {', '.join(map(str, reps))}"
-            per.append(f"run {run}{which} ({len(reps)} of {n_run} piles)")
+            per.append(f"run {run}{which} ({len(reps)} of {info['piles_per_run']} piles)")
         lines.append(f"{path}: {info['not_at_rest']} of {info['piles']} piles ({100 * info['share']:.0f} %) never came "
                      f"to rest (at_rest false): {_some(per)}")
         if info["mode"] == "all":

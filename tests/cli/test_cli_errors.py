@@ -104,9 +104,25 @@ def test_output_check_creates_a_file_for_real(tmp_path, monkeypatch):
         check_writable_dir(tmp_path / "out" / "deeper")
 
 
+# Ctrl-C as a shell delivers it: Python's own SIGINT handler, whatever the test process inherited (a test run
+# elsewhere in the same pytest worker process was seen to leave SIGINT ignored; children inherit SIG_IGN)
+
+
+def _default_sigint():
+    """In the child before exec: SIGINT back to its default, so Python installs KeyboardInterrupt."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
+@pytest.fixture(autouse=True)
+def _python_sigint_handler():
+    old = signal.signal(signal.SIGINT, signal.default_int_handler)
+    yield
+    signal.signal(signal.SIGINT, old)
+
+
 # 3. Ctrl-C in a campaign: one line, exit 130, finished batches kept, the same command resumes -------
 
-DESIGN = "friction_pp\n0.40\n0.42\n0.44\n"
+DESIGN = "friction_pp\n0.40\n0.42\n0.44\n0.46\n0.48\n"  # 5 short batches: time to interrupt
 
 
 #: tiny cut down further (machinery, not physics; as tests/cli/test_cli_options.py's TINY): short batches
@@ -137,7 +153,7 @@ def interrupted(tmp_path_factory):
     cmd = _simulate_cmd(design, store)
     t0 = time.time()
     proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            start_new_session=True)
+                            start_new_session=True, preexec_fn=_default_sigint)
     try:
         while proc.poll() is None and not _stored_runs(store) and time.time() - t0 < 120:
             time.sleep(0.05)
@@ -164,15 +180,15 @@ def test_ctrl_c_is_one_line_exit_130_and_the_same_command_resumes(interrupted):
     err = first["stderr"].strip().splitlines()
     assert "Traceback" not in first["stderr"] and len(err) == 1, first["stderr"]
     n = len(first["kept"])
-    assert 1 <= n < 3, f"interrupted too late: {first['kept']}"
-    assert err[0] == (f"demcal simulate: interrupted: {n} of 3 batches kept in runs.nc ({n} of 3 runs); "
+    assert 1 <= n < 5, f"interrupted too late: {first['kept']}"
+    assert err[0] == (f"demcal simulate: interrupted: {n} of 5 batches kept in runs.nc ({n} of 5 runs); "
                       "rerun the same command to resume")
     assert not list(interrupted["d"].glob(".runs.nc.tmp-*"))
     assert rerun.returncode == 0, rerun.stderr[-2000:]
     out = json.loads(rerun.stdout.strip().splitlines()[-1])
-    assert out["run"] == [0, 1, 2] and out["batches_done"] == 3 - n  # only the missing batches ran
+    assert out["run"] == [0, 1, 2, 3, 4] and out["batches_done"] == 5 - n  # only the missing batches ran
     with xr.open_dataset(interrupted["store"]) as ds:
-        assert ds["run"].values.tolist() == [0, 1, 2]
+        assert ds["run"].values.tolist() == [0, 1, 2, 3, 4]
         np.testing.assert_array_equal(ds["repose_angle"].sel(run=first["kept"]).values, interrupted["before"])
     assert interrupted["seconds"] < 150  # the fixture's wall time: < 60 s on an idle 2-core machine
 
@@ -203,7 +219,7 @@ def test_ctrl_c_with_dask_workers_closes_the_cluster_quietly(tmp_path):
     script.write_text(DASK_CLIENT.format(tests=str(ROOT / "tests" / "repose"), root=str(ROOT), marks=str(marks),
                                          store=str(store)))
     proc = subprocess.Popen([sys.executable, str(script)], cwd=tmp_path, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+                            stderr=subprocess.PIPE, text=True, start_new_session=True, preexec_fn=_default_sigint)
     import psutil
 
     kids = set()
@@ -323,7 +339,7 @@ def test_a_field_the_store_lacks_counts_as_its_default(capsys, tmp_path, interru
     _drop_config_field(store, "limit_normal_force")
     assert main([*_argv(interrupted, store), "--json"]) == 0
     out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
-    assert out["run"] == [0, 1, 2] and out["batches_done"] == 0  # resumed, nothing to run
+    assert out["run"] == [0, 1, 2, 3, 4] and out["batches_done"] == 0  # resumed, nothing to run
     _one_line_error(capsys, _argv(interrupted, store, "--config", "limit_normal_force=true"),
                     "runs.nc was written with limit_normal_force unset (the default, false), this command asks "
                     "for limit_normal_force=true")

@@ -1,20 +1,25 @@
 """``demcal measure-pile FILE... [--format liggghts|csv] [--center X,Y] [--plate-radius R] [--json]``.
 
-The repose angle of piles from other DEM codes, measured as ``demcal simulate`` measures its own
-(:func:`jaxdem.measure.pile.pile_angles`): geometric (surface profiles in ``--slices`` slabs of
-``--slice-width``), image (the same slabs rendered and measured by the photo routine) and silhouette
-(the whole pile rendered).  FILE is a LIGGGHTS text dump (``dump ... custom ... id type radius x y z``,
-the last snapshot) or a CSV of sphere centres and radii (what EDEM exports; see
-:mod:`jaxdem.measure.pilefiles`); the format follows the file name (``.csv``) unless ``--format`` says.  The
-plate is at ``--plate-z`` (default: the bottom of the lowest sphere); the pile axis through
-``--center X,Y`` (default: the centroid of the spheres on the plate); spheres further than
-``--plate-radius`` from it are ignored.  Lengths in metres: a CSV header's units (``Position X [mm]``;
-m, cm, mm, um) are read and converted, a file without units is in m unless ``--length-scale S`` says
-(``1e-3`` for mm; refused with a unit header, which would convert twice).  Every file
-is read before anything is measured: a bad file is a one-line error naming it (exit 2), nothing written.
-``--json`` prints ``{"piles": [{"file", "spheres", "repose_angle", "repose_angle_image",
-"repose_angle_silhouette", ...}], "summary": {ANGLE: {"mean", "sd", "n"}}, "settings": {...}}`` (degrees);
-``--out FILE.nc`` writes the angles as a Dataset (dim ``replicate``, one per file).
+What a final pile alone allows, for piles from other DEM codes, measured as ``demcal simulate`` measures
+its own (:func:`jaxdem.measure.pile.pile_angles`): the repose angle, geometric (surface profiles in
+``--slices`` slabs of ``--slice-width``; with its left and right flanks), image (the same slabs rendered and
+measured by the photo routine) and silhouette (the whole pile rendered); the pile height and base radius
+(m; where the fitted flank lines meet the plate) and the spheres on the plate.  A final pile cannot give
+the bulk density of the settled fill or the discharge curve (they need the fill before the lift and the
+lift itself: ``demcal simulate`` stores them, docs/repose.md "Observables").
+
+FILE is a LIGGGHTS text dump (``dump ... custom ... id type radius x y z``, the last snapshot) or a CSV of
+sphere centres and radii (what EDEM exports; see :mod:`jaxdem.measure.pilefiles`); the format follows the file
+name (``.csv``) unless ``--format`` says. The plate is at ``--plate-z`` (default: the bottom of the lowest
+sphere); the pile axis through ``--center X,Y`` (default: the centroid of the spheres on the plate); spheres
+further than ``--plate-radius`` from it are ignored. Lengths in metres: a CSV header's units (``Position X
+[mm]``; m, cm, mm, um) are read and converted, a file without units is in m unless ``--length-scale S`` says
+(``1e-3`` for mm; refused with a unit header, which would convert twice). Every file is read before anything
+is measured: a bad file is a one-line error naming it (exit 2), nothing written.
+``--json`` prints ``{"piles": [{"file", "spheres", "spheres_on_plate", "repose_angle", "repose_angle_left",
+"repose_angle_right", "pile_height", "pile_base_radius", "repose_angle_image", "repose_angle_silhouette", ...}],
+"summary": {NAME: {"mean", "sd", "n"}}, "settings": {...}, "not_measurable": {...}}`` (degrees, m);
+``--out FILE.nc`` writes them as a Dataset (dim ``replicate``, one per file, with units).
 """
 from __future__ import annotations
 
@@ -26,13 +31,22 @@ from inference.cli import CLIError
 from inference.cli._common import check_writable_file, print_json, text_table
 
 ANGLES = ("repose_angle", "repose_angle_image", "repose_angle_silhouette")
+#: what the summary reports (mean, s.d., n over the files)
+SUMMARISED = (*ANGLES, "repose_angle_left", "repose_angle_right", "pile_height", "pile_base_radius")
+#: the run's observables that a final pile cannot give (printed, and in --json)
+NOT_MEASURABLE = {
+    "bulk_density": "needs the settled fill in the cylinder before the lift (demcal simulate stores it)",
+    "discharge_fraction": "needs the seeds' positions during the lift (demcal simulate stores the discharge curve "
+                          "and discharge_height_50/_90)",
+}
 
 
 def register(subparsers):
     from jaxdem.measure.pilefiles import PILE_FORMATS
 
-    p = subparsers.add_parser("measure-pile", help="repose angle of a pile from a LIGGGHTS dump or a CSV of spheres",
-                              description=__doc__.split("\n\n")[0])
+    p = subparsers.add_parser("measure-pile", help="repose angle, flanks, height, base radius of a final pile from a "
+                                                   "LIGGGHTS dump or a CSV of spheres (no bulk density, no discharge)",
+                              description=__doc__.split("\n\n")[1])
     p.add_argument("files", nargs="+", metavar="FILE", help="LIGGGHTS dump or CSV of sphere centres and radii")
     p.add_argument("--format", choices=PILE_FORMATS, default=None, help="file format (default: by the file name)")
     p.add_argument("--center", default=None, metavar="X,Y", help="pile axis (m; default: centroid on the plate)")
@@ -85,7 +99,7 @@ def _read_all(args) -> list:
 
 def _summary(records) -> dict:
     out = {}
-    for k in ANGLES:
+    for k in SUMMARISED:
         v = np.array([r[k] for r in records], dtype=float)
         v = v[np.isfinite(v)]
         out[k] = {"mean": float(v.mean()) if v.size else None,
@@ -96,19 +110,22 @@ def _summary(records) -> dict:
 def _dataset(records, settings):
     import xarray as xr
 
-    from jaxdem.measure.pile import PILE_ANGLE_NAMES
+    from jaxdem.measure.pile import PILE_ANGLE_NAMES, PILE_UNITS
 
-    units = {k: "m" if k == "pile_height" else "1" if k.endswith("fit_r2") else "degree" for k in PILE_ANGLE_NAMES}
-    ds = xr.Dataset({k: ("replicate", [r[k] for r in records], {"units": units[k]}) for k in PILE_ANGLE_NAMES},
+    ds = xr.Dataset({k: ("replicate", [r[k] for r in records], {"units": PILE_UNITS[k]}) for k in PILE_ANGLE_NAMES},
                     coords={"replicate": np.arange(len(records)), "file": ("replicate", [r["file"] for r in records])})
-    ds["spheres"] = ("replicate", [r["spheres"] for r in records])
-    ds.attrs.update(title="repose angles of piles measured from files", source="demcal measure-pile",
-                    settings=str({k: v for k, v in settings.items()}))
+    ds["spheres"] = ("replicate", [r["spheres"] for r in records], {"units": "1", "long_name": "spheres in the file"})
+    ds["spheres_on_plate"] = ("replicate", [r["spheres_on_plate"] for r in records],
+                              {"units": "1", "long_name": "spheres resting on the plate (used by the measurement)"})
+    ds["plate_z"] = ("replicate", [r["plate_z"] for r in records], {"units": "m", "long_name": "plate height"})
+    ds.attrs.update(title="final piles measured from files: repose angles, height, base radius",
+                    source="demcal measure-pile", settings=str({k: v for k, v in settings.items()}),
+                    not_measurable="; ".join(f"{k}: {v}" for k, v in NOT_MEASURABLE.items()))
     return ds
 
 
 def run(args) -> int:
-    from jaxdem.measure.pile import pile_angles
+    from jaxdem.measure.pile import pile_angles, spheres_on_plate
 
     settings = _settings(args)
     check_writable_file(args.out)
@@ -117,23 +134,32 @@ def run(args) -> int:
     for f, (pos, rad) in zip(args.files, piles):
         plate_z = float(np.min(pos[:, 2] - rad)) if args.plate_z is None else args.plate_z
         a = pile_angles(pos, rad, plate_z=plate_z, **settings)
-        records.append({"file": f, "spheres": int(len(rad)), "plate_z": plate_z, **a})
+        on = spheres_on_plate(pos, rad, plate_z=plate_z, plate_radius=settings["plate_radius"],
+                              center=settings["center"])
+        records.append({"file": f, "spheres": int(len(rad)), "spheres_on_plate": on, "plate_z": plate_z, **a})
     if all(not math.isfinite(r["repose_angle"]) for r in records) and (
             args.no_image or all(not math.isfinite(r["repose_angle_image"]) for r in records)):
         raise CLIError(f"no pile could be measured (too flat or too few spheres on the plate): {args.files[0]}")
     if args.out:
         _dataset(records, settings).to_netcdf(args.out)
-    out = {"piles": records, "summary": _summary(records), "settings": settings}
+    out = {"piles": records, "summary": _summary(records), "settings": settings, "not_measurable": NOT_MEASURABLE}
     if args.json:
         print_json(out)
     else:
-        rows = [{**r, "name": r["file"] if len(r["file"]) <= 32 else "..." + r["file"][-29:]} for r in records]
+        rows = [{**r, "name": r["file"] if len(r["file"]) <= 32 else "..." + r["file"][-29:],
+                 "height_mm": 1e3 * r["pile_height"], "base_mm": 1e3 * r["pile_base_radius"]} for r in records]
         # the image columns of a --no-image run are all NaN: left out of the table (kept in --out and --json)
         print("\n".join(text_table(rows, [("name", "file", 32, "s"), ("spheres", "spheres", 8, "d"),
+                                          ("spheres_on_plate", "on plate", 9, "d"),
                                           ("repose_angle", "geometric", 10, ".2f"),
+                                          ("repose_angle_left", "left", 7, ".2f"),
+                                          ("repose_angle_right", "right", 7, ".2f"),
                                           ("repose_angle_image", "image", 8, ".2f"),
-                                          ("repose_angle_silhouette", "silhouette", 11, ".2f")], "(deg)")))
+                                          ("repose_angle_silhouette", "silhouette", 11, ".2f"),
+                                          ("height_mm", "height mm", 10, ".2f"),
+                                          ("base_mm", "base r mm", 10, ".2f")], "(deg)")))
         if len(records) > 1:
             s = out["summary"]["repose_angle"]
             print(f"geometric: mean {s['mean']:.2f} deg over {s['n']} piles")
+        print("not from a final pile: " + ", ".join(NOT_MEASURABLE) + " (they need the run: demcal simulate)")
     return 0

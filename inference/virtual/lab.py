@@ -11,7 +11,8 @@ uses).  The measured angle is what a lab photographs: the whole-pile silhouette 
 (``repose_angle_silhouette`` of :func:`jaxdem.scenarios.lifted_cylinder.simulate_repose`, the photo routine on rendered
 views of the whole pile), its mean and s.d. over the replicates (as the paper's ten photos).  The lab also
 weighs the settled fill: :func:`settled_bulk_density` = seed mass / (cylinder cross-section x fill
-height), the cup-and-balance bulk density.
+height), the cup-and-balance bulk density (stored by jaxdem as ``bulk_density`` since it exists; derived
+here from the fill height for older stores).
 
 DEM door.  :class:`DemRunner` runs a design through :func:`jaxdem.campaigns.run.run_campaign` into one
 netCDF store per stage (``<root>/<stage>.nc``), with independent packings for every run and replicate
@@ -172,6 +173,11 @@ def settled_bulk_density(ds: xr.Dataset, height: str = "auto") -> xr.DataArray:
     """Bulk density (kg m-3) of the settled fill of every pile of a :func:`simulate_repose` Dataset:
     seed mass / (pi D^2 / 4 x fill height), D the cylinder's inner diameter (attrs ``config``).
 
+    The Dataset's own ``bulk_density`` (computed by jaxdem at the end of the settle phase from
+    ``fill_level``, :func:`jaxdem.scenarios.lifted_cylinder.build.fill_of`) is returned where it is
+    stored and finite and ``height`` is ``"auto"`` or ``"level"``; otherwise (stores written before it,
+    or ``height="top"``) it is derived here from the stored heights and piles:
+
     ``height``: ``"level"`` the levelled top of the fill (``fill_level``, what a lab reads after levelling
     the cup with a strickle), ``"top"`` the top of the highest seed (``fill_height``; a seed standing proud
     lowers the density), ``"auto"`` (default) ``fill_level`` where every pile has it (stores written since
@@ -182,6 +188,10 @@ def settled_bulk_density(ds: xr.Dataset, height: str = "auto") -> xr.DataArray:
     are the template scaled by a per-seed size factor (volume ~ factor^3), whatever the sphere order."""
     if height not in ("auto", "level", "top"):
         raise ValueError(f"height must be 'auto', 'level' or 'top', got {height!r}")
+    if height in ("auto", "level") and DENSITY in ds and bool(np.isfinite(ds[DENSITY].values).all()):
+        rho = ds[DENSITY].astype(float)
+        rho.attrs.update(units="kg m-3", fill_height_used="fill_level", source="stored by jaxdem")
+        return rho
     if height == "auto":
         height = "level" if "fill_level" in ds and bool(np.isfinite(ds["fill_level"].values).all()) else "top"
     h_var = {"level": "fill_level", "top": "fill_height"}[height]
@@ -196,7 +206,7 @@ def settled_bulk_density(ds: xr.Dataset, height: str = "auto") -> xr.DataArray:
     rho = ds["density"] * solid / (area * ds[h_var])
     rho.attrs.update(units="kg m-3",
                      long_name=f"bulk density of the settled fill (seed mass / cylinder area x {h_var})",
-                     fill_height_used=h_var)
+                     fill_height_used=h_var, source="derived from the stored fill height and piles")
     return rho
 
 

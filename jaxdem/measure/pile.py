@@ -28,6 +28,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 __all__ = [
+    "spheres_on_plate",
     "fill_level",
     "FlankFit",
     "ReposeAngle",
@@ -39,6 +40,7 @@ __all__ = [
     "image_repose_angle",
     "ImageAngles",
     "PILE_ANGLE_NAMES",
+    "PILE_UNITS",
     "pile_angles",
 ]
 
@@ -62,7 +64,10 @@ class ReposeAngle:
     ``s > 0`` flanks of the slices, ``spread`` the standard deviation over the per-slice flank angles
     (a measure of how round the pile is), ``fit_r2`` the mean coefficient of determination of the flank
     line fits.  ``slice_angles`` has shape ``(n_slices, 2)`` (left, right; NaN where a flank had too few
-    points), ``azimuths`` the slice directions (degrees), ``height`` the pile height above the plate (m).
+    points), ``azimuths`` the slice directions (degrees), ``height`` the pile height above the plate (m),
+    ``base_radius`` the mean over the fitted flanks of the distance from the axis at which the flank's
+    line meets the plate (m; ``-intercept / slope``: the base of the cone the flanks describe, not the
+    outermost seed).
     """
 
     mean: float
@@ -76,6 +81,7 @@ class ReposeAngle:
     azimuths: np.ndarray = field(repr=False)
     center: tuple[float, float] = (0.0, 0.0)
     slice_width: float = 3e-3
+    base_radius: float = float("nan")
 
 
 
@@ -130,6 +136,17 @@ def _pile_spheres(pos, rad, plate_z, plate_radius, center, purpose):
     if not keep.any():
         raise ValueError(f"no sphere rests on the plate: {purpose}")
     return pos[keep], rad[keep], center
+
+
+def spheres_on_plate(positions, radii, *, plate_z: float = 0.0, plate_radius: float | None = None,
+                     center=None) -> int:
+    """How many spheres rest on the plate: centre above ``plate_z`` minus half the radius (not fallen off
+    it) and, with ``plate_radius`` (m), within that distance of ``center`` (default: the volume-weighted
+    centre of the resting spheres), the spheres every measurement of the pile uses."""
+    pos, rad = _check_spheres(positions, radii)
+    if center is None:
+        center = _default_center(pos, rad, plate_z)
+    return int(_on_plate(pos, rad, plate_z, plate_radius, center).sum())
 
 
 def fill_level(positions, radii, *, container_radius: float, cell: float, center=(0.0, 0.0),
@@ -272,6 +289,7 @@ def repose_angle(
     azimuths = azimuth0 + np.arange(int(n_slices)) * 180.0 / int(n_slices)
     angles = np.full((len(azimuths), 2), np.nan)
     r2s = np.full((len(azimuths), 2), np.nan)
+    feet = np.full((len(azimuths), 2), np.nan)  # where each flank's line meets the plate (m from the axis)
     height = 0.0
     for k, az in enumerate(azimuths):
         s, h = surface_profile(
@@ -284,6 +302,8 @@ def repose_angle(
             fit = fit_flank(rho, hh, fit_range=fit_range, min_height=min_height)
             angles[k, j] = fit.angle
             r2s[k, j] = fit.r2
+            if fit.slope < 0:
+                feet[k, j] = -fit.intercept / fit.slope
     if not np.any(np.isfinite(angles)):
         raise ValueError(
             "no flank could be fitted: the pile is too flat or too small for the slice/bin settings"
@@ -304,6 +324,7 @@ def repose_angle(
         azimuths=azimuths,
         center=(float(center[0]), float(center[1])),
         slice_width=float(slice_width),
+        base_radius=float(np.nanmean(feet)) if np.isfinite(feet).any() else float("nan"),
     )
 
 
@@ -518,11 +539,16 @@ def image_repose_angle(
     )
 
 
-#: the names :func:`pile_angles` returns (the angle variables of a lifted-cylinder Dataset)
+#: the names :func:`pile_angles` returns (the angle variables of a lifted-cylinder Dataset); units in
+#: :data:`PILE_UNITS`
 PILE_ANGLE_NAMES = ("repose_angle", "repose_angle_left", "repose_angle_right", "repose_angle_spread",
-                    "repose_fit_r2", "pile_height", "repose_angle_image", "repose_angle_image_left",
-                    "repose_angle_image_right", "repose_angle_image_spread", "repose_image_fit_r2",
-                    "repose_angle_silhouette", "repose_angle_silhouette_spread")
+                    "repose_fit_r2", "pile_height", "pile_base_radius", "repose_angle_image",
+                    "repose_angle_image_left", "repose_angle_image_right", "repose_angle_image_spread",
+                    "repose_image_fit_r2", "repose_angle_silhouette", "repose_angle_silhouette_spread")
+
+#: units of :data:`PILE_ANGLE_NAMES` (udunits spelling): lengths m, fit R^2 1, the rest degree
+PILE_UNITS = {k: "m" if k in ("pile_height", "pile_base_radius") else "1" if k.endswith("fit_r2") else "degree"
+              for k in PILE_ANGLE_NAMES}
 
 
 def pile_angles(positions, radii, *, center=None, plate_radius: float | None = None, plate_z: float = 0.0,
@@ -540,7 +566,8 @@ def pile_angles(positions, radii, *, center=None, plate_radius: float | None = N
     try:
         g = repose_angle(positions, radii, n_slices=n_slices, slice_width=slice_width, **where)
         out.update(repose_angle=g.mean, repose_angle_left=g.left, repose_angle_right=g.right,
-                   repose_angle_spread=g.spread, repose_fit_r2=g.fit_r2, pile_height=g.height)
+                   repose_angle_spread=g.spread, repose_fit_r2=g.fit_r2, pile_height=g.height,
+                   pile_base_radius=g.base_radius)
     except ValueError:
         pass  # too flat to fit: NaN
     if not measure_image:

@@ -373,8 +373,8 @@ class ProtocolBatch:
     ``sim`` the :class:`~jaxdem.simulation.Simulation`, ``state`` its initial state, ``params`` the per-copy
     parameters, ``dt`` (s), ``chunk_steps`` steps between checks, ``run_ids`` (n_runs,), ``copy_run``
     (B,), ``ke_rest`` (B,) J the at-rest threshold, ``label`` the progress bar's text.  Scenarios
-    override :meth:`start_phase` (wall velocities, computed durations), :meth:`check` (their own
-    stability bounds) and :meth:`estimated_time`.
+    override :meth:`start_phase` (wall velocities, computed durations), :meth:`advance` (to record
+    something inside a chunk), :meth:`check` (their own stability bounds) and :meth:`estimated_time`.
     """
 
     sim: Any
@@ -399,6 +399,12 @@ class ProtocolBatch:
             params = params.with_wall_velocity(cylinder=0, velocity=(0.0, 0.0, phase.cylinder_speed))
         return phase.duration, params
 
+    def advance(self, state, params, n_steps: int, phase: Phase):
+        """One chunk of ``phase``: ``n_steps`` steps from ``state`` (one ``sim.run`` call, one lax loop).
+        Scenarios that record observables inside a chunk override this; the state it returns must be the
+        one this default gives (bit for bit)."""
+        return self.sim.run(state, params, n_steps=n_steps, chunk=n_steps)
+
     def check(self, state, params, phase: str) -> np.ndarray:
         """Kinetic energy (B,) J of ``state``; raises :class:`SimulationUnstable` on NaN or a blow-up."""
         pos = np.asarray(state.pos)
@@ -415,7 +421,8 @@ class ProtocolBatch:
 
 
 def run_protocol(batch: ProtocolBatch, phases, progress=True):
-    """Run the ``phases`` on the batch, in chunks of ``batch.chunk_steps``; check stability every chunk.
+    """Run the ``phases`` on the batch, in chunks of ``batch.chunk_steps`` (:meth:`ProtocolBatch.advance`);
+    check stability every chunk.
 
     Parameters
     ----------
@@ -437,7 +444,6 @@ def run_protocol(batch: ProtocolBatch, phases, progress=True):
     SimulationUnstable
         Naming the run, the step and the phase (from :meth:`ProtocolBatch.check`).
     """
-    sim = batch.sim
     bar = ProgressBar(progress, batch.estimated_time(phases), len(batch.copy_run), batch.label)
     state, ke, ends = batch.state, None, {}
     try:
@@ -446,7 +452,7 @@ def run_protocol(batch: ProtocolBatch, phases, progress=True):
             n_total, done = int(math.ceil(duration / batch.dt)), 0
             while done < n_total:
                 k = min(batch.chunk_steps, n_total - done)
-                state = sim.run(state, params_b, n_steps=k, chunk=k)
+                state = batch.advance(state, params_b, k, ph)
                 done += k
                 ke = batch.check(state, params_b, ph.name)
                 bar.update(float(np.asarray(state.time)[0]), ph.name)

@@ -11,17 +11,25 @@ simulators).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
+from ...measure.fill import bulk_density, outside_fraction
 from ...measure.pile import fill_level
 from ..base import Phase, ProtocolBatch, find_unstable
 from ..packing import Packing, generate_packing, packing_seeds
 from .config import SETTLED_PACKING, ReposeConfig
 from .parameters import validate_parameters
 
-__all__ = ["LiftedCylinderBatch", "build_scenario", "phase_protocol", "time_step", "fill_of"]
+__all__ = ["LiftedCylinderBatch", "build_scenario", "phase_protocol", "time_step", "fill_of", "DISCHARGE_STEP"]
+
+#: lift-height step (m) of the discharge curve: during the lift the outside fraction is sampled at least
+#: this often (a chunk is run as equal sub-chunks: the same steps, the same state), and the curve is
+#: stored at multiples of it
+DISCHARGE_STEP = 1e-3
+#: the cylinder's index in ``State.wall_offset`` (the plate first: planes before cylinders, WALL_KINDS order)
+_CYLINDER_WALL = 1
 
 
 def _template(cfg: ReposeConfig):
@@ -116,7 +124,10 @@ class LiftedCylinderBatch(ProtocolBatch):
     ``replicates``; ``copy_seeds`` the packing seed of each copy; ``top`` (m) the top of the tallest
     packing plus a seed; ``col_height`` the cylinder's wall height, ``reach`` the half width of the cell
     grid (m); ``ke_max`` (J, per copy) the blow-up threshold; ``fill`` the settled fill
-    (:func:`fill_of`, set when the cylinder starts to move).
+    (:func:`fill_of`, set when the cylinder starts to move); ``samples`` the discharge record, from the
+    moment the cylinder starts to move: ``(phase, step, lift height m, outside fraction (B,))`` at the
+    start of the lift, after every sub-chunk of the lift (at most :data:`DISCHARGE_STEP` of lift apart)
+    and after every chunk of the rest (:func:`jaxdem.measure.fill.outside_fraction`).
     """
 
     cfg: ReposeConfig
@@ -130,6 +141,7 @@ class LiftedCylinderBatch(ProtocolBatch):
     reach: float
     ke_max: np.ndarray
     fill: dict | None = None
+    samples: list = field(default_factory=list)
 
     @property
     def n_runs(self) -> int:
@@ -145,11 +157,45 @@ class LiftedCylinderBatch(ProtocolBatch):
         until the rim is ``lift_clearance`` above it; the cylinder moves at ``phase.cylinder_speed``."""
         if self.fill is None and (phase.cylinder_speed != 0 or phase.duration is None):
             self.fill = fill_of(self, state)
+            self.record(state, phase.name)
         if phase.duration is not None:
             duration = phase.duration
         else:
             duration = (float(np.max(self.fill["top"])) + self.cfg.lift_clearance) / phase.cylinder_speed
         return duration, self.params.with_wall_velocity(cylinder=0, velocity=(0.0, 0.0, phase.cylinder_speed))
+
+    def record(self, state, phase: str) -> None:
+        """Append the discharge sample of ``state`` to ``samples`` (once per step)."""
+        step = int(np.asarray(state.step)[0])
+        if self.samples and self.samples[-1][1] == step:
+            return
+        lift = float(np.asarray(state.wall_offset)[0, _CYLINDER_WALL, 2])
+        frac = outside_fraction(np.asarray(state.pos), np.asarray(self.bodies.volume), 0.5 * self.cfg.cylinder_diameter)
+        self.samples.append((phase, step, lift, frac))
+
+    def advance(self, state, params, n_steps: int, phase: Phase):
+        """One chunk; once the cylinder has moved, the discharge sample after it, and while the cylinder
+        moves after each of the equal sub-chunks that keep the samples at most :data:`DISCHARGE_STEP` of
+        lift apart.  The sub-chunks are the same steps of the same compiled loop, so the state is the one
+        chunk's bit for bit; if a capacity overflow regrows the neighbour list inside the chunk (the
+        regrowth repeats a sub-chunk, not the chunk), the chunk is run again as one and only its end is
+        sampled, so the physics stays that of the default :meth:`ProtocolBatch.advance`."""
+        if self.fill is None:  # settling inside the cylinder: nothing leaves it
+            return super().advance(state, params, n_steps, phase)
+        pieces = math.ceil(n_steps * abs(phase.cylinder_speed) * self.dt / DISCHARGE_STEP - 1e-9)
+        if pieces <= 1:
+            new = super().advance(state, params, n_steps, phase)
+            self.record(new, phase.name)
+            return new
+        cfg0, n0 = self.sim.config, len(self.samples)
+        new = self.sim.run(state, params, n_steps=n_steps, chunk=math.ceil(n_steps / pieces),
+                           callback=lambda s: self.record(s, phase.name))
+        if self.sim.config != cfg0:
+            del self.samples[n0:]
+            self.sim.config = cfg0
+            new = super().advance(state, params, n_steps, phase)
+            self.record(new, phase.name)
+        return new
 
     def check(self, state, params, phase: str) -> np.ndarray:
         """Kinetic energy (B,) J; raises SimulationUnstable on NaN, seeds through the plate or flying off
@@ -254,11 +300,16 @@ def build_scenario(cfg: ReposeConfig, params: dict | None = None, *, replicates:
 
 
 def fill_of(scn: "LiftedCylinderBatch", state) -> dict:
-    """The settled fill inside the cylinder, per copy (B,) m: ``top``, the top of the highest seed, and
-    ``level``, its levelled top (:func:`jaxdem.measure.pile.fill_level`, columns one seed bounding radius wide:
-    the height a lab reads after levelling the cup)."""
+    """The settled fill inside the cylinder, per copy (B,): ``top`` (m) the top of the highest seed,
+    ``level`` (m) its levelled top (:func:`jaxdem.measure.pile.fill_level`, columns one seed bounding radius
+    wide: the height a lab reads after levelling the cup), ``mass`` (kg) the seed mass (density x the
+    seeds' volumes) and ``bulk_density`` (kg m-3) ``mass / (pi D^2 / 4 x level)``
+    (:func:`jaxdem.measure.fill.bulk_density`; the levelled top, not the highest seed, so that one seed
+    standing proud does not lower it)."""
     xs = np.asarray(scn.sim.sphere_positions(state))
     rad = np.broadcast_to(np.asarray(scn.bodies.sphere_radius), xs.shape[:2])
-    level = [fill_level(xs[b], rad[b], container_radius=0.5 * scn.cfg.cylinder_diameter,
-                        cell=float(scn.template.bounding_radius)) for b in range(xs.shape[0])]
-    return {"top": np.max(xs[..., 2] + rad, axis=1), "level": np.array(level)}
+    level = np.array([fill_level(xs[b], rad[b], container_radius=0.5 * scn.cfg.cylinder_diameter,
+                                 cell=float(scn.template.bounding_radius)) for b in range(xs.shape[0])])
+    mass = scn.params_by_name["density"][scn.copy_run] * np.asarray(scn.bodies.volume, float).sum(-1)
+    return {"top": np.max(xs[..., 2] + rad, axis=1), "level": level, "mass": mass,
+            "bulk_density": bulk_density(mass, scn.cfg.cylinder_diameter, level)}

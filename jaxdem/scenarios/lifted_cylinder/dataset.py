@@ -1,5 +1,7 @@
-"""The lifted-cylinder output: the piles measured (geometric, image, silhouette angles; :mod:`jaxdem.measure.pile`)
-and the batch's Dataset (dims ``run``, ``replicate``; parameters, angles, pile state, final piles, provenance)."""
+"""The lifted-cylinder output: the piles measured (geometric, image, silhouette angles, height, base radius;
+:mod:`jaxdem.measure.pile`), the settled fill (bulk density) and the discharge curve (:mod:`jaxdem.measure.fill`),
+and the batch's Dataset (dims ``run``, ``replicate``, ``lift_height``; parameters, observables, pile state, final
+piles, cost, provenance).  Every variable has ``units`` and a ``long_name``; docs/repose.md lists them."""
 from __future__ import annotations
 
 import dataclasses
@@ -8,13 +10,17 @@ import json
 import numpy as np
 import xarray as xr
 
-from ...measure.pile import PILE_ANGLE_NAMES, pile_angles
+from ...measure.fill import discharge_curve, discharge_height, lift_grid, outside_fraction
+from ...measure.pile import PILE_ANGLE_NAMES, PILE_UNITS, pile_angles
 from ..base import versions
-from .build import LiftedCylinderBatch, phase_protocol
+from .build import DISCHARGE_STEP, LiftedCylinderBatch, phase_protocol
 from .config import ReposeConfig
 from .parameters import PARAMETERS
 
-__all__ = ["measure_piles", "remeasure_repose", "repose_dataset"]
+__all__ = ["measure_piles", "remeasure_repose", "repose_dataset", "discharge_variables", "DISCHARGE_SHARES"]
+
+#: the discharge heights stored: ``discharge_height_<percent>`` at these shares of the final outside fraction
+DISCHARGE_SHARES = (0.5, 0.9)
 
 
 def measure_piles(xs, rad, cfg: ReposeConfig, n_runs: int, R: int, measure_image: bool = True) -> dict:
@@ -46,44 +52,137 @@ def remeasure_repose(ds: xr.Dataset, *, measure_image: bool = True, **config_cha
     rad = ds["sphere_radius"].values.astype(float).reshape(n_runs * R, -1)
     res = measure_piles(xs, rad, cfg, n_runs, R, measure_image)
     out = ds.copy()
-    for k, v in res.items():
-        out[k] = (("run", "replicate"), v, out[k].attrs if k in out else {"units": "degree"})
+    for k, (dims, v, attrs) in _angle_variables(res).items():
+        out[k] = (dims, v, attrs)
     out.attrs["measurement"] = json.dumps({"n_slices": cfg.n_slices, "slice_width": cfg.slice_width,
                                            "n_views": cfg.n_views, "remeasured": True})
     return out
 
 
+_PILE_LONG = {
+    "repose_angle": "repose angle, geometric (mean of flanks and slices)",
+    "repose_angle_left": "geometric repose angle, mean of the s < 0 flanks of the slices",
+    "repose_angle_right": "geometric repose angle, mean of the s > 0 flanks of the slices",
+    "repose_angle_spread": "s.d. over slice flanks",
+    "repose_fit_r2": "mean R^2 of the geometric flank line fits",
+    "pile_height": "pile height above the plate (highest point of the slice profiles)",
+    "pile_base_radius": "base radius of the pile: mean distance from the axis at which the fitted flank lines "
+                        "meet the plate",
+    "repose_angle_image": "repose angle from rendered slab silhouettes (photo routine)",
+    "repose_angle_image_left": "image repose angle, left flanks",
+    "repose_angle_image_right": "image repose angle, right flanks",
+    "repose_angle_image_spread": "s.d. of the image angle over views",
+    "repose_image_fit_r2": "mean R^2 of the image flank fits",
+    "repose_angle_silhouette": "repose angle from whole-pile silhouettes (camera view)",
+    "repose_angle_silhouette_spread": "s.d. of the silhouette angle over views",
+}
+
+
 def _angle_variables(res: dict) -> dict:
-    """Name -> (dims, (n_runs, R) values, attrs) of the measured angles, heights (m) and fit R^2."""
-    deg = {"units": "degree"}
-    long = {"repose_angle": "repose angle, geometric (mean of flanks and slices)",
-            "repose_angle_spread": "s.d. over slice flanks",
-            "repose_angle_image": "repose angle from rendered slab silhouettes (photo routine)",
-            "repose_angle_silhouette": "repose angle from whole-pile silhouettes (camera view)"}
+    """Name -> (dims, (n_runs, R) values, attrs) of the measured angles (degree), lengths (m) and fit R^2 (1)."""
     out = {}
     for name in res:
-        attrs = {"units": "m"} if name == "pile_height" else {"units": "1"} if name.endswith("fit_r2") else dict(deg)
-        if name in long:
-            attrs["long_name"] = long[name]
+        attrs = {"units": PILE_UNITS.get(name, "degree")}
+        if name in _PILE_LONG:
+            attrs["long_name"] = _PILE_LONG[name]
         out[name] = (("run", "replicate"), res[name], attrs)
     return out
 
 
-def repose_dataset(scn: LiftedCylinderBatch, state, ke, ends, fill, res, wall, store_positions, packing) -> xr.Dataset:
-    """The batch's Dataset: angles, pile state, phase times, parameters, provenance attrs.
+def _fill_variables(fill: dict, per_copy) -> dict:
+    """The settled fill (measured when the cylinder starts to move): heights, seed mass, bulk density."""
+    out = {
+        "fill_height": (("run", "replicate"), per_copy(fill["top"]),
+                        {"units": "m", "long_name": "top of the highest seed of the settled fill in the cylinder"}),
+        "fill_level": (("run", "replicate"), per_copy(fill["level"]),
+                       {"units": "m", "long_name": "levelled top of the settled fill (median column top inside 0.8 "
+                                                   "of the cylinder radius, jaxdem.measure.pile.fill_level)"}),
+    }
+    if "bulk_density" in fill:
+        out["seed_mass"] = (("run", "replicate"), per_copy(fill["mass"]),
+                            {"units": "kg", "long_name": "mass of the seeds (density x seed volumes)"})
+        out["bulk_density"] = (("run", "replicate"), per_copy(fill["bulk_density"]), {
+            "units": "kg m-3", "long_name": "bulk density of the settled fill",
+            "description": "seed_mass / (pi cylinder_diameter^2 / 4 x fill_level), at the end of the settle phase; "
+                           "the levelled top (fill_level, what a lab reads after levelling the cup), not the "
+                           "highest seed (fill_height), so one seed standing proud does not lower it",
+            "fill_height_used": "fill_level"})
+    return out
+
+
+def discharge_variables(scn: LiftedCylinderBatch, final_fraction) -> tuple:
+    """The discharge curve and its summaries from ``scn.samples`` (:meth:`LiftedCylinderBatch.advance`).
+
+    Parameters
+    ----------
+    scn : LiftedCylinderBatch
+        The batch after :func:`~jaxdem.scenarios.base.run_protocol`.
+    final_fraction : (B,) array
+        The outside fraction of the final piles.
+
+    Returns
+    -------
+    (dict, dict)
+        Variables name -> (dims, values, attrs) and coords (``lift_height``: multiples of
+        :data:`~jaxdem.scenarios.lifted_cylinder.build.DISCHARGE_STEP` up to the final lift height, m);
+        empty where nothing was sampled (no lift).
+    """
+    lift = [s for s in scn.samples if s[0] == "lift"]
+    if not lift:
+        return {}, {}
+    n_runs, R = scn.n_runs, scn.replicates
+    h_all = np.array([s[2] for s in scn.samples])
+    f_all = np.stack([s[3] for s in scn.samples])  # (K, B)
+    h_lift, f_lift = np.array([s[2] for s in lift]), np.stack([s[3] for s in lift])
+    grid = lift_grid(h_lift[-1], DISCHARGE_STEP)
+    curve = discharge_curve(h_lift, f_lift, grid).reshape(n_runs, R, len(grid))
+    frac = {"units": "1"}
+    what = "mass share of the seeds whose centre lies outside the cylinder's inner radius"
+    data = {
+        "discharge_fraction": (("run", "replicate", "lift_height"), curve, {
+            **frac, "long_name": f"discharge curve: {what}, against the lift height of the cylinder's bottom rim",
+            "description": "sampled after every sub-chunk of the lift (at most lift_height's step apart), "
+                           "interpolated linearly onto lift_height; NaN above the run's final_lift_height. "
+                           "After the lift the rim stays at final_lift_height while the rest phase runs: "
+                           "outside_fraction_lift_end -> outside_fraction is that last, vertical part"}),
+        "outside_fraction_lift_end": (("run", "replicate"), f_lift[-1].reshape(n_runs, R),
+                                      {**frac, "long_name": f"{what}, at the end of the lift"}),
+        "outside_fraction": (("run", "replicate"), np.asarray(final_fraction, float).reshape(n_runs, R),
+                             {**frac, "long_name": f"{what}, final pile (end of the rest phase)"}),
+        "final_lift_height": (("run",), np.full(n_runs, float(h_lift[-1])),
+                              {"units": "m", "long_name": "lift height of the rim at the end of the lift (the "
+                                                          "batch's highest fill + lift_clearance)"}),
+    }
+    for share in DISCHARGE_SHARES:
+        pc = round(100 * share)
+        data[f"discharge_height_{pc}"] = (
+            ("run", "replicate"), discharge_height(h_all, f_all, final_fraction, share).reshape(n_runs, R),
+            {"units": "m", "long_name": f"lift height at which the outside fraction reaches {pc} % of its final "
+                                        "value (outside_fraction)",
+             "description": "first crossing, linear between samples; reached only in the rest phase: "
+                            "final_lift_height; NaN where nothing left the footprint"})
+    coords = {"lift_height": ("lift_height", grid, {
+        "units": "m", "long_name": "lift height of the cylinder's bottom rim above the plate"})}
+    return data, coords
+
+
+def repose_dataset(scn: LiftedCylinderBatch, state, ke, ends, fill, res, wall, store_positions, packing,
+                   cpu: float | None = None) -> xr.Dataset:
+    """The batch's Dataset: angles, pile state, fill, discharge, phase times, parameters, cost, provenance.
 
     Parameters
     ----------
     scn : LiftedCylinderBatch
         The batch; ``state`` its final state, ``ke`` (B,) J its final kinetic energy, ``ends`` phase name ->
-        end time (s), ``fill`` {"top", "level"}: (B,) m, ``res`` angle name -> (n_runs, R)
+        end time (s), ``fill`` {"top", "level"} (B,) m, optionally "mass" (kg), "bulk_density" (kg m-3)
+        (:func:`~jaxdem.scenarios.lifted_cylinder.build.fill_of`), ``res`` angle name -> (n_runs, R)
         (:func:`measure_piles`), ``wall`` the batch's wall time (s), ``store_positions`` whether the final
-        piles are kept, ``packing`` "shared" or "per_run".
+        piles are kept, ``packing`` "shared" or "per_run", ``cpu`` the batch's process CPU time (s).
 
     Returns
     -------
     xarray.Dataset
-        Dims ``run``, ``replicate`` (and ``sphere``, ``xyz`` with the piles); see docs/repose.md.
+        Dims ``run``, ``replicate``, ``lift_height`` (and ``sphere``, ``xyz`` with the piles); see docs/repose.md.
     """
     cfg, n_runs, R, B = scn.cfg, scn.n_runs, scn.replicates, len(scn.copy_run)
     xs = scn.sim.sphere_positions(state)
@@ -92,18 +191,20 @@ def repose_dataset(scn: LiftedCylinderBatch, state, ke, ends, fill, res, wall, s
     on_plate = ((pos[..., 2] > -1e-3) & (np.hypot(pos[..., 0], pos[..., 1]) <= cfg.plate_extent)).sum(1)
     t_sim = float(np.asarray(state.time)[0])
     per_copy = lambda a: np.asarray(a).reshape(n_runs, R)  # noqa: E731
+    discharge, discharge_coords = discharge_variables(
+        scn, outside_fraction(pos, np.asarray(scn.bodies.volume), 0.5 * cfg.cylinder_diameter))
     data = {
         **_angle_variables(res),
-        "final_kinetic_energy": (("run", "replicate"), per_copy(np.asarray(ke, float)), {"units": "J"}),
-        "at_rest": (("run", "replicate"), per_copy(np.asarray(ke) < scn.ke_rest)),
-        "seeds_on_plate": (("run", "replicate"), per_copy(on_plate).astype(np.int64)),
-        "simulated_time": (("run",), np.full(n_runs, t_sim), {"units": "s"}),
-        "fill_height": (("run", "replicate"), per_copy(fill["top"]),
-                        {"units": "m", "long_name": "top of the highest seed of the settled fill in the cylinder"}),
-        "fill_level": (("run", "replicate"), per_copy(fill["level"]),
-                       {"units": "m", "long_name": "levelled top of the settled fill (median column top inside 0.8 "
-                                                   "of the cylinder radius, jaxdem.measure.pile.fill_level)"}),
-        **{f"{name}_end_time": (("run",), np.full(n_runs, t), {"units": "s"})
+        "final_kinetic_energy": (("run", "replicate"), per_copy(np.asarray(ke, float)),
+                                 {"units": "J", "long_name": "kinetic energy of the final pile"}),
+        "at_rest": (("run", "replicate"), per_copy(np.asarray(ke) < scn.ke_rest),
+                    {"long_name": "the final pile came to rest (kinetic energy below n m rest_speed^2 / 2)"}),
+        "seeds_on_plate": (("run", "replicate"), per_copy(on_plate).astype(np.int64),
+                           {"units": "1", "long_name": "seeds on the plate (within plate_extent of the axis)"}),
+        "simulated_time": (("run",), np.full(n_runs, t_sim), {"units": "s", "long_name": "simulated time"}),
+        **_fill_variables(fill, per_copy),
+        **discharge,
+        **{f"{name}_end_time": (("run",), np.full(n_runs, t), {"units": "s", "long_name": f"end of the {name} phase"})
            for name, t in ends.items() if name != "rest"},
         "wall_seconds": (("run",), np.full(n_runs, wall / n_runs),
                          {"units": "s", "long_name": "batch wall time / runs in batch"}),
@@ -111,6 +212,11 @@ def repose_dataset(scn: LiftedCylinderBatch, state, ke, ends, fill, res, wall, s
                          {"long_name": "random seed of the initial packing "
                                        "(jaxdem.scenarios.packing.generate_packing)"}),
     }
+    if cpu is not None:
+        data["cpu_seconds"] = (("run",), np.full(n_runs, cpu / n_runs), {
+            "units": "s", "long_name": "batch process CPU time / runs in batch",
+            "description": "time.process_time of the simulating process over the whole batch (packings, "
+                           "compilation where not cached, the phases, the measurement), all its threads"})
     if store_positions:
         data["final_sphere_position"] = (
             ("run", "replicate", "sphere", "xyz"), np.asarray(xs, np.float32).reshape(n_runs, R, -1, 3),
@@ -120,7 +226,7 @@ def repose_dataset(scn: LiftedCylinderBatch, state, ke, ends, fill, res, wall, s
     for name, par in PARAMETERS.items():
         data[name] = (("run",), scn.params_by_name[name], {"units": par.units, "paper_symbol": par.symbol,
                                                             "long_name": par.description})
-    coords = {"run": scn.run_ids, "replicate": np.arange(R)}
+    coords = {"run": scn.run_ids, "replicate": np.arange(R), **discharge_coords}
     if store_positions:
         coords["xyz"] = ["x", "y", "z"]
     ds = xr.Dataset(data, coords=coords)
@@ -140,6 +246,7 @@ def repose_dataset(scn: LiftedCylinderBatch, state, ke, ends, fill, res, wall, s
         "seed_template": f"{t.name}: {t.n_spheres} spheres, volume {t.volume:.4g} m^3",
         "youngs_modulus_scale": cfg.stiffness_scale,
         "batch_wall_seconds": wall,
+        **({"batch_cpu_seconds": cpu} if cpu is not None else {}),
         "sphere_steps": int(np.asarray(state.step)[0]) * rad.shape[1] * B,
         "versions": json.dumps(versions(), sort_keys=True),
         "source": "jaxdem.scenarios.lifted_cylinder.simulate_repose",

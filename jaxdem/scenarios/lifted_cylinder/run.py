@@ -47,15 +47,19 @@ def simulate_repose(
 
     Returns an ``xarray.Dataset`` with dims ``run`` and ``replicate``: the parameters (per run), the
     repose angle (geometric: ``repose_angle``, ``_left``, ``_right``, ``_spread``, ``_fit_r2``; image:
-    ``repose_angle_image``, ...), ``pile_height``, ``final_kinetic_energy``, ``seeds_on_plate``,
-    ``at_rest``, ``simulated_time``, ``wall_seconds``, ``packing_seed``, and provenance attrs (among them
-    ``rolling_model`` and ``limit_normal_force``); with ``store_positions`` also the final sub-sphere
+    ``repose_angle_image``, ...), ``pile_height``, ``pile_base_radius``, ``final_kinetic_energy``,
+    ``seeds_on_plate``, ``at_rest``, the settled fill (``fill_height``, ``fill_level``, ``seed_mass``,
+    ``bulk_density``), the discharge (``discharge_fraction`` over ``lift_height``, ``outside_fraction``,
+    ``outside_fraction_lift_end``, ``final_lift_height``, ``discharge_height_50``, ``_90``),
+    ``simulated_time``, ``wall_seconds``, ``cpu_seconds``, ``packing_seed``, and provenance attrs (among them
+    ``rolling_model`` and ``limit_normal_force``); every variable with ``units`` (docs/repose.md, "Observables");
+    with ``store_positions`` also the final sub-sphere
     centres ``final_sphere_position`` (run, replicate, sphere, xyz; m, float32) and ``sphere_radius`` (m),
     so the piles can be measured again (:func:`remeasure_repose`).
     Raises :class:`jaxdem.scenarios.base.SimulationUnstable` naming the run and step on NaN, seeds leaving
     the domain or an energy blow-up.
     """
-    t_wall0 = time.perf_counter()
+    t_wall0, t_cpu0 = time.perf_counter(), time.process_time()
     cfg = resolve_config(preset, **config_changes)
     scn = build_scenario(cfg, params, replicates=replicates, seed=seed, dt=dt, run_ids=run_ids, packing=packing)
     state, ke, ends = run_protocol(scn, phase_protocol(cfg), progress)
@@ -63,7 +67,8 @@ def simulate_repose(
     xs = scn.sim.sphere_positions(state)
     res = measure_piles(xs, np.asarray(scn.bodies.sphere_radius), cfg, scn.n_runs, scn.replicates, measure_image)
     fill_flat = {k: np.asarray(v).reshape(-1) for k, v in fill.items()}
-    ds = repose_dataset(scn, state, ke, ends, fill_flat, res, time.perf_counter() - t_wall0, store_positions, packing)
+    ds = repose_dataset(scn, state, ke, ends, fill_flat, res, time.perf_counter() - t_wall0, store_positions, packing,
+                        cpu=time.process_time() - t_cpu0)
     if return_state:
         return ds, (scn.sim, state, scn.params)
     return ds

@@ -1,7 +1,10 @@
 """Benchmark: the lifted-cylinder repose test in jaxdem against its LIGGGHTS 3.8 twin (seconds per angle).
 
 The scenario is a jaxdem preset (default ``reduced``: 250 nine-sphere green-onion seeds in a 12.3 mm
-steel cylinder on a steel plate).  LIGGGHTS runs the same scenario (benchmarks/liggghts/lifted_cylinder.in):
+steel cylinder on a steel plate).  LIGGGHTS runs the same scenario, written by the library's LIGGGHTS engine
+(:mod:`jaxdem.scenarios.lifted_cylinder.liggghts`, input
+``jaxdem/scenarios/lifted_cylinder/liggghts/lifted_cylinder.in``; this script calls it and keeps its own layout
+of piles, seeds and reports):
 
 * seed: jaxdem's own template (``jaxdem.physics.shapes.green_onion_seed()``) written as a LIGGGHTS multisphere
   template (``fix particletemplate/multisphere``, mm, scaled), in NCLASSES equal-probability size classes
@@ -44,12 +47,8 @@ from __future__ import annotations
 import argparse
 import concurrent.futures as cf
 import json
-import math
 import os
 import platform
-import re
-import shutil
-import subprocess
 import sys
 import time
 from pathlib import Path
@@ -59,19 +58,22 @@ import numpy as np
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
 sys.path.insert(0, str(HERE))
+sys.path.insert(0, str(ROOT))
 from pinned import core_share, single_thread_env  # noqa: E402
-LIGGGHTS_DIR = HERE / "liggghts"
-INPUT = LIGGGHTS_DIR / "lifted_cylinder.in"
+
+from jaxdem.scenarios.lifted_cylinder import liggghts as LIG  # noqa: E402
+from jaxdem.scenarios.lifted_cylinder.liggghts import (  # noqa: E402,F401  (the benchmark's names, from the library)
+    INPUT, NCLASSES, CYL_SEGMENTS, CYL_ROW, cylinder_name, cylinder_stl, find_liggghts as _find_liggghts,
+    input_variables, liggghts_command, liggghts_version, parse_log, pile_from_dump, read_dump, read_stl,
+    size_classes, template_text, with_insert_height, write_inputs)
+
 DEFAULT_OUT = HERE / "out" / "lifted_cylinder_liggghts"
-NCLASSES = 5  # size classes in lifted_cylinder.in (scale1..5, w1..5)
-CYL_SEGMENTS = 48  # facets around the mesh cylinder (vertices 13 um outside the radius at 12.3 mm)
-# m, height of one row of facets (the moving mesh costs per triangle: 96 x 2 mm rows made lift steps 1.4x slower)
-CYL_ROW = 10e-3
 PAPER_OPTIMUM = {"friction_pw": 0.31, "friction_pp": 0.424, "rolling_friction_pp": 0.085}
 DEFAULT_SETTINGS = [dict(PAPER_OPTIMUM), {**PAPER_OPTIMUM, "rolling_friction_pp": 0.05},
                     {**PAPER_OPTIMUM, "rolling_friction_pp": 0.12}]
 CORES = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
-# prime random seeds (> 10000) for fix insert/pack, one per replicate
+# prime random seeds (> 10000) for fix insert/pack, one per replicate (the benchmark's own sequence; the
+# library's engine derives them from jaxdem's packing seeds)
 _PRIME_BASE = 104729
 
 
@@ -128,131 +130,14 @@ def full_params(s: dict) -> dict:
     return {k: float(v[0]) for k, v in p.items()}
 
 
-def size_classes(cfg, n: int = NCLASSES):
-    """(scales (n,), number fractions (n,)): the preset's truncated-normal size factor in ``n``
-    equal-probability classes, each represented by its conditional mean."""
-    if cfg.size_sd <= 0:
-        return np.ones(n), np.full(n, 1.0 / n)
-    from scipy.special import ndtr, ndtri  # normal cdf and its inverse
-
-    def pdf(z):
-        return np.exp(-0.5 * z * z) / math.sqrt(2 * math.pi)
-
-    lo, hi = cfg.size_range
-    sd = cfg.size_sd
-    a, b = ndtr((lo - 1) / sd), ndtr((hi - 1) / sd)
-    edges = 1.0 + sd * ndtri(a + (b - a) * np.linspace(0, 1, n + 1))  # equal-probability class edges
-    edges[0], edges[-1] = lo, hi
-    za, zb = (edges[:-1] - 1) / sd, (edges[1:] - 1) / sd
-    # conditional mean of a normal in [za, zb]: mu + sd (phi(za) - phi(zb)) / (Phi(zb) - Phi(za))
-    scales = 1.0 + sd * (pdf(za) - pdf(zb)) / (ndtr(zb) - ndtr(za))
-    return scales, np.full(n, 1.0 / n)
-
-
-def template_text() -> str:
-    """jaxdem.physics.shapes.green_onion_seed() as a LIGGGHTS multisphere template (x y z r in mm)."""
-    from jaxdem.physics.shapes import green_onion_seed
-
-    t = green_onion_seed()
-    lines = ["# jaxdem.physics.shapes.green_onion_seed(): x y z r (mm), principal body frame, COM at origin"]
-    lines += [f"{o[0]:.9f} {o[1]:.9f} {o[2]:.9f} {r:.9f}" for o, r in zip(t.offsets * 1e3, t.radii * 1e3)]
-    return "\n".join(lines) + "\n"
-
-
-def cylinder_stl(radius: float, height: float, segments: int = CYL_SEGMENTS, row: float = CYL_ROW,
-                 name: str = "cylinder") -> str:
-    """ASCII STL of an open cylinder (side wall only) on z = 0 .. height, axis x = y = 0 (m).
-
-    The ``segments`` flat facets are tangent to the circle of ``radius`` (vertices at radius /
-    cos(pi/segments)), so no point of the wall is closer to the axis than ``radius``; rows of about
-    ``row`` m keep the triangles compact.  Normals point to the axis."""
-    rv = radius / math.cos(math.pi / segments)
-    nz = max(1, int(math.ceil(height / row)))
-    zs = np.linspace(0.0, height, nz + 1)
-    th = 2 * math.pi * np.arange(segments + 1) / segments
-    out = [f"solid {name}"]
-
-    def facet(n, a, b, c):
-        out.append(f"  facet normal {n[0]:.9e} {n[1]:.9e} {n[2]:.9e}")
-        out.append("    outer loop")
-        for p in (a, b, c):
-            out.append(f"      vertex {p[0]:.9e} {p[1]:.9e} {p[2]:.9e}")
-        out.append("    endloop")
-        out.append("  endfacet")
-
-    for i in range(segments):
-        t0, t1 = th[i], th[i + 1]
-        tm = 0.5 * (t0 + t1)
-        n = (-math.cos(tm), -math.sin(tm), 0.0)
-        p0 = (rv * math.cos(t0), rv * math.sin(t0))
-        p1 = (rv * math.cos(t1), rv * math.sin(t1))
-        for j in range(nz):
-            z0, z1 = zs[j], zs[j + 1]
-            facet(n, (*p0, z0), (*p1, z1), (*p1, z0))
-            facet(n, (*p0, z0), (*p0, z1), (*p1, z1))
-    out.append(f"endsolid {name}")
-    return "\n".join(out) + "\n"
-
-
-def read_stl(text: str) -> np.ndarray:
-    """Triangles (n, 3, 3) of an ASCII STL."""
-    v = [list(map(float, ln.split()[1:4])) for ln in text.splitlines() if ln.strip().startswith("vertex")]
-    return np.asarray(v).reshape(-1, 3, 3)
-
-
 def scenario(cfg, settings: list, insert_fraction: float = 0.25) -> dict:
-    """Everything the LIGGGHTS twin needs from the preset (SI units), the same numbers jaxdem uses."""
-    from jaxdem.physics.materials import Material
-    from jaxdem.scenarios.lifted_cylinder.config import SETTLED_PACKING
+    """Everything the LIGGGHTS twin needs from the preset (SI units), the same numbers jaxdem uses
+    (:func:`jaxdem.scenarios.lifted_cylinder.liggghts.scenario` at the settings' time step)."""
     from jaxdem.scenarios.lifted_cylinder import time_step
-    from jaxdem.physics.shapes import green_onion_seed
 
-    t = green_onion_seed()
     params = [full_params(s) for s in settings]
     dt = time_step(cfg, {k: [p[k] for p in params] for k in params[0]})
-    scales, weights = size_classes(cfg)
-    s3 = float(np.sum(weights * scales**3))
-    R = 0.5 * cfg.cylinder_diameter
-    bound = float(t.bounding_radius) * float(scales.max())
-    # insertion region: the cylinder less 0.1 mm.  insert/pack keeps each seed's bounding sphere inside
-    # the region (all_in) and checks overlaps sphere by sphere; its random sequential insertion needs
-    # a low solid fraction: the region is ``insert_fraction`` solid, counted in the part of it the
-    # seed centres can reach (radius less one bounding radius)
-    r_ins = R - 0.1e-3
-    r_eff = max(r_ins - bound, 0.5 * r_ins)
-    solid = cfg.n_seeds * float(t.volume) * s3
-    z_ins = solid / (insert_fraction * math.pi * r_eff**2)
-    bulk = cfg.n_seeds * float(t.volume) * s3 / SETTLED_PACKING
-    reach = 1.3 * max(R, (3.0 * bulk / (math.pi * math.tan(math.radians(15.0)))) ** (1.0 / 3.0)) + 5e-3
-    steel = Material.steel()
-    mass = cfg.n_seeds * params[0]["density"] * float(t.volume) * s3
-    scn = dict(
-        preset=cfg.name, n_seeds=cfg.n_seeds, cylinder_radius=R, dt=dt, bounding_radius=bound,
-        size_scales=scales.tolist(), size_weights=weights.tolist(), insert_radius=r_ins,
-        insert_fraction=insert_fraction, half_width=max(reach, cfg.plate_extent) + 5e-3,
-        skin=cfg.skin_fraction * float(t.radii.max()) * float(scales.max()),
-        chunk=cfg.chunk_steps, nsettle=int(math.ceil(cfg.settle_time / dt)), nrest=int(math.ceil(cfg.rest_time / dt)),
-        vlift=cfg.lift_speed, clearance=cfg.lift_clearance, ke_rest=0.5 * mass * cfg.rest_speed**2,
-        stiffness_scale=cfg.stiffness_scale, steel=dict(density=float(steel.density),
-                                                        youngs_modulus=float(steel.youngs_modulus),
-                                                        poisson_ratio=float(steel.poisson_ratio)),
-        plate_extent=cfg.plate_extent, n_slices=cfg.n_slices, slice_width=cfg.slice_width, n_views=cfg.n_views,
-        rolling_model=cfg.rolling_model,
-    )
-    return with_insert_height(scn, z_ins)
-
-
-def with_insert_height(scn: dict, z_ins: float) -> dict:
-    """The scenario with an insertion region ``z_ins`` m high, and the cylinder and box heights that go
-    with it: as in jaxdem, the wall is ``col_height + 0.05`` m high with ``col_height`` = top of the
-    initial seeds (+ 2 bounding radii) + 5 mm; the box holds the cylinder lifted clear of any fill."""
-    b = scn["bounding_radius"]
-    col_height = z_ins + 2 * b + 5e-3
-    cyl_height = col_height + 0.05
-    lift_max = z_ins + 2 * b + scn["clearance"]
-    h = scn["half_width"]
-    return dict(scn, insert_height=z_ins, cylinder_height=cyl_height,
-                box=dict(xlo=-h, xhi=h, zlo=-2e-3, zhi=cyl_height + lift_max + 5e-3))
+    return LIG.scenario(cfg, dt, insert_fraction)
 
 
 def _primes_from(start: int, count: int) -> list:
@@ -270,158 +155,37 @@ def insertion_seed(replicate: int) -> int:
 
 
 def liggghts_variables(scn: dict, params: dict, replicate: int, outdir: Path, stem: str) -> dict:
-    """The -var values of lifted_cylinder.in for one pile."""
-    v = dict(outdir=outdir, stem=stem, template=outdir / "seed9.multisphere", cylmesh=outdir / cylinder_name(scn),
-             nseeds=scn["n_seeds"], seed=insertion_seed(replicate),
-             xlo=scn["box"]["xlo"], xhi=scn["box"]["xhi"], zlo=scn["box"]["zlo"], zhi=scn["box"]["zhi"],
-             rins=scn["insert_radius"], zins=scn["insert_height"],
-             density=params["density"], E_seed=params["youngs_modulus"] * scn["stiffness_scale"],
-             nu_seed=params["poisson_ratio"], E_steel=scn["steel"]["youngs_modulus"],
-             nu_steel=scn["steel"]["poisson_ratio"],
-             e_pp=params["restitution_pp"], e_pw=params["restitution_pw"], mu_pp=params["friction_pp"],
-             mu_pw=params["friction_pw"], mur_pp=params["rolling_friction_pp"], mur_pw=params["rolling_friction_pw"],
-             rolling="cdt", dt=scn["dt"], skin=scn["skin"], chunk=scn["chunk"], nsettle=scn["nsettle"],
-             nrest=scn["nrest"], vlift=scn["vlift"], clearance=scn["clearance"], ke_rest=scn["ke_rest"],
-             thermo_every=scn["chunk"])
-    for k, (s, w) in enumerate(zip(scn["size_scales"], scn["size_weights"]), start=1):
-        v[f"scale{k}"] = s * 1e-3  # template in mm
-        v[f"w{k}"] = w
-    return {k: (f"{x:.10g}" if isinstance(x, float) else str(x)) for k, x in v.items()}
+    """The -var values of lifted_cylinder.in for one pile (replicate ``replicate``'s insertion seed, the
+    twin's fixed size-class seed)."""
+    return LIG.liggghts_variables(scn, params, insertion_seed(replicate), outdir, stem)
 
-
-def cylinder_name(scn: dict) -> str:
-    return f"cylinder_{scn['cylinder_height'] * 1e3:.2f}mm.stl"
-
-
-def input_variables() -> set:
-    """Names of the ``index`` variables lifted_cylinder.in declares."""
-    return set(re.findall(r"^variable\s+(\S+)\s+index\s", INPUT.read_text(), flags=re.M))
-
-
-def write_inputs(scn: dict, outdir: Path):
-    """Seed template and cylinder STL into ``outdir`` (rewritten only when they change)."""
-    outdir.mkdir(parents=True, exist_ok=True)
-    for name, text in (("seed9.multisphere", template_text()),
-                       (cylinder_name(scn), cylinder_stl(scn["cylinder_radius"], scn["cylinder_height"]))):
-        p = outdir / name
-        if not p.exists() or p.read_text() != text:
-            p.write_text(text)
-
-
-# ---- LIGGGHTS ------------------------------------------------------------------------------------
 
 def find_liggghts():
-    for name in ("liggghts", "lmp_auto", "lmp_serial", "lmp_mpi", "lmp"):
-        p = shutil.which(name)
-        if p:
-            return p
-    return None
-
-
-def liggghts_version(exe) -> str:
+    """The LIGGGHTS executable, or None."""
     try:
-        res = subprocess.run([exe, "-in", "/dev/null", "-log", "none"], capture_output=True, text=True,
-                             errors="replace",
-                             timeout=60)
-        m = re.search(r"LIGGGHTS \(Version ([^)]*)\)", res.stdout + res.stderr)
-        if m:
-            return m.group(1)
-    except Exception:  # noqa: BLE001
-        pass
-    try:
-        out = subprocess.run(["dpkg-query", "-W", "-f=${Version}", "liggghts"], capture_output=True, text=True).stdout
-        return f"Debian liggghts {out}" if out else "unknown"
-    except Exception:  # noqa: BLE001
-        return "unknown"
-
-
-def liggghts_command(exe, variables: dict, ranks: int = 1) -> list:
-    cmd = [exe, "-in", str(INPUT), "-log", "none", "-echo", "none"]
-    for k, v in variables.items():
-        cmd += ["-var", k, str(v)]
-    if ranks > 1:
-        mpirun = shutil.which("mpirun")
-        if mpirun is None:
-            raise RuntimeError("mpirun not found: install openmpi-bin for the multi-rank LIGGGHTS runs")
-        cmd = [mpirun, "--allow-run-as-root", "--oversubscribe", "-np", str(ranks)] + cmd
-    return cmd
-
-
-_PHASE = re.compile(r"PHASE_END (\w+) step (\d+) time (\S+) ke (\S+)(?: fill_top (\S+))?(?: seeds (\S+))?")
-
-
-def parse_log(text: str) -> dict:
-    """Phase ends (step, time, ke), fill top, inserted and final seed counts, Loop times of a pile's log."""
-    out = {"phases": {}}
-    for m in _PHASE.finditer(text):
-        out["phases"][m.group(1)] = dict(step=int(m.group(2)), time=float(m.group(3)), ke=float(m.group(4)))
-        if m.group(5):
-            out["fill_top"] = float(m.group(5))
-        if m.group(6):
-            out["seeds_final"] = float(m.group(6))
-    m = re.search(r"INSERTED (\S+) seeds", text)
-    if m:
-        out["seeds_inserted"] = float(m.group(1))
-    loops = re.findall(r"Loop time of (\S+) on (\d+) procs for (\d+) steps with (\d+) atoms", text)
-    out["loop_time_s"] = sum(float(x[0]) for x in loops)
-    out["steps"] = sum(int(x[2]) for x in loops)
-    out["procs"] = int(loops[-1][1]) if loops else None
-    out["atoms"] = int(loops[-1][3]) if loops else None
-    return out
+        return _find_liggghts()
+    except LIG.LiggghtsNotFound:
+        return None
 
 
 def run_liggghts_pile(exe, scn: dict, params: dict, replicate: int, folder: Path, stem: str, ranks: int = 1,
                       extra: dict | None = None, timeout: float = 4 * 3600) -> dict:
-    """Run one pile; on success the dump ``stem.dump`` and sidecar ``stem.json`` are in ``folder``."""
-    folder.mkdir(parents=True, exist_ok=True)
-    for attempt in range(4):
-        write_inputs(scn, folder)
-        variables = liggghts_variables(scn, params, replicate, folder, stem)
-        cmd = liggghts_command(exe, variables, ranks)
-        t0 = time.perf_counter()
-        with open(folder / f"{stem}.log", "w") as f:  # written as it runs
-            res = subprocess.run(cmd, stdout=f, stderr=subprocess.STDOUT, cwd=ROOT, timeout=timeout)
-        wall = time.perf_counter() - t0
-        text = (folder / f"{stem}.log").read_text(errors="replace")
-        short = "INSERTION_SHORT" in text
-        if res.returncode != 0 or "ERROR" in text or ("DONE" not in text and not short):
-            err = [ln for ln in text.splitlines() if "ERROR" in ln]
-            raise RuntimeError(f"LIGGGHTS pile {stem} (np={ranks}) failed: {err[-1] if err else res.returncode} "
-                               f"(log {folder / (stem + '.log')})")
-        info = parse_log(text)
-        if not short and info.get("seeds_inserted", scn["n_seeds"]) >= scn["n_seeds"] - 0.5:
-            break
-        log(f"[liggghts] {stem}: insert/pack placed only {info['seeds_inserted']:.0f} of {scn['n_seeds']} seeds in "
-            f"{scn['insert_height'] * 1e3:.1f} mm: again with a 1.5x taller region")
-        scn = with_insert_height(scn, 1.5 * scn["insert_height"])
-    else:
-        raise RuntimeError(f"LIGGGHTS pile {stem}: insert/pack could not place {scn['n_seeds']} seeds (with {ranks} "
-                           "ranks each rank places only seeds whose bounding sphere fits its part of the cylinder)")
-    info["insert_height"] = scn["insert_height"]
-    info["cylinder_height"] = scn["cylinder_height"]
-    at_rest = info["phases"].get("rest", {}).get("ke", np.inf) < scn["ke_rest"]
-    side = dict(stem=stem, replicate=replicate, params=params, ranks=ranks, wall_s=wall, at_rest=bool(at_rest),
-                insert_seed=insertion_seed(replicate), command=" ".join(map(str, cmd)), **info, **(extra or {}))
-    os.replace(folder / f"{stem}.dump.tmp", folder / f"{stem}.dump")
+    """Run one pile (:func:`jaxdem.scenarios.lifted_cylinder.liggghts.run_pile`); on success the dump
+    ``stem.dump`` and sidecar ``stem.json`` are in ``folder``."""
+    folder = Path(folder).resolve()
+    pile = LIG.Pile(run=stem, replicate=replicate, params=params, scn=dict(scn), insert_seed=insertion_seed(replicate),
+                    size_seed=LIG.SIZE_SEED, folder=folder, ranks=ranks, stem=stem)
+    try:
+        info = LIG.run_pile(exe, pile, timeout=timeout)
+    except LIG.PileFailed as exc:
+        raise RuntimeError(f"LIGGGHTS pile {stem} (np={ranks}) failed: {exc.failures[0][2]}") from None
+    at_rest = info["phases"].get("rest", {}).get("ke", np.inf) < LIG.rest_energy(scn, params["density"])
+    side = dict(stem=stem, replicate=replicate, params=params, ranks=ranks, wall_s=info["wall_s"],
+                at_rest=bool(at_rest), insert_seed=pile.insert_seed, **{k: v for k, v in info.items()
+                                                                          if k not in ("wall_s", "ranks")},
+                **(extra or {}))
     (folder / f"{stem}.json").write_text(json.dumps(side, indent=1, default=str))
     return side
-
-
-def read_dump(path: Path):
-    """(columns, data (n, k)) of the last snapshot of a LIGGGHTS custom dump."""
-    from jaxdem.measure.pilefiles import read_dump_table
-
-    return read_dump_table(path)
-
-
-def pile_from_dump(path: Path, seed_type: int = 1):
-    """Sphere centres (S, 3) and radii (S,) (m) of the seeds (atom type ``seed_type``) in a dump."""
-    cols, d = read_dump(path)
-    c = {name: i for i, name in enumerate(cols)}
-    if "type" in c:
-        d = d[d[:, c["type"]] == seed_type]
-    d = d[np.argsort(d[:, c["id"]])] if "id" in c else d
-    return d[:, [c["x"], c["y"], c["z"]]], d[:, c["radius"]]
 
 
 # ---- measurement -------------------------------------------------------------------------------

@@ -1,5 +1,5 @@
 """``demcal simulate --preset tiny|reduced|paper --set NAME=VALUE ... [--design CSV] [--replicates N]
-[--out FILE.nc] [--json] [--quiet]``: the lifted-cylinder repose test in jaxdem.
+[--out FILE.nc] [--engine jaxdem|liggghts] [--json] [--quiet]``: the lifted-cylinder repose test in jaxdem or LIGGGHTS.
 
 Without ``--design`` one parameter set is run (the ``--set`` values, the rest at their defaults);
 with ``--design CSV`` every row is a run (``--set`` fills columns the CSV lacks).  With ``--out`` the
@@ -10,6 +10,13 @@ echoed in the output and stored as run variables (attrs ``carried="true"``; name
 simulated variable has the name, e.g. ``repose_angle_carried``); any other unknown column is refused.
 The contact model is configuration: ``--config rolling_model=cdt`` (edem, cdt, epsd, none),
 ``--config limit_normal_force=true``.
+``--engine liggghts`` runs every pile as a LIGGGHTS 3.8 subprocess (``liggghts`` on PATH or ``--liggghts
+PATH``) and stores it in the same runs Dataset (``engine`` and the LIGGGHTS version, input and -var values
+in the attrs); the default rolling model ``edem`` has no LIGGGHTS equivalent: give ``--config
+rolling_model=cdt`` (or epsd = LIGGGHTS epsd2, none).  A pile that dies or runs past ``--liggghts-timeout``
+(default: 10 x its expected cost) is reported by run and replicate and not stored, the others go on; the
+command then ends with one line naming the failed piles (exit 2) and a rerun retries exactly those
+(finished piles are kept in ``OUT.piles/``).
 ``--workers N`` runs the batches on an embedded Dask LocalCluster of N worker processes,
 ``--scheduler ADDRESS`` on an existing Dask cluster (only this process writes the store; with either,
 ``--json`` adds ``workers`` {address: {batches_done, batches_failed, seconds, device}},
@@ -17,7 +24,7 @@ The contact model is configuration: ``--config rolling_model=cdt`` (edem, cdt, e
 ``--json`` prints one object:
 ``{"repose_angle": [...], "repose_angle_image": [...], "runs": N, "replicates": R, "wall_seconds": S}``
 (angles per run, mean over replicates, degrees; plus ``repose_angle_silhouette`` (whole-pile view),
-``repose_angle_sd``, ``run``, ``parameters`` {NAME: [value per run]} (SI units), ``rolling_model``,
+``repose_angle_sd``, ``run``, ``parameters`` {NAME: [value per run]} (SI units), ``rolling_model``, ``engine``,
 ``limit_normal_force``, ``carried`` {COL: [...]}, ``carried_variables`` {COL: name in the Dataset},
 ``preset``, ``out``).  A run that goes unstable is a
 one-line error naming the run, the step and the likely cause (exit 2).  A store written with other
@@ -30,6 +37,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import sys
 import time
 
@@ -44,7 +52,7 @@ PRESET_CHOICES = ("tiny", "reduced", "medium", "paper", "paper_100mm")
 
 
 def register(subparsers):
-    p = subparsers.add_parser("simulate", help="lifted-cylinder repose-angle simulation (jaxdem), batched",
+    p = subparsers.add_parser("simulate", help="lifted-cylinder repose-angle simulation (jaxdem or LIGGGHTS), batched",
                               description=__doc__.split("\n\n")[0])
     p.add_argument("--scenario", default="lifted_cylinder", metavar="NAME",
                    help="the virtual test, a name of jaxdem.scenarios.REGISTRY (default lifted_cylinder)")
@@ -74,6 +82,17 @@ def register(subparsers):
     p.add_argument("--scheduler", default=None, metavar="ADDRESS",
                    help="run the batches on an existing Dask cluster, e.g. tcp://host:8786 "
                         "(dask scheduler / dask worker, dask-jobqueue)")
+    p.add_argument("--engine", default="jaxdem", choices=["jaxdem", "liggghts"],
+                   help="the simulation code: jaxdem (default) or liggghts (LIGGGHTS 3.8, one subprocess per pile, "
+                        "as many at once as the process or Dask worker has cores). The default rolling model edem "
+                        "has no LIGGGHTS equivalent: with --engine liggghts give --config rolling_model=cdt "
+                        "(or epsd, none)")
+    p.add_argument("--liggghts", default=None, metavar="PATH",
+                   help="the LIGGGHTS executable for --engine liggghts (default: liggghts or lmp_auto on PATH)")
+    p.add_argument("--liggghts-timeout", type=float, default=None, metavar="SECONDS",
+                   help="time limit of one LIGGGHTS pile; a pile past it is killed, reported and not stored "
+                        "(default: 10 x its expected cost from the steps and spheres, at least 60 s: tiny ~2 min, "
+                        "reduced ~15 min)")
     p.set_defaults(func=run_checked)
 
 
@@ -174,6 +193,8 @@ def run_checked(args) -> int:
     try:
         return run(args)
     except SimulationUnstable as exc:
+        if getattr(exc, "failures", None) is not None:  # LIGGGHTS piles (jaxdem...liggghts.PileFailed)
+            raise CLIError(_piles_failed(exc, args)) from None
         hint = getattr(args, "_modulus_hint", "")
         cause = hint or ("likely cause: a time step too large for the contact stiffness or an unphysical "
                          "parameter (SI units: youngs_modulus in Pa, density in kg/m^3)")
@@ -188,6 +209,15 @@ def run_checked(args) -> int:
         return _interrupted(msg)
     except KeyboardInterrupt:  # before the campaign started, or a run without a store
         return _interrupted("interrupted: nothing was finished, nothing written")
+
+
+def _piles_failed(exc, args) -> str:
+    """One line for LIGGGHTS piles that failed: which (run, replicate, why), what is stored, how to retry."""
+    prefix = re.compile(r"^also failed: LIGGGHTS piles? failed, not stored: ")
+    notes = [prefix.sub("", n) for n in getattr(exc, "__notes__", [])]
+    retry = ("rerun the same command to retry the missing piles" if args.out is not None
+             else "give --out FILE.nc to keep the finished piles and retry only the failed ones")
+    return "; ".join([str(exc), *notes, retry])
 
 
 def _interrupted(msg: str) -> int:
@@ -216,9 +246,24 @@ def run(args) -> int:
         print_json(out)
     else:
         _print_table(ds, out, args, wall)
-    for line in pile_warnings(piles, args.out or "this run"):
+    for line in pile_warnings(piles, args.out or "this run") + _lost_warnings(ds, args.out or "this run"):
         print(f"demcal simulate: warning: {line}", file=sys.stderr)
     return 0
+
+
+def _lost_warnings(ds, path) -> list:
+    """A warning line for LIGGGHTS piles flagged ``lost_many_seeds`` (seeds that left the box)."""
+    import numpy as np
+
+    if "lost_many_seeds" not in ds:
+        return []
+    flags = np.asarray(ds["lost_many_seeds"].values, dtype=bool)
+    lost = np.asarray(ds["seeds_lost"].values)
+    where = [f"run {ds['run'].values[i]} replicate {k} ({int(lost[i, k])} seeds)" for i, k in zip(*np.nonzero(flags))]
+    if not where:
+        return []
+    return [f"{path}: {len(where)} LIGGGHTS pile(s) lost more than 1 % of their seeds out of the box "
+            f"(lost_many_seeds): {', '.join(where[:5])}{' ...' if len(where) > 5 else ''}"]
 
 
 def _checked_inputs(args, PARAMETERS, validate_parameters):
@@ -251,14 +296,37 @@ def _simulate(args, scenario, sets, configs, design_df, client):
     from jaxdem.campaigns.run import run_campaign, simulate
 
     options = dict(measure_image=not args.no_image, packing=args.packing)
+    engine = dict(engine=args.engine, engine_options=_engine_options(args, scenario, configs))
     if args.design is None and args.out is None and client is None:
         return simulate(scenario.name, sets, preset=args.preset, replicates=args.replicates, seed=args.seed,
-                        progress=not args.quiet, options=options, **configs)
+                        progress=not args.quiet, options=options, **engine, **configs)
     default = {"friction_pp": [scenario.parameters["friction_pp"].default]}
     design = design_df if design_df is not None else {k: [v] for k, v in sets.items()} or default
     return run_campaign(scenario.name, design, args.out or _tmp_store(), preset=args.preset,
                         replicates=args.replicates, seed=args.seed, batch_size=args.batch_size, defaults=sets,
-                        quiet=args.quiet, options=options, client=client, workers=args.workers, **configs)
+                        quiet=args.quiet, options=options, client=client, workers=args.workers, **engine, **configs)
+
+
+def _engine_options(args, scenario, configs) -> dict:
+    """The engine's options (``--liggghts``, ``--liggghts-timeout``), checked before anything runs: the
+    configuration (edem, fields LIGGGHTS cannot express) and the executable (one line each)."""
+    liggghts_only = [o for o, v in (("--liggghts", args.liggghts), ("--liggghts-timeout", args.liggghts_timeout))
+                     if v is not None]
+    if args.engine != "liggghts":
+        if liggghts_only:
+            raise CLIError(f"{liggghts_only[0]} needs --engine liggghts")
+        return {}
+    from jaxdem.campaigns.engines import get_engine
+
+    get_engine("liggghts").check(scenario, scenario.make_config(args.preset, **configs))
+    if args.liggghts_timeout is not None and not args.liggghts_timeout > 0:
+        raise CLIError(f"--liggghts-timeout {args.liggghts_timeout:g} is out of range: allowed > 0 s")
+    from jaxdem.scenarios.lifted_cylinder.liggghts import find_liggghts
+
+    opts = {"liggghts": find_liggghts(args.liggghts)}  # LiggghtsNotFound: one line, exit 2
+    if args.liggghts_timeout is not None:
+        opts["liggghts_timeout"] = float(args.liggghts_timeout)
+    return opts
 
 
 def _finite_list(values) -> list:
@@ -288,6 +356,7 @@ def _summary(ds, args, PARAMETERS, wall, carried, stored_as) -> dict:
         "out": args.out,
         "parameters": {name: [float(v) for v in ds[name].values] for name in PARAMETERS},
         "rolling_model": ds.attrs.get("rolling_model", "edem"),
+        "engine": ds.attrs.get("engine", "jaxdem"),
         "limit_normal_force": bool(int(ds.attrs.get("limit_normal_force", 0))),
         "carried": carried,
         "carried_variables": stored_as,

@@ -329,7 +329,8 @@ def _run_on_dask(run: "_Run", client, workers, simulate: Callable, resubmit: int
 
 def run_campaign(scenario, design, store, *, engine: str = "jaxdem", preset=None, replicates: int = 1, seed: int = 0,
                  batch_size: int = 8, defaults: dict | None = None, quiet: bool = False, options: dict | None = None,
-                 client=None, workers: int | None = None, **config_changes) -> xr.Dataset:
+                 client=None, workers: int | None = None, engine_options: dict | None = None,
+                 **config_changes) -> xr.Dataset:
     """Run a design of a scenario on an engine in batches into a resumable netCDF store (:func:`run_batches`).
 
     Parameters
@@ -357,6 +358,11 @@ def run_campaign(scenario, design, store, *, engine: str = "jaxdem", preset=None
         ``store_positions``); those that identify the store are in its ``campaign_config``.
     client, workers
         Dask (:func:`run_batches`, :mod:`jaxdem.campaigns.dask`).
+    engine_options : dict or None
+        The engine's own options, passed to every batch, not part of the store's identity (``"liggghts"``:
+        ``liggghts``, ``liggghts_timeout``, ``jobs``, ``pile_dir``; default from the engine's
+        ``store_options(store)``).  An engine other than jaxdem is recorded in the store's identity
+        (``engine``; a store without it was written by jaxdem).
 
     Returns
     -------
@@ -365,26 +371,31 @@ def run_campaign(scenario, design, store, *, engine: str = "jaxdem", preset=None
     """
     spec, eng = get_scenario(scenario), get_engine(engine)
     cfg = spec.make_config(preset, **config_changes)
+    if eng.check is not None:
+        eng.check(spec, cfg)
     options = dict(options or {})
+    engine_options = {**(eng.store_options(store) if eng.store_options else {}), **(engine_options or {})}
     ds_design = load_design(design, allowed=list(spec.parameters), defaults={**spec.defaults, **(defaults or {})})
     values = {k: ds_design[k].values for k in spec.parameters}
     spec.validate(values)
     # one time step for the whole design (its most critical parameter set): the same program for every batch
     dt = spec.time_step(cfg, values) if spec.time_step is not None else None
     settings = spec.campaign_settings(cfg, replicates=replicates, seed=seed, dt=dt, options=options)
+    config = settings.config if eng.name == "jaxdem" else {**settings.config, "engine": eng.name}
 
     def simulate_batch(batch, progress):
         return eng.simulate(spec, {k: batch[k].values for k in spec.parameters}, preset=cfg, replicates=replicates,
                             seed=seed, dt=dt, run_ids=batch["run"].values, progress=False if quiet else progress,
-                            **options)
+                            **options, **engine_options)
 
-    return run_batches(ds_design, simulate_batch, store, batch_size=batch_size, config=settings.config, quiet=quiet,
+    return run_batches(ds_design, simulate_batch, store, batch_size=batch_size, config=config, quiet=quiet,
                        allowed=list(spec.parameters), config_ignore=settings.ignore, client=client, workers=workers,
-                       config_defaults=settings.defaults, config_notes=settings.notes)
+                       config_defaults={**settings.defaults, "engine": "jaxdem"}, config_notes=settings.notes)
 
 
 def simulate(scenario, params: dict | None = None, *, engine: str = "jaxdem", preset=None, replicates: int = 1,
-             seed: int = 0, progress=True, options: dict | None = None, **config_changes) -> xr.Dataset:
+             seed: int = 0, progress=True, options: dict | None = None, engine_options: dict | None = None,
+             **config_changes) -> xr.Dataset:
     """One batch of a scenario on an engine, without a store.
 
     Parameters
@@ -393,8 +404,8 @@ def simulate(scenario, params: dict | None = None, *, engine: str = "jaxdem", pr
         As :func:`run_campaign`.
     params : dict or None
         Name -> scalar or (n_runs,) array (missing names: the scenario's defaults).
-    engine, preset, replicates, seed, options, config_changes
-        As :func:`run_campaign`.
+    engine, preset, replicates, seed, options, engine_options, config_changes
+        As :func:`run_campaign` (no store: an engine's ``store_options`` are not used).
     progress : bool or callable
         As :class:`~jaxdem.scenarios.base.ProgressBar`.
 
@@ -405,19 +416,21 @@ def simulate(scenario, params: dict | None = None, *, engine: str = "jaxdem", pr
     """
     spec, eng = get_scenario(scenario), get_engine(engine)
     cfg = spec.make_config(preset, **config_changes)
+    if eng.check is not None:
+        eng.check(spec, cfg)
     return eng.simulate(spec, dict(params or {}), preset=cfg, replicates=replicates, seed=seed, dt=None,
-                        run_ids=None, progress=progress, **dict(options or {}))
+                        run_ids=None, progress=progress, **dict(options or {}), **dict(engine_options or {}))
 
 
 def run_repose_campaign(design, store, *, preset="reduced", replicates: int = 2, seed: int = 0, batch_size: int = 8,
                         defaults: dict | None = None, quiet: bool = False, measure_image: bool = True,
                         packing: str = "shared", store_positions: bool = True, client=None, workers: int | None = None,
-                        engine: str = "jaxdem", **config_changes) -> xr.Dataset:
+                        engine: str = "jaxdem", engine_options: dict | None = None, **config_changes) -> xr.Dataset:
     """The lifted-cylinder campaign: :func:`run_campaign` of ``"lifted_cylinder"`` with its defaults.
 
     Parameters
     ----------
-    design, store, preset, replicates, seed, batch_size, defaults, quiet, client, workers, engine
+    design, store, preset, replicates, seed, batch_size, defaults, quiet, client, workers, engine, engine_options
         As :func:`run_campaign` (default preset ``reduced``, 2 replicates).
     measure_image, packing, store_positions
         The scenario's options (:func:`jaxdem.scenarios.lifted_cylinder.simulate_repose`).
@@ -432,4 +445,5 @@ def run_repose_campaign(design, store, *, preset="reduced", replicates: int = 2,
     return run_campaign("lifted_cylinder", design, store, engine=engine, preset=preset, replicates=replicates,
                         seed=seed, batch_size=batch_size, defaults=defaults, quiet=quiet, client=client,
                         workers=workers, options=dict(measure_image=measure_image, packing=packing,
-                                                      store_positions=store_positions), **config_changes)
+                                                      store_positions=store_positions),
+                        engine_options=engine_options, **config_changes)

@@ -1,0 +1,313 @@
+"""The LIGGGHTS engine of the lifted cylinder (issue #21): the input it writes, its refusals, its faults, and a
+tiny LIGGGHTS campaign end to end.
+
+Most tests need no LIGGGHTS: they check the ``-var`` values and refusals, or run ``demcal simulate --engine
+liggghts`` against fake executables (one that exits 1, one that sleeps past the time limit, one that writes
+a small dump and the log lines the input prints).  The campaign test runs the real binary on two tiny piles
+and is skipped with a visible reason where LIGGGHTS is not installed."""
+from __future__ import annotations
+
+import contextlib
+import functools
+import io
+import json
+import math
+import os
+import shutil
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import xarray as xr
+
+from jaxdem.scenarios.lifted_cylinder import liggghts as LIG
+from jaxdem.scenarios.lifted_cylinder.config import get_preset
+
+REAL = shutil.which("liggghts") or shutil.which("lmp_auto")
+needs_liggghts = pytest.mark.skipif(REAL is None, reason="LIGGGHTS not installed: apt-get install -y liggghts")
+
+
+@pytest.fixture(scope="module", autouse=True)
+def cheap_seed():
+    """jaxdem's seed built on a coarser volume grid (its default costs ~4 CPU seconds); the engine looks
+    it up in jaxdem.physics.shapes through the one in-process cache, so every number below comes from it."""
+    import jaxdem.physics.shapes as shapes
+    from jaxdem import simulation
+
+    orig = shapes.green_onion_seed
+    shapes.green_onion_seed = functools.partial(orig, resolution=60)
+    simulation._CACHE.pop(("template", "green_onion_seed"), None)
+    yield
+    shapes.green_onion_seed = orig
+    simulation._CACHE.pop(("template", "green_onion_seed"), None)
+
+
+def run_main(argv):
+    """``demcal`` in this process: (exit code, stdout, stderr)."""
+    from inference.cli import main
+
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        rc = main([str(a) for a in argv])
+    return rc, out.getvalue(), err.getvalue()
+
+
+def tiny(**changes):
+    return get_preset("tiny", **{"rolling_model": "cdt", **changes})
+
+
+def one_line(err: str) -> str:
+    lines = [ln for ln in err.splitlines() if ln.startswith("demcal simulate: error:")]
+    assert len(lines) == 1, err
+    return lines[0]
+
+
+# ---- the input, no binary ----------------------------------------------------------------------------
+
+def test_variables_are_the_inputs_and_jaxdem_numbers():
+    from jaxdem.physics.materials import Material
+    from jaxdem.scenarios.lifted_cylinder import DEFAULTS, time_step
+
+    for model, name in LIG.ROLLING.items():
+        for limit in (False, True):
+            cfg = tiny(rolling_model=model, limit_normal_force=limit)
+            dt = time_step(cfg, {})
+            scn = LIG.scenario(cfg, dt)
+            p = {**DEFAULTS, "friction_pp": 0.5, "youngs_modulus": 2e7}
+            v = LIG.liggghts_variables(scn, p, LIG.insertion_seed(3), Path("/tmp/x"), "pile", LIG.size_seed(3))
+            assert set(v) == LIG.input_variables()
+            assert v["rolling"] == name and v["limitforce"] == ("on" if limit else "off")
+    assert set(LIG.ROLLING.values()) == {"cdt", "epsd2", "off"}
+    text = LIG.INPUT.read_text()
+    assert "rolling_friction ${rolling}" in text and "limitForce ${limitforce}" in text
+    assert "thermo_modify lost ignore" in text and "nspheres ${nspheres}" in text
+    assert float(v["dt"]) == pytest.approx(dt, rel=1e-9) and int(v["chunk"]) == cfg.chunk_steps
+    assert int(v["nsettle"]) == math.ceil(cfg.settle_time / dt) and int(v["nrest"]) == math.ceil(cfg.rest_time / dt)
+    assert float(v["E_seed"]) == pytest.approx(2e7 * cfg.stiffness_scale) and float(v["mu_pp"]) == 0.5
+    assert float(v["E_steel"]) == float(Material.steel().youngs_modulus)
+    from jaxdem.physics.shapes import green_onion_seed
+
+    t = green_onion_seed()
+    assert int(v["nspheres"]) == t.n_spheres and int(v["nseeds"]) == cfg.n_seeds
+    m = DEFAULTS["density"] * t.volume * np.sum(np.array(scn["size_weights"]) * np.array(scn["size_scales"]) ** 3)
+    assert float(v["ke_rest"]) == pytest.approx(0.5 * cfg.n_seeds * m * cfg.rest_speed**2, rel=1e-6)
+    # seeds: primes > 10000 that LIGGGHTS accepts (< 2^31), distinct per packing seed
+    seeds = [LIG.insertion_seed(s) for s in range(5)] + [LIG.size_seed(s) for s in range(5)]
+    assert len(set(seeds)) == 10 and all(10000 < s < 2**31 and LIG._is_prime(s) for s in seeds)
+    assert LIG.insertion_seed(10**9) < 2**31
+
+
+def test_timeout_grows_with_the_preset_cost():
+    from jaxdem.scenarios.lifted_cylinder import time_step
+
+    cost = {}
+    for name in ("tiny", "reduced"):
+        cfg = get_preset(name, rolling_model="cdt")
+        scn = LIG.scenario(cfg, time_step(cfg, {}))
+        cost[name] = LIG.expected_pile_seconds(scn)
+        assert LIG.default_timeout(scn) == max(LIG.MIN_TIMEOUT, LIG.TIMEOUT_FACTOR * cost[name])
+    assert cost["reduced"] > cost["tiny"] > 0
+    assert LIG.default_timeout(LIG.scenario(get_preset("reduced", rolling_model="cdt"), 1.27e-5)) < 3600  # not hours
+
+
+def test_refusals_name_the_field(monkeypatch):
+    with pytest.raises(ValueError) as e:
+        LIG.check_config(get_preset("tiny"))  # edem, the default
+    assert "rolling_model=edem" in str(e.value) and "--config rolling_model=cdt" in str(e.value)
+    assert "\n" not in str(e.value)
+    with pytest.raises(ValueError, match="template='cube'"):
+        LIG.check_config(tiny(template="cube"))
+    # a field the input does not express must keep its default
+    monkeypatch.setattr(LIG, "EXPRESSED", LIG.EXPRESSED - {"generation_height"})
+    LIG.check_config(tiny())
+    with pytest.raises(ValueError, match=r"^generation_height=0.05 cannot be expressed in the LIGGGHTS input"):
+        LIG.check_config(tiny(generation_height=0.05))
+
+
+def test_cli_refuses_edem_and_missing_liggghts_in_one_line(tmp_path, monkeypatch):
+    out = tmp_path / "s.nc"
+    rc, _, err = run_main(["simulate", "--engine", "liggghts", "--preset", "tiny", "--out", out])
+    assert rc == 2 and "--config rolling_model=cdt" in one_line(err) and not out.exists()
+    rc, _, err = run_main(["simulate", "--engine", "liggghts", "--preset", "tiny", "--config", "rolling_model=cdt",
+                           "--liggghts", tmp_path / "nothing", "--out", out])
+    assert rc == 2 and "LIGGGHTS not found at" in one_line(err) and not out.exists()
+    monkeypatch.setenv("PATH", str(tmp_path))  # no liggghts on PATH
+    with pytest.raises(LIG.LiggghtsNotFound) as e:
+        LIG.find_liggghts()
+    assert str(e.value) == "LIGGGHTS not found: install with apt-get install -y liggghts (or pass --liggghts PATH)"
+    rc, _, err = run_main(["simulate", "--engine", "liggghts", "--preset", "tiny", "--config", "rolling_model=cdt",
+                           "--out", out])
+    assert rc == 2 and one_line(err).endswith(str(e.value)) and not out.exists()
+    rc, _, err = run_main(["simulate", "--preset", "tiny", "--liggghts-timeout", "5"])
+    assert rc == 2 and "needs --engine liggghts" in one_line(err)
+
+
+def test_help_says_edem_needs_another_rolling_model(capsys):
+    from inference.cli import build_parser
+
+    with pytest.raises(SystemExit):
+        build_parser().parse_args(["simulate", "--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    assert "--engine {jaxdem,liggghts}" in text and "rolling_model=cdt" in text and "edem" in text
+    assert "--liggghts PATH" in text and "--liggghts-timeout SECONDS" in text
+
+
+# ---- faults and the Dataset, with fake executables ---------------------------------------------------
+
+FAKE = '''#!{python}
+"""A fake LIGGGHTS: answers the version probe, fails for the friction FAKE_FAIL_MU, else writes the dumps
+and log lines of lifted_cylinder.in (a small heap of FAKE_KEEP of the seeds) and counts its runs."""
+import os, sys
+import numpy as np
+a = sys.argv[1:]
+if "/dev/null" in a:
+    print("LIGGGHTS (Version fake 0.1)")
+    sys.exit(0)
+v = {{a[i + 1]: a[i + 2] for i in range(len(a)) if a[i] == "-var"}}
+with open(os.environ["FAKE_COUNT"], "a") as f:
+    f.write(v["mu_pp"] + "\\n")
+if v["mu_pp"] == os.environ.get("FAKE_FAIL_MU"):
+    print("ERROR: fake crash")
+    sys.exit(1)
+n, k = int(v["nseeds"]), int(v["nspheres"])
+keep = int(os.environ.get("FAKE_KEEP", n))
+rng = np.random.default_rng(int(v["seed"]))
+def dump(path, bodies):
+    rows = []
+    for b in range(bodies):
+        c = rng.uniform(-2e-3, 2e-3, 3)
+        c[2] = 1.5e-3 + 4e-3 * rng.uniform()
+        for s in range(k):
+            p = c + rng.uniform(-5e-4, 5e-4, 3)
+            rows.append(f"{{b * k + s + 1}} 1 0.0004 {{p[0]}} {{p[1]}} {{p[2]}} {{b + 1}}")
+    with open(path, "w") as f:
+        f.write(f"ITEM: TIMESTEP\\n300\\nITEM: NUMBER OF ATOMS\\n{{len(rows)}}\\nITEM: BOX BOUNDS ff ff ff\\n"
+                "-0.04 0.04\\n-0.04 0.04\\n-0.002 0.2\\nITEM: ATOMS id type radius x y z mol\\n")
+        f.write("\\n".join(rows) + "\\n")
+print(f"INSERTED {{n}} seeds")
+print("PHASE_END settle step 100 time 0.002 ke 1e-06 fill_top 0.006")
+dump(os.path.join(v["outdir"], v["stem"] + ".fill.dump.tmp"), n)
+print("PHASE_END lift step 200 time 0.004 ke 1e-09")
+print(f"PHASE_END rest step 300 time 0.006 ke 1e-15 seeds {{keep}}")
+print("Loop time of 0.01 on 1 procs for 300 steps with 216 atoms, finish time x")
+dump(os.path.join(v["outdir"], v["stem"] + ".dump.tmp"), keep)
+print("DONE")
+'''
+
+
+def fake(tmp_path, name="fake_liggghts", body=None) -> Path:
+    p = tmp_path / name
+    p.write_text(body if body is not None else FAKE.format(python=sys.executable))
+    p.chmod(0o755)
+    return p
+
+
+def design(tmp_path, mus=(0.4, 0.5)) -> Path:
+    d = tmp_path / "design.csv"
+    d.write_text("friction_pp\n" + "\n".join(f"{m}" for m in mus) + "\n")
+    return d
+
+
+def base_args(exe, store, d, *more):
+    return ["simulate", "--engine", "liggghts", "--preset", "tiny", "--config", "rolling_model=cdt", "--design", d,
+            "--out", store, "--liggghts", exe, "--quiet", "--json", "--no-image", *more]
+
+
+def test_a_dying_pile_is_reported_and_a_rerun_runs_exactly_the_missing_piles(tmp_path, monkeypatch):
+    count = tmp_path / "count"
+    monkeypatch.setenv("FAKE_COUNT", str(count))
+    monkeypatch.setenv("FAKE_FAIL_MU", "0.5")
+    monkeypatch.setenv("FAKE_KEEP", "23")  # 1 of 24 seeds lost: more than 1 %
+    exe, store, d = fake(tmp_path), tmp_path / "runs.nc", design(tmp_path)
+    rc, out, err = run_main(base_args(exe, store, d))  # both runs in one batch: the batch is not stored
+    line = one_line(err)
+    assert rc == 2 and "run 1 replicate 0: exit 1, no dump (ERROR: fake crash" in line and "rerun the same" in line
+    assert "LIGGGHTS pile run 1 replicate 0 failed, not stored" in err  # reported when it ended
+    assert not store.exists() and sorted(count.read_text().split()) == ["0.4", "0.5"]
+    monkeypatch.delenv("FAKE_FAIL_MU")
+    rc, out, err = run_main(base_args(exe, store, d))
+    assert rc == 0, err
+    assert count.read_text().split()[2:] == ["0.5"]  # run 0's pile was kept: only run 1 ran again
+    res = json.loads(out)
+    assert res["engine"] == "liggghts" and res["runs"] == 2 and res["batches_done"] == 1
+    assert "lost_many_seeds" in err and "run 0 replicate 0 (1 seeds)" in err
+    ds = xr.open_dataset(store)
+    from jaxdem.measure.pile import PILE_ANGLE_NAMES
+
+    for name in [*PILE_ANGLE_NAMES, "seeds_on_plate", "at_rest", "simulated_time", "wall_seconds", "packing_seed",
+                 "final_sphere_position", "sphere_radius", "fill_height", "fill_level", "final_kinetic_energy"]:
+        assert name in ds, name
+    assert ds["repose_angle"].dims == ("run", "replicate") and ds["simulated_time"].dims == ("run",)
+    assert ds["seeds_lost"].values.ravel().tolist() == [1, 1] and ds["lost_many_seeds"].values.all()
+    assert (ds["seeds_on_plate"].values <= 23).all() and ds["at_rest"].values.all()
+    assert ds.attrs["engine"] == "liggghts" and ds.attrs["liggghts_version"] == "fake 0.1"
+    assert ds.attrs["liggghts_input"] == LIG.INPUT.read_text()
+    assert set(json.loads(ds.attrs["liggghts_variables"])) == LIG.input_variables()
+    assert json.loads(ds.attrs["campaign_config"])["engine"] == "liggghts"
+    # lost seeds' spheres are stored below the plate (finite, never measured)
+    assert np.isfinite(ds["final_sphere_position"].values).all() and (ds["final_sphere_position"][..., 2] == -1).any()
+    ds.close()
+    n = len(count.read_text().split())
+    rc, out2, _ = run_main(base_args(exe, store, d))  # all stored: nothing runs
+    assert rc == 0 and len(count.read_text().split()) == n and json.loads(out2)["repose_angle"] == res["repose_angle"]
+    rc, _, err = run_main(["simulate", "--preset", "tiny", "--config", "rolling_model=cdt", "--design", d, "--out",
+                           store, "--quiet"])  # jaxdem may not resume a LIGGGHTS store
+    assert rc == 2 and "engine=liggghts" in one_line(err) and "engine unset (the default, jaxdem)" in one_line(err)
+
+
+def test_a_pile_past_the_time_limit_is_killed(tmp_path):
+    pids = tmp_path / "pids"
+    exe = fake(tmp_path, "sleepy", f'#!/bin/sh\ncase "$*" in *"/dev/null"*) exit 0;; esac\necho $$ >> {pids}\n'
+                                   "exec sleep 60\n")
+    store, d = tmp_path / "runs.nc", design(tmp_path)
+    t0 = time.perf_counter()
+    rc, _, err = run_main(base_args(exe, store, d, "--liggghts-timeout", "2"))
+    line = one_line(err)
+    assert rc == 2 and time.perf_counter() - t0 < 30 and not store.exists()
+    assert "run 0 replicate 0: killed after 2 s, the time limit" in line and "run 1 replicate 0" in line
+    for pid in map(int, pids.read_text().split()):
+        with pytest.raises(ProcessLookupError):
+            os.kill(pid, 0)
+
+
+# ---- a tiny LIGGGHTS campaign -----------------------------------------------------------------------
+
+@needs_liggghts
+def test_tiny_liggghts_campaign_runs_resumes_and_survives_a_dead_pile(tmp_path, monkeypatch):
+    """Two tiny piles (friction_pp 0.4, 0.5), one batch each: the second pile's process dies (a wrapper
+    exits 1 for it), the first is stored; a rerun runs only the second; a third call runs nothing."""
+    calls, fail = tmp_path / "calls", tmp_path / "fail"
+    wrapper = fake(tmp_path, "wrapper", f'#!/bin/sh\ncase "$*" in *"/dev/null"*) exec {REAL} "$@";; esac\n'
+                                        f'echo run >> {calls}\n'
+                                        f'case "$*" in *"-var mu_pp 0.5 "*) [ -e {fail} ] && exit 1;; esac\n'
+                                        f'exec {REAL} "$@"\n')
+    fail.write_text("")
+    store, d = tmp_path / "runs.nc", design(tmp_path)
+    args = base_args(wrapper, store, d, "--batch-size", "1")
+    t0 = time.perf_counter()
+    rc, _, err = run_main(args)
+    first = time.perf_counter() - t0
+    line = one_line(err)
+    assert rc == 2 and "run 1 replicate 0: exit 1" in line and "1 other batch(es) finished" in line
+    with xr.open_dataset(store) as ds:
+        assert ds["run"].values.tolist() == [0] and ds.attrs["engine"] == "liggghts"
+        assert int(ds["seeds_on_plate"].sum()) + int(ds["seeds_lost"].sum()) <= 24
+    fail.unlink()
+    t0 = time.perf_counter()
+    rc, out, err = run_main(args)
+    second = time.perf_counter() - t0
+    assert rc == 0, err
+    assert calls.read_text().split() == ["run"] * 3  # run 0, run 1 (died), run 1 again
+    res = json.loads(out)
+    assert res["runs"] == 2 and res["engine"] == "liggghts" and res["batches_done"] == 1
+    assert all(math.isfinite(a) for a in res["repose_angle"] if a is not None)
+    rc, out2, _ = run_main(args)
+    assert rc == 0 and calls.read_text().split() == ["run"] * 3
+    assert json.loads(out2)["repose_angle"] == res["repose_angle"]
+    with xr.open_dataset(store) as ds:
+        assert ds.attrs["liggghts_version"].startswith("LIGGGHTS-PUBLIC 3.8")
+        assert (ds["pile_steps"].values > 0).all() and (ds["pile_wall_seconds"].values > 0).all()
+        assert ds["run"].values.tolist() == [0, 1] and ds["final_sphere_position"].shape[2] == 24 * 9
+    print(f"tiny LIGGGHTS piles: first call {first:.1f} s (1 pile ran), second {second:.1f} s (1 pile ran)")

@@ -242,6 +242,9 @@ def test_a_dying_pile_is_reported_and_a_rerun_runs_exactly_the_missing_piles(tmp
     assert ds["repose_angle"].dims == ("run", "replicate") and ds["simulated_time"].dims == ("run",)
     assert ds["seeds_lost"].values.ravel().tolist() == [1, 1] and ds["lost_many_seeds"].values.all()
     assert (ds["seeds_on_plate"].values <= 23).all() and ds["at_rest"].values.all()
+    D = get_preset("tiny").cylinder_diameter  # bulk density as jaxdem defines it: seed mass over the levelled fill
+    assert np.allclose(ds["bulk_density"], ds["seed_mass"] / (np.pi * D**2 / 4 * ds["fill_level"]))
+    assert (ds["cpu_seconds"].values > 0).all() and ds["cpu_seconds"].dims == ("run",)
     assert ds.attrs["engine"] == "liggghts" and ds.attrs["liggghts_version"] == "fake 0.1"
     assert ds.attrs["liggghts_input"] == LIG.INPUT.read_text()
     assert set(json.loads(ds.attrs["liggghts_variables"])) == LIG.input_variables()
@@ -310,4 +313,5 @@ def test_tiny_liggghts_campaign_runs_resumes_and_survives_a_dead_pile(tmp_path, 
         assert ds.attrs["liggghts_version"].startswith("LIGGGHTS-PUBLIC 3.8")
         assert (ds["pile_steps"].values > 0).all() and (ds["pile_wall_seconds"].values > 0).all()
         assert ds["run"].values.tolist() == [0, 1] and ds["final_sphere_position"].shape[2] == 24 * 9
+        assert (ds["bulk_density"].values > 0).all() and (ds["seed_mass"].values > 0).all()
     print(f"tiny LIGGGHTS piles: first call {first:.1f} s (1 pile ran), second {second:.1f} s (1 pile ran)")

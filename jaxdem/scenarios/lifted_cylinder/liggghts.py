@@ -712,17 +712,23 @@ def measure_pile(pile: Pile, cfg: ReposeConfig, measure_image: bool) -> dict:
                                                                           measure_image).items()}
     centres = body_centres(xyz, rad, mol)
     on_plate = int(((centres[:, 2] > -1e-3) & (np.hypot(centres[:, 0], centres[:, 1]) <= cfg.plate_extent)).sum())
-    level = np.nan
+    level, mass, template = np.nan, np.nan, _template(cfg)
     if pile.file(".fill.dump").exists():
-        xf, rf = pile_from_dump(pile.file(".fill.dump"))
-        level = fill_level(xf, rf, container_radius=0.5 * cfg.cylinder_diameter,
-                           cell=float(_template(cfg).bounding_radius))
+        xf, rf, mf = pile_from_dump(pile.file(".fill.dump"), with_bodies=True)
+        level = fill_level(xf, rf, container_radius=0.5 * cfg.cylinder_diameter, cell=float(template.bounding_radius))
+        # each body's size factor from its largest sphere: mass = density x template volume x factor^3
+        ids, inv = np.unique(mf, return_inverse=True)
+        r_max = np.zeros(len(ids))
+        np.maximum.at(r_max, inv, rf)
+        mass = float(pile.params["density"] * template.volume * np.sum((r_max / float(template.radii.max())) ** 3))
     phases, info = pile.info.get("phases", {}), pile.info
     ke = float(phases.get("rest", {}).get("ke", np.nan))
     ke_rest = rest_energy(pile.scn, pile.params["density"])
     return dict(res, xyz=xyz, rad=rad, seeds_on_plate=on_plate, seeds_lost=cfg.n_seeds - len(np.unique(mol)),
                 final_kinetic_energy=ke, at_rest=bool(ke < ke_rest), fill_height=float(info.get("fill_top", np.nan)),
-                fill_level=float(level), simulated_time=float(phases.get("rest", {}).get("time", np.nan)),
+                fill_level=float(level), seed_mass=mass,
+                bulk_density=mass / (math.pi * 0.25 * cfg.cylinder_diameter**2 * level) if level > 0 else np.nan,
+                simulated_time=float(phases.get("rest", {}).get("time", np.nan)),
                 settle_end_time=float(phases.get("settle", {}).get("time", np.nan)),
                 lift_end_time=float(phases.get("lift", {}).get("time", np.nan)), wall_s=float(info.get("wall_s", 0.0)),
                 steps=int(info.get("steps", 0)))
@@ -784,7 +790,7 @@ def simulate_repose_liggghts(
         Some piles died, wrote no dump or ran past the time limit (each reported on stderr when it ended;
         the finished piles are kept in ``pile_dir``).
     """
-    t_wall0 = time.perf_counter()
+    t_wall0, cpu0 = time.perf_counter(), _children_cpu()
     cfg = check_config(resolve_config(preset, **config_changes))
     exe = find_liggghts(liggghts)
     p = validate_parameters(params or {})
@@ -804,9 +810,14 @@ def simulate_repose_liggghts(
         _run_batch(exe, piles, jobs=jobs, timeout=timeout, progress=progress)
         measured = [measure_pile(q, cfg, measure_image) for q in piles]
         flags = [_flag_lost(q, m, cfg.n_seeds) for q, m in zip(piles, measured)]
-        return liggghts_dataset(cfg, scn, p, run_ids, int(replicates), piles, measured, flags, exe=exe,
-                                wall=time.perf_counter() - t_wall0, store_positions=store_positions,
-                                packing=packing, timeout=timeout)
+        ds = liggghts_dataset(cfg, scn, p, run_ids, int(replicates), piles, measured, flags, exe=exe,
+                              wall=time.perf_counter() - t_wall0, store_positions=store_positions, packing=packing,
+                              timeout=timeout)
+        ds["cpu_seconds"] = ("run", np.full(len(run_ids), (_children_cpu() - cpu0) / len(run_ids)), {
+            "units": "s", "long_name": "CPU time of the batch's LIGGGHTS processes / runs in batch",
+            "description": "resource.getrusage(RUSAGE_CHILDREN) user + system over the batch (piles reused from "
+                           "pile_dir cost nothing here; their pile_wall_seconds is kept)"})
+        return ds
     finally:
         if own:
             shutil.rmtree(root, ignore_errors=True)
@@ -831,6 +842,14 @@ def _run_batch(exe, piles: list, *, jobs, timeout: float, progress) -> None:
 simulate = simulate_repose_liggghts
 
 
+def _children_cpu() -> float:
+    """User + system CPU seconds of this process's finished child processes."""
+    import resource
+
+    ru = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return ru.ru_utime + ru.ru_stime
+
+
 def _cores() -> list:
     try:
         return sorted(os.sched_getaffinity(0))
@@ -842,7 +861,7 @@ def _cores() -> list:
 
 def _pile_variables(cfg, measured, flags, n_runs: int, R: int, store_positions: bool) -> dict:
     """Name -> (dims, values, attrs) of the per-pile variables, in jaxdem's layout (plus LIGGGHTS' own)."""
-    from .dataset import _angle_variables
+    from .dataset import _angle_variables, _fill_variables
 
     grid = lambda key, dtype=float: np.array([m[key] for m in measured], dtype=dtype).reshape(n_runs, R)  # noqa: E731
     res = {k: grid(k) for k in measured[0] if k not in _NOT_ANGLES}
@@ -856,10 +875,9 @@ def _pile_variables(cfg, measured, flags, n_runs: int, R: int, store_positions: 
                        {"long_name": "seeds that left the LIGGGHTS box (dropped: thermo_modify lost ignore)"}),
         "lost_many_seeds": (rr, np.array(flags, bool).reshape(n_runs, R),
                             {"long_name": f"more than {100 * LOST_SHARE:g} % of the seeds left the box"}),
-        "fill_height": (rr, grid("fill_height"), {"units": "m", "long_name": "top of the highest seed of the "
-                                                                               "settled fill in the cylinder"}),
-        "fill_level": (rr, grid("fill_level"), {"units": "m", "long_name": "levelled top of the settled fill "
-                                                                             "(jaxdem.measure.pile.fill_level)"}),
+        **_fill_variables({k: grid(f).ravel() for k, f in (("top", "fill_height"), ("level", "fill_level"),
+                                                           ("mass", "seed_mass"), ("bulk_density", "bulk_density"))},
+                          lambda a: np.asarray(a).reshape(n_runs, R)),
         "simulated_time": (("run",), grid("simulated_time").max(1), {"units": "s", "long_name": "longest pile"}),
         "settle_end_time": (("run",), grid("settle_end_time").max(1), {"units": "s"}),
         "lift_end_time": (("run",), grid("lift_end_time").max(1), {"units": "s"}),
@@ -876,7 +894,8 @@ def _pile_variables(cfg, measured, flags, n_runs: int, R: int, store_positions: 
 
 #: keys of :func:`measure_pile` that are not the measurement's names
 _NOT_ANGLES = {"xyz", "rad", "seeds_on_plate", "seeds_lost", "final_kinetic_energy", "at_rest", "fill_height",
-               "fill_level", "simulated_time", "settle_end_time", "lift_end_time", "wall_s", "steps"}
+               "fill_level", "seed_mass", "bulk_density", "simulated_time", "settle_end_time", "lift_end_time",
+               "wall_s", "steps"}
 
 
 def _positions(cfg, measured, n_runs: int, R: int) -> dict:

@@ -107,7 +107,11 @@ def test_a_toy_scenario_runs_through_run_campaign_by_name(registered, tmp_path):
 def test_unknown_scenario_and_engine_are_clear_errors(registered, tmp_path):
     with pytest.raises(ValueError, match=r"unknown scenario 'dorp': known \[.*'drop'.*'lifted_cylinder'"):
         run_campaign("dorp", {"density": [1000.0]}, tmp_path / "x.nc")
-    with pytest.raises(ValueError, match=r"unknown engine 'liggghts': known \['jaxdem'\]"):
+    with pytest.raises(ValueError, match=r"unknown engine 'lammps': known \['jaxdem', 'liggghts'\]"):
+        run_campaign("drop", {"density": [1000.0]}, tmp_path / "x.nc", engine="lammps")
+    # the LIGGGHTS engine runs only scenarios with a LIGGGHTS twin (refused before anything runs)
+    with pytest.raises(ValueError, match=r"scenario 'drop' has no LIGGGHTS twin: engine 'liggghts' runs "
+                                         r"\['lifted_cylinder'\]"):
         run_campaign("drop", {"density": [1000.0]}, tmp_path / "x.nc", engine="liggghts")
     assert not (tmp_path / "x.nc").exists()
 

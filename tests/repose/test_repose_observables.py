@@ -123,21 +123,27 @@ def test_discharge_curve_on_the_fixed_grid(tiny_run):
     cfg, _, ds = tiny_run
     h = ds["lift_height"].values
     np.testing.assert_allclose(np.diff(h), DISCHARGE_STEP, rtol=1e-6)
-    assert h[0] == 0 and h[-1] <= float(ds["final_lift_height"][0]) + 1e-9
+    # lift height = lift_speed x time since the lift began, to the end of the run (the rest included)
+    since_lift = float(ds["simulated_time"][0] - ds["settle_end_time"][0])
+    assert h[0] == 0 and since_lift * cfg.lift_speed - DISCHARGE_STEP - 1e-6 <= h[-1] <= since_lift * cfg.lift_speed
     # the lift ran until the rim was lift_clearance above the highest fill of the batch
-    assert float(ds["final_lift_height"][0]) == pytest.approx(float(ds["fill_height"].max()) + cfg.lift_clearance,
-                                                              abs=cfg.lift_speed * float(ds.attrs["dt"]) * 1.01)
+    H = float(ds["final_lift_height"][0])
+    assert H == pytest.approx(float(ds["fill_height"].max()) + cfg.lift_clearance,
+                              abs=cfg.lift_speed * float(ds.attrs["dt"]) * 1.01)
     f = ds["discharge_fraction"].values
     assert np.all((f >= 0) & (f <= 1)) and np.all(f[..., 0] == 0)  # all inside the cylinder before the lift
-    np.testing.assert_allclose(f[..., -1], ds["outside_fraction_lift_end"].values, atol=0.05)
+    at_lift_end = np.array([np.interp(H, h, c) for c in f.reshape(-1, len(h))]).reshape(f.shape[:2])
+    np.testing.assert_allclose(at_lift_end, ds["outside_fraction_lift_end"].values, atol=0.1)
     final = ds["outside_fraction"].values
     assert np.all(final > 0)
+    np.testing.assert_allclose(f[..., -1], final, atol=0.05)  # the curve ends at the final pile
     h50, h90 = ds["discharge_height_50"].values, ds["discharge_height_90"].values
-    assert np.all((0 < h50) & (h50 <= h90) & (h90 <= float(ds["final_lift_height"][0]) + 1e-12))
-    # h50: where the stored curve first reaches half the final outside fraction (grid resolution)
-    for i in range(ds.sizes["run"]):
-        k = int(np.argmax(f[i, 0] >= 0.5 * final[i, 0]))
-        assert h[k] - DISCHARGE_STEP - 1e-9 <= h50[i, 0] <= h[k] + 1e-9
+    assert np.all((0 < h50) & (h50 <= h90) & (h90 <= h[-1] + DISCHARGE_STEP))
+    # where the stored curve first reaches the share of the final outside fraction (grid resolution)
+    for share, hq in ((0.5, h50), (0.9, h90)):
+        for i in range(ds.sizes["run"]):
+            k = int(np.argmax(f[i, 0] >= share * final[i, 0]))
+            assert h[k] - DISCHARGE_STEP - 1e-9 <= hq[i, 0] <= h[k] + DISCHARGE_STEP + 1e-9
 
 
 def test_pile_shape_and_cost(tiny_run):
@@ -161,10 +167,13 @@ def test_discharge_sampling_leaves_the_physics_bit_identical(tiny_run):
         runs[how] = (np.asarray(state.pos), scn)
     np.testing.assert_array_equal(runs["sampled"][0], runs["plain"][0])
     scn = runs["sampled"][1]
-    lift = np.array([s[2] for s in scn.samples if s[0] == "lift"])
-    assert lift[0] == 0 and np.all(np.diff(lift) <= DISCHARGE_STEP * (1 + 1e-6))
+    h = np.array([s[2] for s in scn.samples])
+    assert h[0] == 0 and np.all(np.diff(h) > 0) and np.all(np.diff(h) <= DISCHARGE_STEP * (1 + 1e-6))
     chunk_lift = cfg.chunk_steps * scn.dt * cfg.lift_speed
-    assert len(lift) > lift[-1] / chunk_lift + 1  # finer than the chunks (tiny: ~2 mm of lift a chunk)
+    assert len(h) > h[-1] / chunk_lift + 1  # finer than the chunks (tiny: ~2 mm of lift a chunk)
+    # during the lift the lift height is the rim's height
+    lift = [s for s in scn.samples if s[0] == "lift"]
+    np.testing.assert_allclose([s[2] for s in lift], [s[3] for s in lift], atol=1e-5)  # the rim: float32 sums
     # the same final piles as simulate_repose's
     np.testing.assert_allclose(
         np.asarray(scn.sim.sphere_positions(state)).reshape(ds["final_sphere_position"].shape),

@@ -24,9 +24,9 @@ from .parameters import validate_parameters
 
 __all__ = ["LiftedCylinderBatch", "build_scenario", "phase_protocol", "time_step", "fill_of", "DISCHARGE_STEP"]
 
-#: lift-height step (m) of the discharge curve: during the lift the outside fraction is sampled at least
-#: this often (a chunk is run as equal sub-chunks: the same steps, the same state), and the curve is
-#: stored at multiples of it
+#: lift-height step (m) of the discharge curve: from the start of the lift the outside fraction is sampled
+#: at least this often (a chunk is run as equal sub-chunks: the same steps, the same state), and the curve
+#: is stored at multiples of it
 DISCHARGE_STEP = 1e-3
 #: the cylinder's index in ``State.wall_offset`` (the plate first: planes before cylinders, WALL_KINDS order)
 _CYLINDER_WALL = 1
@@ -125,9 +125,12 @@ class LiftedCylinderBatch(ProtocolBatch):
     packing plus a seed; ``col_height`` the cylinder's wall height, ``reach`` the half width of the cell
     grid (m); ``ke_max`` (J, per copy) the blow-up threshold; ``fill`` the settled fill
     (:func:`fill_of`, set when the cylinder starts to move); ``samples`` the discharge record, from the
-    moment the cylinder starts to move: ``(phase, step, lift height m, outside fraction (B,))`` at the
-    start of the lift, after every sub-chunk of the lift (at most :data:`DISCHARGE_STEP` of lift apart)
-    and after every chunk of the rest (:func:`jaxdem.measure.fill.outside_fraction`).
+    moment the cylinder starts to move: ``(phase, step, lift height m, rim height m, outside fraction
+    (B,))`` (:func:`jaxdem.measure.fill.outside_fraction`) at the start of the lift and after every
+    sub-chunk of the lift and the rest (at most :data:`DISCHARGE_STEP` of lift height apart).  The lift
+    height is ``lift_speed x time since the lift began``: the rim's height during the lift, and in the
+    rest phase the height the rim would have had it kept rising (it has cleared the fill and touches no
+    seed, so the seeds flow out as if it did); the rim height is the cylinder's actual offset.
     """
 
     cfg: ReposeConfig
@@ -169,20 +172,21 @@ class LiftedCylinderBatch(ProtocolBatch):
         step = int(np.asarray(state.step)[0])
         if self.samples and self.samples[-1][1] == step:
             return
-        lift = float(np.asarray(state.wall_offset)[0, _CYLINDER_WALL, 2])
+        lift = self.cfg.lift_speed * self.dt * (step - self.samples[0][1]) if self.samples else 0.0
+        rim = float(np.asarray(state.wall_offset)[0, _CYLINDER_WALL, 2])
         frac = outside_fraction(np.asarray(state.pos), np.asarray(self.bodies.volume), 0.5 * self.cfg.cylinder_diameter)
-        self.samples.append((phase, step, lift, frac))
+        self.samples.append((phase, step, lift, rim, frac))
 
     def advance(self, state, params, n_steps: int, phase: Phase):
-        """One chunk; once the cylinder has moved, the discharge sample after it, and while the cylinder
-        moves after each of the equal sub-chunks that keep the samples at most :data:`DISCHARGE_STEP` of
-        lift apart.  The sub-chunks are the same steps of the same compiled loop, so the state is the one
-        chunk's bit for bit; if a capacity overflow regrows the neighbour list inside the chunk (the
-        regrowth repeats a sub-chunk, not the chunk), the chunk is run again as one and only its end is
-        sampled, so the physics stays that of the default :meth:`ProtocolBatch.advance`."""
+        """One chunk; once the cylinder has moved (lift and rest), the discharge samples after each of the
+        equal sub-chunks that keep them at most :data:`DISCHARGE_STEP` of lift height apart.  The sub-chunks
+        are the same steps of the same compiled loop, so the state is the one chunk's bit for bit; if a
+        capacity overflow regrows the neighbour list inside the chunk (the regrowth repeats a sub-chunk,
+        not the chunk), the chunk is run again as one and only its end is sampled, so the physics stays
+        that of the default :meth:`ProtocolBatch.advance`."""
         if self.fill is None:  # settling inside the cylinder: nothing leaves it
             return super().advance(state, params, n_steps, phase)
-        pieces = math.ceil(n_steps * abs(phase.cylinder_speed) * self.dt / DISCHARGE_STEP - 1e-9)
+        pieces = math.ceil(n_steps * self.cfg.lift_speed * self.dt / DISCHARGE_STEP - 1e-9)
         if pieces <= 1:
             new = super().advance(state, params, n_steps, phase)
             self.record(new, phase.name)

@@ -124,45 +124,45 @@ def discharge_variables(scn: LiftedCylinderBatch, final_fraction) -> tuple:
     -------
     (dict, dict)
         Variables name -> (dims, values, attrs) and coords (``lift_height``: multiples of
-        :data:`~jaxdem.scenarios.lifted_cylinder.build.DISCHARGE_STEP` up to the final lift height, m);
-        empty where nothing was sampled (no lift).
+        :data:`~jaxdem.scenarios.lifted_cylinder.build.DISCHARGE_STEP` up to the last sample, m); empty
+        where nothing was sampled (no lift).
     """
-    lift = [s for s in scn.samples if s[0] == "lift"]
-    if not lift:
+    if not scn.samples:
         return {}, {}
     n_runs, R = scn.n_runs, scn.replicates
-    h_all = np.array([s[2] for s in scn.samples])
-    f_all = np.stack([s[3] for s in scn.samples])  # (K, B)
-    h_lift, f_lift = np.array([s[2] for s in lift]), np.stack([s[3] for s in lift])
-    grid = lift_grid(h_lift[-1], DISCHARGE_STEP)
-    curve = discharge_curve(h_lift, f_lift, grid).reshape(n_runs, R, len(grid))
+    h = np.array([s[2] for s in scn.samples])
+    f = np.stack([s[4] for s in scn.samples])  # (K, B)
+    lift_end = max(i for i, s in enumerate(scn.samples) if s[0] == "lift")
+    grid = lift_grid(h[-1], DISCHARGE_STEP)
+    curve = discharge_curve(h, f, grid).reshape(n_runs, R, len(grid))
     frac = {"units": "1"}
     what = "mass share of the seeds whose centre lies outside the cylinder's inner radius"
     data = {
         "discharge_fraction": (("run", "replicate", "lift_height"), curve, {
-            **frac, "long_name": f"discharge curve: {what}, against the lift height of the cylinder's bottom rim",
-            "description": "sampled after every sub-chunk of the lift (at most lift_height's step apart), "
-                           "interpolated linearly onto lift_height; NaN above the run's final_lift_height. "
-                           "After the lift the rim stays at final_lift_height while the rest phase runs: "
-                           "outside_fraction_lift_end -> outside_fraction is that last, vertical part"}),
-        "outside_fraction_lift_end": (("run", "replicate"), f_lift[-1].reshape(n_runs, R),
+            **frac, "long_name": f"discharge curve: {what}, against the lift height",
+            "description": "sampled at least every lift_height step from the start of the lift to the end of the "
+                           "run, interpolated linearly; lift height = lift_speed x time since the lift began: "
+                           "the rim's height up to final_lift_height, then (rest phase, the rim held above the "
+                           "fill) the height it would have had it kept rising; NaN after the run's end"}),
+        "outside_fraction_lift_end": (("run", "replicate"), f[lift_end].reshape(n_runs, R),
                                       {**frac, "long_name": f"{what}, at the end of the lift"}),
         "outside_fraction": (("run", "replicate"), np.asarray(final_fraction, float).reshape(n_runs, R),
                              {**frac, "long_name": f"{what}, final pile (end of the rest phase)"}),
-        "final_lift_height": (("run",), np.full(n_runs, float(h_lift[-1])),
-                              {"units": "m", "long_name": "lift height of the rim at the end of the lift (the "
+        "final_lift_height": (("run",), np.full(n_runs, float(scn.samples[lift_end][3])),
+                              {"units": "m", "long_name": "height of the cylinder's rim at the end of the lift (the "
                                                           "batch's highest fill + lift_clearance)"}),
     }
     for share in DISCHARGE_SHARES:
         pc = round(100 * share)
         data[f"discharge_height_{pc}"] = (
-            ("run", "replicate"), discharge_height(h_all, f_all, final_fraction, share).reshape(n_runs, R),
-            {"units": "m", "long_name": f"lift height at which the outside fraction reaches {pc} % of its final "
-                                        "value (outside_fraction)",
-             "description": "first crossing, linear between samples; reached only in the rest phase: "
-                            "final_lift_height; NaN where nothing left the footprint"})
+            ("run", "replicate"), discharge_height(h, f, final_fraction, share).reshape(n_runs, R),
+            {"units": "m", "long_name": f"lift height at which the outside fraction first reaches {pc} % of its "
+                                        "final value (outside_fraction)",
+             "description": "linear between samples, on the lift_height axis of discharge_fraction (above "
+                            "final_lift_height: reached in the rest phase); NaN where nothing left the footprint"})
     coords = {"lift_height": ("lift_height", grid, {
-        "units": "m", "long_name": "lift height of the cylinder's bottom rim above the plate"})}
+        "units": "m", "long_name": "lift height: lift_speed x time since the lift began (the rim's height above the "
+                                   "plate during the lift)"})}
     return data, coords
 
 

@@ -117,8 +117,9 @@ def test_refusals_name_the_field(monkeypatch):
         LIG.check_config(get_preset("tiny"))  # edem, the default
     assert "rolling_model=edem" in str(e.value) and "--config rolling_model=cdt" in str(e.value)
     assert "\n" not in str(e.value)
-    with pytest.raises(ValueError, match="template='cube'"):
-        LIG.check_config(tiny(template="cube"))
+    for template in ("cube", "sphere:0.0008"):
+        with pytest.raises(ValueError, match=f"^template='{template}' cannot be expressed in the LIGGGHTS input"):
+            LIG.check_config(tiny(template=template))
     # a field the input does not express must keep its default
     monkeypatch.setattr(LIG, "EXPRESSED", LIG.EXPRESSED - {"generation_height"})
     LIG.check_config(tiny())

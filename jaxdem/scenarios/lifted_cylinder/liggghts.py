@@ -176,7 +176,7 @@ def check_config(cfg: ReposeConfig) -> ReposeConfig:
 
     ``rolling_model`` must be one of :data:`ROLLING` (``edem``, jaxdem's default, is refused with the
     suggestion ``--config rolling_model=cdt``); every field outside :data:`EXPRESSED` must keep its
-    default; ``template`` must be ``green_onion_seed`` or ``sphere:<radius m>``.
+    default; ``template`` must be ``green_onion_seed`` (LIGGGHTS refuses a one-sphere multisphere).
     """
     if cfg.rolling_model == "edem":
         raise ValueError("rolling_model=edem (the default) has no LIGGGHTS equivalent: use --config rolling_model=cdt "
@@ -187,9 +187,9 @@ def check_config(cfg: ReposeConfig) -> ReposeConfig:
         if f.name not in EXPRESSED and f.default is not dataclasses.MISSING and getattr(cfg, f.name) != f.default:
             raise ValueError(f"{f.name}={getattr(cfg, f.name)!r} cannot be expressed in the LIGGGHTS input: "
                              f"leave it at its default ({f.default!r}) with --engine liggghts")
-    if not (cfg.template == "green_onion_seed" or cfg.template.startswith("sphere:")):
-        raise ValueError(f"template={cfg.template!r} cannot be expressed in the LIGGGHTS input: "
-                         "allowed green_onion_seed or sphere:<radius m>")
+    if cfg.template != "green_onion_seed":  # LIGGGHTS refuses a one-sphere multisphere template
+        raise ValueError(f"template={cfg.template!r} cannot be expressed in the LIGGGHTS input (fix "
+                         "particletemplate/multisphere needs several spheres): allowed green_onion_seed")
     return cfg
 
 

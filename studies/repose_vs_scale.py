@@ -1,5 +1,8 @@
 """Repose angle vs seed count and cylinder diameter at the paper's optimum, and `reduced` vs `paper`.
 
+(The study of scatter, effects and information per CPU-hour against pile size, with every observable of
+the run, is ``studies/pile_scale.py``, issue #20; this script stays for the angle-only scale series.)
+
 At the paper's calibrated optimum (S5 friction_pw 0.310, S6 friction_pp 0.424, S7 rolling_friction_pp
 0.085; other parameters at the defaults of :mod:`jaxdem.scenarios.lifted_cylinder`):
 

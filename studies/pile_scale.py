@@ -1,0 +1,737 @@
+"""Which pile carries the parameters: scatter, effects and information per CPU-hour against pile size
+(issue #20, item 2: jaxdem; LIGGGHTS, item 3, is not in this script).
+
+Design
+------
+* Sizes ``--sizes`` (default 250 1000 2000 seeds; 500 optional).  At each size the cylinder diameter is
+  chosen so that the settled fill is 1.5 D: ``D = fill_diameter(n, packing=phi(n))``, ``phi(n)`` the packing
+  fraction that settled seeds reach at that size (:func:`settled_packing`: a line in ln n through the
+  fractions measured by ``studies/repose_vs_scale.py``, ``--fill-packing N:PHI`` sets one).  The one
+  ``SETTLED_PACKING`` = 0.26 of the presets is that of 250 seeds: with it 2000 seeds filled only 1.28 D.
+  The report gives the ratio reached (``fill_height / D`` and ``fill_level / D``).
+* Settings (:func:`settings`): the paper optimum (friction_pw 0.310, friction_pp 0.424, rolling_friction_pp
+  0.085; the six other parameters at the Plackett-Burman centre, :func:`inference.virtual.lab.default_truth`)
+  and, one at a time, the PB low and high levels (:func:`inference.virtual.lab.pb_factors`, the levels of the
+  paper's Table 2) of friction_pw, friction_pp and rolling_friction_pp, the other two at the optimum: 7
+  settings (``--settings`` runs a subset).
+* ``--packings`` packings per setting (default 6).  ``--packing shared`` (default): packing r is the same for
+  every setting (and both rolling models) of a size, common random numbers; ``per_run``: every pile its own.
+* Rolling models: ``edem`` at every size, ``cdt`` (to compare with LIGGGHTS) at ``--cdt-sizes`` (default
+  250 2000).
+* The rest of the configuration is ``--preset-base`` (default ``reduced``: stiffness 0.1, dt 40 % Rayleigh;
+  at 2000 seeds it is ``medium`` but for the diameter).
+
+Stages (``--stage``)
+--------------------
+``plan`` (default) prints the stores, piles and an estimated CPU cost and runs nothing; ``run`` runs every
+store: one resumable campaign store per size x model (``<out>/stores/n<N>_<model>_D<mm>mm.nc``,
+:func:`jaxdem.campaigns.run.run_campaign`; a rerun skips the finished batches, ``Ctrl-C`` keeps them),
+``--workers N`` on an embedded Dask cluster of N worker processes (one batch each at a time);
+``report`` reads the stores (whatever is finished) and writes ``<out>/report.md``, ``analysis.nc``, CSVs and
+plots; ``all`` runs, then reports.
+
+Analysis (``report``), per size x model and observable (:data:`OBSERVABLES`, from the runs Dataset): per
+setting n, mean, s.d., s.e.; the pooled within-setting s.d. (the packing noise); each parameter's effect
+(mean at its PB high minus at its low) with its s.e. from the paired differences over the shared packings
+(and the s.e. independent packings would give) and the effect-to-noise ratio ``|effect| / s.e.`` (the
+parameter ACTS where it exceeds 2); the correlations between observables (of the residuals from the
+setting means) and their joint covariance; process CPU seconds per pile (``cpu_seconds`` of the stores,
+``time.process_time`` of the simulating process, compilation of the first batch of a process included);
+information per CPU-hour ``3600 effect^2 / (variance x CPU s per pile)`` per observable and jointly
+``3600 e' S^-1 e / CPU s`` (S the joint covariance: angle, height and base radius are tied by geometry,
+so their information is not added up as if independent); and common random numbers: the correlation
+between two settings on the same packing, the variance share of the packing, and the ratio of the
+paired to the independent s.e. of an effect.
+
+Commands (the study is several machine-hours at 2000 seeds: run it in the background, nice'd, a size at a
+time, committing each finished size)::
+
+    python studies/pile_scale.py --stage plan
+    nice python studies/pile_scale.py --stage run --sizes 250 --workers 2
+    nice python studies/pile_scale.py --stage run --sizes 1000 --workers 2
+    nice python studies/pile_scale.py --stage run --sizes 2000 --workers 2
+    python studies/pile_scale.py --stage report --out studies/out/pile_scale --report-dir studies/results/pile_scale
+"""
+from __future__ import annotations
+
+import argparse
+import datetime as _dt
+import math
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import xarray as xr
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+#: the calibrated factors varied one at a time (the paper's S5, S6, S7)
+FACTORS = ("friction_pw", "friction_pp", "rolling_friction_pp")
+#: the observables analysed (name -> short label); units come from the stores
+OBSERVABLES = {
+    "repose_angle": "angle, geometric",
+    "repose_angle_image": "angle, image",
+    "repose_angle_silhouette": "angle, silhouette",
+    "pile_height": "pile height",
+    "pile_base_radius": "base radius",
+    "bulk_density": "bulk density",
+    "outside_fraction": "outside fraction",
+    "discharge_height_50": "discharge height 50 %",
+    "discharge_height_90": "discharge height 90 %",
+}
+#: the observables tied by the cone's geometry (their information is added up with their joint covariance)
+GEOMETRY = ("repose_angle", "pile_height", "pile_base_radius")
+#: settled packing fraction measured at n seeds in the 1.5 D cylinder of ``fill_diameter(n)`` (phi = 0.26 x
+#: 1.5 / fill_height_D of studies/results/repose_vs_scale/report.md: 1.584, 1.489, 1.428, 1.278 D)
+MEASURED_PACKING = {100: 0.246, 250: 0.262, 500: 0.273, 2000: 0.305}
+#: core-seconds per pile measured for the issue (reduced stiffness, 2-core CPU): 45 at 250, 554 at 2000 seeds
+COST_POINTS = {250: 45.0, 2000: 554.0}
+
+
+# ---------------------------------------------------------------------------------------------------
+# design
+# ---------------------------------------------------------------------------------------------------
+
+
+def settled_packing(n: int, overrides: dict | None = None) -> float:
+    """Packing fraction of ``n`` settled seeds: ``overrides[n]`` if given, else the least-squares line in
+    ln n through :data:`MEASURED_PACKING` (extrapolated outside 100-2000)."""
+    if overrides and int(n) in overrides:
+        return float(overrides[int(n)])
+    x = np.log(np.array(list(MEASURED_PACKING), float))
+    b, a = np.polyfit(x, np.array(list(MEASURED_PACKING.values())), 1)
+    return float(a + b * math.log(n))
+
+
+def settings(names=None) -> list[dict]:
+    """The study's settings: ``{"setting", "factor", "level", "params"}`` (all nine parameters, SI).
+
+    ``optimum`` (factor None) and ``<factor>_low`` / ``<factor>_high`` for each of :data:`FACTORS`;
+    ``names`` a subset (in this order; unknown names: ValueError)."""
+    from inference.virtual.lab import default_truth, pb_factors
+
+    opt = default_truth().values
+    box = {f.name: f for f in pb_factors()}
+    out = [{"setting": "optimum", "factor": None, "level": None, "params": dict(opt)}]
+    for f in FACTORS:
+        for level in ("low", "high"):
+            out.append({"setting": f"{f}_{level}", "factor": f, "level": level,
+                        "params": {**opt, f: float(getattr(box[f], level))}})
+    if names:
+        known = [s["setting"] for s in out]
+        bad = [n for n in names if n not in known]
+        if bad:
+            raise ValueError(f"unknown setting(s) {bad}; allowed: {known}")
+        out = [s for s in out if s["setting"] in names]
+    return out
+
+
+def design_frame(chosen: list[dict]) -> pd.DataFrame:
+    """The campaign design: run id = the setting's index in :func:`settings` (stable under ``--settings``)."""
+    index = {s["setting"]: i for i, s in enumerate(settings())}
+    rows = [{"run": index[s["setting"]], **s["params"]} for s in chosen]
+    return pd.DataFrame(rows)
+
+
+@dataclass(frozen=True)
+class Job:
+    """One store: ``n_seeds``, rolling ``model``, its configuration, ``packing_fraction`` used and path."""
+
+    n_seeds: int
+    model: str
+    cfg: object
+    packing_fraction: float
+    store: Path
+
+
+def plan(a) -> list[Job]:
+    """The stores of the study (sizes ascending, edem before cdt)."""
+    from jaxdem.scenarios.lifted_cylinder.config import fill_diameter, get_preset
+
+    base = get_preset(a.preset_base, **a.config)
+    jobs = []
+    for n in sorted(set(a.sizes)):
+        phi = settled_packing(n, a.fill_packing)
+        D = round(fill_diameter(n, packing=phi), 4)
+        for model in ("edem", "cdt"):
+            if model == "cdt" and n not in a.cdt_sizes:
+                continue
+            cfg = base.replace(name=f"{base.name}_n{n}", n_seeds=int(n), cylinder_diameter=D, rolling_model=model)
+            jobs.append(Job(int(n), model, cfg, phi, Path(a.out) / "stores" / f"n{n}_{model}_D{D * 1e3:.1f}mm.nc"))
+    return jobs
+
+
+def estimated_core_seconds(n: int) -> float:
+    """Core-seconds per pile at ``n`` seeds (power law through :data:`COST_POINTS`; reduced stiffness)."""
+    (n0, c0), (n1, c1) = sorted(COST_POINTS.items())
+    k = math.log(c1 / c0) / math.log(n1 / n0)
+    return c0 * (n / n0) ** k
+
+
+def print_plan(jobs, a) -> None:
+    n_set = len(settings(a.settings))
+    total = 0.0
+    print(f"pile-scale study: {n_set} settings x {a.packings} packings ({a.packing}) per store, base preset "
+          f"{a.preset_base}")
+    for j in jobs:
+        piles = n_set * a.packings
+        cost = piles * estimated_core_seconds(j.n_seeds)
+        total += cost
+        print(f"  n={j.n_seeds:5d} {j.model:5s} D={j.cfg.cylinder_diameter * 1e3:5.1f} mm "
+              f"(phi {j.packing_fraction:.3f}) {piles:3d} piles ~{cost / 3600:5.1f} core-h  {j.store}")
+    print(f"  total ~{total / 3600:.1f} core-hours (~{total / 3600 / max(1, a.workers):.1f} h on {max(1, a.workers)} "
+          "workers; estimated from 45 / 554 core-s per pile at 250 / 2000 seeds, reduced stiffness)")
+
+
+# ---------------------------------------------------------------------------------------------------
+# run
+# ---------------------------------------------------------------------------------------------------
+
+
+def run_stores(jobs, a) -> None:
+    """Run (or resume) every store; one embedded Dask cluster for all with ``--workers`` > 1."""
+    import contextlib
+
+    from jaxdem.campaigns.compile_cache import enable_compilation_cache
+    from jaxdem.campaigns.dask import resolve_client
+    from jaxdem.campaigns.run import run_campaign
+
+    enable_compilation_cache()
+    design = design_frame(settings(a.settings))
+    batch = a.batch_size or max(1, 8 // a.packings)
+    ctx = resolve_client("local", a.workers) if a.workers > 1 else contextlib.nullcontext(None)
+    with ctx as client:
+        for j in jobs:
+            j.store.parent.mkdir(parents=True, exist_ok=True)
+            t0, c0 = time.perf_counter(), time.process_time()
+            print(f"[{_dt.datetime.now():%H:%M:%S}] n={j.n_seeds} {j.model}: {len(design)} settings x {a.packings} "
+                  f"packings -> {j.store}", flush=True)
+            ds = run_campaign("lifted_cylinder", design, j.store, preset=j.cfg, replicates=a.packings, seed=a.seed,
+                              batch_size=batch, quiet=a.quiet, client=client,
+                              options={"packing": a.packing, "measure_image": True})
+            print(f"  done: {ds.sizes['run']} runs, {time.perf_counter() - t0:.0f} s wall, "
+                  f"{time.process_time() - c0:.0f} s CPU in this process", flush=True)
+
+
+# ---------------------------------------------------------------------------------------------------
+# analysis
+# ---------------------------------------------------------------------------------------------------
+
+
+def load_store(j: Job) -> xr.Dataset | None:
+    """The store of ``j`` (None if not run yet)."""
+    if not j.store.exists():
+        return None
+    with xr.open_dataset(j.store) as ds:
+        return ds.load()
+
+
+def pile_table(ds: xr.Dataset, j: Job) -> pd.DataFrame:
+    """One row per pile: size, model, setting, packing, the observables; settings matched to the run ids and
+    checked against their parameters."""
+    known = settings()
+    rows = []
+    for i, run in enumerate(ds["run"].values):
+        s = known[int(run)]
+        for p in FACTORS:
+            if not np.isclose(float(ds[p].values[i]), s["params"][p]):
+                raise ValueError(f"{j.store}: run {run} has {p}={float(ds[p].values[i])}, not the {s['setting']} "
+                                 f"setting's {s['params'][p]}")
+        for r in range(ds.sizes["replicate"]):
+            row = {"n_seeds": j.n_seeds, "model": j.model, "setting": s["setting"], "factor": s["factor"],
+                   "level": s["level"], "packing": int(ds["packing_seed"].values[i, r])}
+            for q in OBSERVABLES:
+                row[q] = float(ds[q].values[i, r]) if q in ds else np.nan
+            for q in ("fill_height", "fill_level"):
+                row[q] = float(ds[q].values[i, r]) if q in ds else np.nan
+            rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def units_of(ds: xr.Dataset) -> dict:
+    return {q: str(ds[q].attrs.get("units", "")) if q in ds else "" for q in OBSERVABLES}
+
+
+def cost_of(ds: xr.Dataset) -> dict:
+    """CPU (and wall) seconds per pile of a store: ``cpu_seconds`` summed / piles (``wall_seconds`` for stores
+    without it), and the largest and smallest batch's per-pile value (the first batch of a process compiles)."""
+    piles = ds.sizes["run"] * ds.sizes["replicate"]
+    src = "cpu_seconds" if "cpu_seconds" in ds else "wall_seconds"
+    per_run = ds[src].values.astype(float)
+    per_pile = per_run / ds.sizes["replicate"]
+    return {"piles": int(piles), "cpu_source": src, "cpu_s_per_pile": float(per_run.sum() / piles),
+            "cpu_s_per_pile_min": float(per_pile.min()), "cpu_s_per_pile_max": float(per_pile.max()),
+            "wall_s_per_pile": float(ds["wall_seconds"].values.sum() / piles),
+            "cpu_hours": float(per_run.sum() / 3600)}
+
+
+def _sd(v) -> float:
+    v = np.asarray(v, float)
+    v = v[np.isfinite(v)]
+    return float(np.std(v, ddof=1)) if v.size > 1 else np.nan
+
+
+def setting_stats(piles: pd.DataFrame) -> pd.DataFrame:
+    """n, mean, s.d., s.e. per size, model, setting and observable."""
+    rows = []
+    for (n, m, s), g in piles.groupby(["n_seeds", "model", "setting"], sort=False):
+        for q in OBSERVABLES:
+            v = g[q].to_numpy(float)
+            k = int(np.isfinite(v).sum())
+            sd = _sd(v)
+            rows.append({"n_seeds": n, "model": m, "setting": s, "observable": q, "n": k,
+                         "mean": float(np.nanmean(v)) if k else np.nan, "sd": sd,
+                         "se": sd / math.sqrt(k) if k > 1 else np.nan})
+    return pd.DataFrame(rows)
+
+
+def residuals(g: pd.DataFrame, names) -> pd.DataFrame:
+    """The observables ``names`` of the piles ``g`` minus their setting's mean (the packing noise)."""
+    return g[list(names)] - g.groupby("setting")[list(names)].transform("mean")
+
+
+def noise(g: pd.DataFrame) -> dict:
+    """Pooled within-setting variance per observable (dof: piles - settings, finite values only)."""
+    out = {}
+    res = residuals(g, OBSERVABLES)
+    for q in OBSERVABLES:
+        ok = np.isfinite(g[q].to_numpy(float))
+        dof = int(ok.sum()) - int(g.loc[ok, "setting"].nunique())
+        out[q] = (float(np.nansum(res[q].to_numpy(float) ** 2) / dof) if dof > 0 else np.nan, dof)
+    return out
+
+
+def packing_share(g: pd.DataFrame, q: str) -> float:
+    """Share of the noise variance that is the packing's (same for every setting): two-way ANOVA
+    (setting + packing, no interaction) on the complete packings; ``(var_pack) / (var_pack + var_resid)``."""
+    t = g.pivot_table(index="packing", columns="setting", values=q, aggfunc="mean").dropna()
+    P, S = t.shape
+    if P < 2 or S < 2:
+        return np.nan
+    y = t.to_numpy(float)
+    resid = y - y.mean(1, keepdims=True) - y.mean(0, keepdims=True) + y.mean()
+    ms_res = float((resid**2).sum() / ((P - 1) * (S - 1)))
+    ms_pack = float(S * ((y.mean(1) - y.mean()) ** 2).sum() / (P - 1))
+    var_pack = max(0.0, (ms_pack - ms_res) / S)
+    tot = var_pack + ms_res
+    return var_pack / tot if tot > 0 else np.nan
+
+
+def effect_row(g: pd.DataFrame, factor: str, q: str, var: float, cpu: float) -> dict | None:
+    """One parameter's effect on one observable: high - low over the shared packings."""
+    hi = g[g.setting == f"{factor}_high"].set_index("packing")[q]
+    lo = g[g.setting == f"{factor}_low"].set_index("packing")[q]
+    if hi.empty or lo.empty:
+        return None
+    e = float(np.nanmean(hi) - np.nanmean(lo))
+    se_ind = math.sqrt(_sd(hi) ** 2 / max(1, hi.notna().sum()) + _sd(lo) ** 2 / max(1, lo.notna().sum()))
+    pair = pd.concat([hi.rename("hi"), lo.rename("lo")], axis=1).dropna()
+    d = (pair.hi - pair.lo).to_numpy(float)
+    se_pair = _sd(d) / math.sqrt(len(d)) if len(d) > 1 else np.nan
+    rho = float(np.corrcoef(pair.hi, pair.lo)[0, 1]) if len(d) > 2 and _sd(pair.hi) > 0 and _sd(pair.lo) > 0 \
+        else np.nan
+    var_d = _sd(d) ** 2 if len(d) > 1 else np.nan
+    se = se_pair if np.isfinite(se_pair) else se_ind
+    return {"factor": factor, "observable": q, "effect": e, "se_paired": se_pair, "se_independent": se_ind,
+            "crn_correlation": rho, "se_ratio": se_pair / se_ind if se_ind > 0 else np.nan,
+            "effect_to_noise": abs(e) / se if se > 0 else np.nan,
+            "effect_per_sd": abs(e) / math.sqrt(var) if var > 0 else np.nan,
+            "acts": bool(se > 0 and abs(e) > 2 * se),
+            "info_per_cpu_hour": 3600 * e**2 / (var * cpu) if var > 0 and cpu > 0 else np.nan,
+            "info_crn_per_cpu_hour": 3600 * e**2 / (0.5 * var_d * cpu) if var_d > 0 and cpu > 0 else np.nan}
+
+
+def joint_information(g: pd.DataFrame, names, cpu: float) -> tuple[dict, pd.DataFrame | None]:
+    """Information per CPU-hour of each parameter from the observables ``names`` together:
+    ``3600 e' S^-1 e / cpu`` (S the pooled residual covariance of the piles with every observable finite);
+    NaN where the residual degrees of freedom do not exceed the number of observables."""
+    names = [q for q in names if g[q].notna().any()]
+    ok = g[names].notna().all(axis=1)
+    h = g[ok]
+    dof = len(h) - h["setting"].nunique()
+    if dof <= len(names) or cpu <= 0:
+        return {f: np.nan for f in FACTORS}, None
+    res = residuals(h, names).to_numpy(float)
+    S = res.T @ res / dof
+    out = {}
+    for f in FACTORS:
+        hi, lo = h[h.setting == f"{f}_high"], h[h.setting == f"{f}_low"]
+        if hi.empty or lo.empty:
+            out[f] = np.nan
+            continue
+        e = (hi[names].mean() - lo[names].mean()).to_numpy(float)
+        out[f] = float(3600 * e @ np.linalg.solve(S, e) / cpu)
+    return out, pd.DataFrame(S, index=names, columns=names)
+
+
+def analyse(jobs) -> dict:
+    """Every table of the report from the stores that exist."""
+    piles, costs, effects, joint, corr, fills, units, curves, noises, covs = [], [], [], [], {}, [], {}, {}, [], []
+    for j in jobs:
+        ds = load_store(j)
+        if ds is None:
+            continue
+        units.update({k: v for k, v in units_of(ds).items() if v})
+        g = pile_table(ds, j)
+        piles.append(g)
+        c = cost_of(ds)
+        costs.append({"n_seeds": j.n_seeds, "model": j.model, "cylinder_diameter_mm": 1e3 * j.cfg.cylinder_diameter,
+                      **c})
+        D = j.cfg.cylinder_diameter
+        fills.append({"n_seeds": j.n_seeds, "model": j.model, "cylinder_diameter_mm": 1e3 * D,
+                      "packing_fraction_used": j.packing_fraction,
+                      "fill_height_D": float(np.nanmean(g.fill_height)) / D, "fill_height_D_sd": _sd(g.fill_height) / D,
+                      "fill_level_D": float(np.nanmean(g.fill_level)) / D})
+        var = noise(g)
+        for q in OBSERVABLES:
+            noises.append({"n_seeds": j.n_seeds, "model": j.model, "observable": q,
+                           "noise_sd": math.sqrt(var[q][0]) if var[q][0] >= 0 else np.nan, "dof": var[q][1],
+                           "packing_share": packing_share(g, q)})
+            for f in FACTORS:
+                r = effect_row(g, f, q, var[q][0], c["cpu_s_per_pile"])
+                if r is not None:
+                    effects.append({"n_seeds": j.n_seeds, "model": j.model, **r})
+        for label, names in (("geometry", GEOMETRY), ("all", tuple(OBSERVABLES))):
+            info, S = joint_information(g, names, c["cpu_s_per_pile"])
+            joint.append({"n_seeds": j.n_seeds, "model": j.model, "observables": label, **info})
+            if S is not None:
+                covs.append(S.stack().rename("covariance").rename_axis(["observable", "observable_2"]).reset_index()
+                            .assign(n_seeds=j.n_seeds, model=j.model, observables=label))
+        res = residuals(g, OBSERVABLES)
+        corr[(j.n_seeds, j.model)] = res.corr()
+        if "discharge_fraction" in ds and "optimum" in set(g.setting):
+            curves[(j.n_seeds, j.model)] = (ds["lift_height"].values, ds["discharge_fraction"].sel(run=0).values, D)
+    return {"piles": pd.concat(piles, ignore_index=True) if piles else pd.DataFrame(),
+            "stats": setting_stats(pd.concat(piles, ignore_index=True)) if piles else pd.DataFrame(),
+            "effects": pd.DataFrame(effects), "joint": pd.DataFrame(joint), "cost": pd.DataFrame(costs),
+            "noise": pd.DataFrame(noises), "covariance": pd.concat(covs, ignore_index=True) if covs else pd.DataFrame(),
+            "fill": pd.DataFrame(fills), "correlations": corr, "units": units, "curves": curves}
+
+
+# ---------------------------------------------------------------------------------------------------
+# outputs: tables, netCDF, plots, report
+# ---------------------------------------------------------------------------------------------------
+
+
+def analysis_dataset(res: dict) -> xr.Dataset:
+    """The statistics and effects as one labelled Dataset (units in attrs)."""
+    st = res["stats"].set_index(["n_seeds", "model", "setting", "observable"]).to_xarray()
+    nz = res["noise"].set_index(["n_seeds", "model", "observable"]).to_xarray()
+    parts = [st[["n", "mean", "sd", "se"]].rename({k: f"setting_{k}" for k in ("n", "mean", "sd", "se")}),
+             nz[["noise_sd", "packing_share"]]]
+    if len(res["effects"]):
+        ef = res["effects"].set_index(["n_seeds", "model", "factor", "observable"]).to_xarray()
+        parts.append(ef[["effect", "se_paired", "se_independent", "crn_correlation", "effect_to_noise",
+                         "info_per_cpu_hour", "info_crn_per_cpu_hour"]])
+    out = xr.merge(parts, join="outer", compat="no_conflicts")
+    units = res["units"]
+    out.coords["observable_units"] = ("observable", [units.get(q, "") for q in out["observable"].values])
+    desc = {"setting_mean": "mean over packings (observable_units)", "setting_sd": "s.d. over packings (ddof 1)",
+            "setting_se": "s.e. of the mean", "setting_n": "piles with a finite value",
+            "effect": "mean at the factor's PB high minus at its low (observable_units)",
+            "se_paired": "s.e. of the effect from the paired differences on the shared packings",
+            "se_independent": "s.e. of the effect as independent packings would give it",
+            "crn_correlation": "correlation of the high and low piles over the shared packings",
+            "effect_to_noise": "|effect| / s.e. (paired); the factor acts where > 2",
+            "info_per_cpu_hour": "3600 effect^2 / (pooled per-pile variance x CPU s per pile), 1/h",
+            "info_crn_per_cpu_hour": "the same with the variance of a paired pile (var of differences / 2)",
+            "packing_share": "share of the noise variance common to all settings on a packing",
+            "noise_sd": "pooled within-setting s.d. (observable_units)"}
+    for k, v in desc.items():
+        if k not in out:
+            continue
+        out[k].attrs["long_name"] = v
+        out[k].attrs["units"] = "1/h" if "info" in k else "1" if k in ("crn_correlation", "effect_to_noise",
+                                                                          "packing_share", "setting_n") else \
+            "see observable_units"
+    out.attrs.update(title="pile-scale study (issue #20): statistics per setting and effects",
+                     source="studies/pile_scale.py")
+    return out
+
+
+def plots(res: dict, out: Path) -> list[Path]:
+    """s.d. vs n_seeds, effect vs n_seeds (+- 2 s.e.), information per CPU-hour, discharge curves."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    files = []
+    ef, nz, units = res["effects"], res["noise"], res["units"]
+    qs = list(OBSERVABLES)
+    ncol = 3
+    nrow = math.ceil(len(qs) / ncol)
+    for kind in ("sd", "effect"):
+        fig, axs = plt.subplots(nrow, ncol, figsize=(4 * ncol, 3 * nrow), squeeze=False)
+        for ax, q in zip(axs.ravel(), qs):
+            if kind == "sd":
+                for m, t in nz[nz.observable == q].groupby("model"):
+                    t = t.sort_values("n_seeds")
+                    ax.plot(t.n_seeds, t.noise_sd, "o-" if m == "edem" else "s--", label=m)
+            elif len(ef):
+                for (m, f), t in ef[ef.observable == q].groupby(["model", "factor"]):
+                    t = t.sort_values("n_seeds")
+                    se = t.se_paired.where(t.se_paired.notna(), t.se_independent)
+                    ax.errorbar(t.n_seeds, t.effect, yerr=2 * se, fmt="o-" if m == "edem" else "s--", capsize=3,
+                                label=f"{f} {m}")
+            ax.set_xscale("log")
+            ax.set_title(OBSERVABLES[q], fontsize=9)
+            ax.set_ylabel(f"{'s.d.' if kind == 'sd' else 'effect (high - low)'} ({units.get(q, '')})", fontsize=8)
+            ax.set_xlabel("seeds", fontsize=8)
+            if kind == "effect":
+                ax.axhline(0, color="0.6", lw=0.8)
+        for ax in axs.ravel()[len(qs):]:
+            ax.axis("off")
+        if axs.ravel()[0].get_legend_handles_labels()[0]:
+            axs.ravel()[0].legend(fontsize=6)
+        fig.tight_layout()
+        p = out / f"{kind}_vs_size.png"
+        fig.savefig(p, dpi=110)
+        plt.close(fig)
+        files.append(p)
+    files += _info_and_curve_plots(res, out, plt)
+    return files
+
+
+def _info_and_curve_plots(res, out, plt) -> list[Path]:
+    files = []
+    jt = res["joint"]
+    if len(jt):
+        fig, ax = plt.subplots(figsize=(5, 3.6))
+        for (m, lab), t in jt.groupby(["model", "observables"]):
+            t = t.sort_values("n_seeds")
+            for f in FACTORS:
+                if t[f].notna().any():
+                    ax.plot(t.n_seeds, t[f], "o-" if lab == "all" else "s:", label=f"{f} {m} ({lab})")
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xlabel("seeds")
+        ax.set_ylabel("information per CPU-hour (1/h)")
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize=6)
+        fig.tight_layout()
+        p = out / "information_vs_size.png"
+        fig.savefig(p, dpi=110)
+        plt.close(fig)
+        files.append(p)
+    if res["curves"]:
+        fig, ax = plt.subplots(figsize=(5, 3.6))
+        for (n, m), (h, f, D) in sorted(res["curves"].items()):
+            ax.plot(h / D, np.nanmean(f, axis=0), "-" if m == "edem" else "--", label=f"{n} seeds {m}")
+        ax.set_xlabel("lift height / cylinder diameter")
+        ax.set_ylabel("mass fraction outside the cylinder")
+        ax.set_title("discharge at the optimum (mean over packings)", fontsize=9)
+        ax.legend(fontsize=7)
+        fig.tight_layout()
+        p = out / "discharge_curves.png"
+        fig.savefig(p, dpi=110)
+        plt.close(fig)
+        files.append(p)
+    return files
+
+
+def _fmt(v, digits=3) -> str:
+    return "nan" if v is None or not np.isfinite(v) else f"{v:.{digits}g}"
+
+
+def _md(df: pd.DataFrame) -> list[str]:
+    cols = list(df.columns)
+    lines = ["| " + " | ".join(map(str, cols)) + " |", "|" + "---|" * len(cols)]
+    for _, r in df.iterrows():
+        lines.append("| " + " | ".join(_fmt(v) if isinstance(v, (float, np.floating)) else str(v) for v in r) + " |")
+    return lines
+
+
+def report_tables(res: dict) -> list[str]:
+    """The per-observable tables: mean +- s.d. (n) per setting, and the effects."""
+    L, st, ef, units = [], res["stats"], res["effects"], res["units"]
+    for q, label in OBSERVABLES.items():
+        L += ["", f"### {label} (`{q}`, {units.get(q, '')})", "",
+              "mean +- s.d. (n) over packings; s.e. = s.d. / sqrt(n)", ""]
+        t = st[st.observable == q]
+        cells = t.assign(cell=[f"{_fmt(a, 4)} +- {_fmt(b, 2)} ({n})" for a, b, n in zip(t["mean"], t.sd, t.n)])
+        wide = cells.pivot_table(index=["n_seeds", "model"], columns="setting", values="cell", aggfunc="first")
+        wide = wide[[s["setting"] for s in settings() if s["setting"] in wide.columns]].reset_index()
+        L += _md(wide)
+        e = ef[ef.observable == q]
+        if len(e):
+            L += ["", "effect (high - low) +- s.e. (paired), effect / s.e., ACTS where > 2; CRN correlation rho, "
+                      "paired / independent s.e.", ""]
+            rows = []
+            for _, r in e.iterrows():
+                rows.append({"n_seeds": r.n_seeds, "model": r.model, "factor": r.factor,
+                             "effect": f"{_fmt(r.effect)} +- {_fmt(r.se_paired, 2)}",
+                             "effect/s.e.": _fmt(r.effect_to_noise), "acts": "yes" if r.acts else "no",
+                             "rho": _fmt(r.crn_correlation, 2), "se ratio": _fmt(r.se_ratio, 2),
+                             "info/CPU-h": _fmt(r.info_per_cpu_hour), "info/CPU-h CRN": _fmt(r.info_crn_per_cpu_hour)})
+            L += _md(pd.DataFrame(rows))
+    return L
+
+
+def report_summary(res: dict) -> list[str]:
+    """Which parameters act at each scale, and the best information per CPU-hour."""
+    ef, jt = res["effects"], res["joint"]
+    L = ["", "## Which parameters act (|effect| > 2 s.e. of the paired difference)", ""]
+    for (n, m), t in ef.groupby(["n_seeds", "model"]):
+        acts = t[t.acts]
+        by = {f: sorted(acts[acts.factor == f].observable) for f in FACTORS}
+        text = "; ".join(f"{f}: {', '.join(v) if v else 'none'}" for f, v in by.items() if f in set(t.factor))
+        L.append(f"- {n} seeds, {m}: {text}")
+    if len(jt):
+        L += ["", "## Information per CPU-hour, observables together (e' S^-1 e / CPU s, 1/h)", ""]
+        L += _md(jt)
+        best = []
+        for f in FACTORS:
+            t = jt[(jt.observables == "all") & jt[f].notna()]
+            if len(t):
+                r = t.loc[t[f].idxmax()]
+                best.append(f"- {f}: most information per CPU-hour at {int(r.n_seeds)} seeds ({r.model}), "
+                            f"{_fmt(r[f])} /h")
+        L += ["", *best] if best else []
+    return L
+
+
+def write_report(res: dict, jobs, a, files, out: Path) -> Path:
+    L = ["# Pile scale: scatter, effects and information per CPU-hour against pile size (issue #20)", "",
+         f"Written {_dt.datetime.now(_dt.timezone.utc):%Y-%m-%d %H:%M} UTC by `python studies/pile_scale.py "
+         f"{' '.join(a.argv)}` from the stores under `{Path(a.out) / 'stores'}`.", "",
+         f"Settings: the paper optimum and the PB low / high of {', '.join(FACTORS)} one at a time (the others at "
+         f"the optimum, the six remaining parameters at the PB centre); {a.packings} packings each "
+         f"(`--packing {a.packing}`); base preset `{a.preset_base}`.", "", "## Stores", ""]
+    have = {(int(r.n_seeds), r.model) for _, r in res["cost"].iterrows()} if len(res["cost"]) else set()
+    for j in jobs:
+        L.append(f"- n={j.n_seeds} {j.model}: `{j.store}`" + ("" if (j.n_seeds, j.model) in have else " (not run yet)"))
+    if len(res["fill"]):
+        L += ["", "## Fill aspect reached (aim: fill_height = 1.5 D)", ""] + _md(res["fill"])
+    if len(res["cost"]):
+        L += ["", "## Cost: process CPU seconds per pile (the first batch of a worker process includes compiling)",
+              ""] + _md(res["cost"])
+    if len(res["noise"]):
+        nz = res["noise"].assign(units=[res["units"].get(q, "") for q in res["noise"].observable])
+        L += ["", "## Packing noise and common random numbers", "",
+              "noise_sd: pooled within-setting s.d. per pile; packing_share: the share of that variance common to "
+              "every setting on the same packing (two-way ANOVA; with `--packing shared` it cancels from an "
+              "effect: s.e. paired / independent ~ sqrt(1 - rho))", ""]
+        L += _md(nz.pivot_table(index=["n_seeds", "model"], columns="observable", values="noise_sd")
+                 .reindex(columns=[q for q in OBSERVABLES if q in set(nz.observable)]).reset_index())
+        L += ["", "packing_share:", ""]
+        L += _md(nz.pivot_table(index=["n_seeds", "model"], columns="observable", values="packing_share")
+                 .reindex(columns=[q for q in OBSERVABLES if q in set(nz.observable)]).reset_index())
+    if len(res["effects"]):
+        L += report_summary(res)
+    L += ["", "## Per observable"] + report_tables(res)
+    if res["correlations"]:
+        L += ["", "## Correlations between observables (residuals from the setting means: the packing noise)"]
+        for (n, m), c in res["correlations"].items():
+            L += ["", f"{n} seeds, {m}:", ""] + _md(c.round(2).reset_index().rename(columns={"index": ""}))
+    if files:
+        L += ["", "## Plots", ""] + [f"- `{p.name}`" for p in files]
+    L += ["", "## Definitions", "", __doc__.split("Analysis (``report``), ")[1].split("\n\nCommands")[0]]
+    p = out / "report.md"
+    p.write_text("\n".join(L) + "\n")
+    return p
+
+
+def report(jobs, a) -> Path:
+    out = Path(a.report_dir or a.out)
+    out.mkdir(parents=True, exist_ok=True)
+    res = analyse(jobs)
+    files = []
+    if len(res["piles"]):
+        res["piles"].to_csv(out / "piles.csv", index=False)
+        res["stats"].to_csv(out / "stats.csv", index=False)
+        for k in ("effects", "joint", "cost", "fill", "noise", "covariance"):
+            res[k].to_csv(out / f"{k}.csv", index=False)
+        analysis_dataset(res).to_netcdf(out / "analysis.nc")
+        files = plots(res, out)
+    p = write_report(res, jobs, a, files, out)
+    print(f"report: {p}")
+    return p
+
+
+# ---------------------------------------------------------------------------------------------------
+# command line
+# ---------------------------------------------------------------------------------------------------
+
+
+def _fill_packing(text: str) -> tuple[int, float]:
+    try:
+        n, phi = text.split(":")
+        n, phi = int(n), float(phi)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not N:PHI (e.g. 2000:0.31)") from None
+    if not 0 < phi < 1 or n < 1:
+        raise argparse.ArgumentTypeError(f"{text!r}: need N >= 1 and 0 < PHI < 1")
+    return n, phi
+
+
+def _config_change(text: str) -> tuple[str, object]:
+    name, sep, value = text.partition("=")
+    if not sep or not name:
+        raise argparse.ArgumentTypeError(f"{text!r} is not FIELD=VALUE")
+    low = value.strip().lower()
+    if low in ("true", "false"):
+        return name, low == "true"
+    for kind in (int, float):
+        try:
+            return name, kind(value)
+        except ValueError:
+            pass
+    return name, value
+
+
+def parse(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--stage", choices=("plan", "run", "report", "all"), default="plan")
+    ap.add_argument("--sizes", type=int, nargs="+", default=[250, 1000, 2000], help="seed counts")
+    ap.add_argument("--cdt-sizes", type=int, nargs="*", default=[250, 2000],
+                    help="sizes that also run the cdt rolling model (none: empty)")
+    ap.add_argument("--packings", type=int, default=6, help="packings per setting (>= 2)")
+    ap.add_argument("--packing", choices=("shared", "per_run"), default="shared")
+    ap.add_argument("--settings", nargs="+", default=None, help="a subset of the 7 settings (names as in the report)")
+    ap.add_argument("--preset-base", default="reduced", help="preset of everything but size and diameter")
+    ap.add_argument("--config", type=_config_change, action="append", default=[], metavar="FIELD=VALUE",
+                    help="change a field of the base preset (e.g. rest_time=1.0); repeatable")
+    ap.add_argument("--fill-packing", type=_fill_packing, action="append", default=[], metavar="N:PHI",
+                    help="settled packing fraction at N seeds (the diameter: fill 1.5 D); repeatable")
+    ap.add_argument("--workers", type=int, default=1, help="Dask worker processes (1: in this process)")
+    ap.add_argument("--batch-size", type=int, default=None, help="settings per batch (default 8 // packings)")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--out", default=str(ROOT / "studies" / "out" / "pile_scale"), help="stores and outputs")
+    ap.add_argument("--report-dir", default=None, help="report folder (default --out)")
+    ap.add_argument("--quiet", action="store_true")
+    a = ap.parse_args(argv)
+    if a.packings < 2:
+        ap.error(f"--packings {a.packings}: need at least 2 (a scatter)")
+    if a.workers < 1:
+        ap.error(f"--workers {a.workers}: need >= 1")
+    try:
+        settings(a.settings)
+        from jaxdem.scenarios.lifted_cylinder.config import get_preset
+
+        a.config = dict(a.config)
+        get_preset(a.preset_base, **a.config)
+    except (ValueError, TypeError) as exc:
+        ap.error(str(exc))
+    a.fill_packing = dict(a.fill_packing)
+    a.argv = list(sys.argv[1:] if argv is None else argv)
+    return a
+
+
+def main(argv=None) -> int:
+    a = parse(argv)
+    jobs = plan(a)
+    print_plan(jobs, a)
+    if a.stage in ("run", "all"):
+        run_stores(jobs, a)
+    if a.stage in ("report", "all"):
+        report(jobs, a)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

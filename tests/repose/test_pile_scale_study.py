@@ -1,0 +1,135 @@
+"""studies/pile_scale.py end to end on `tiny` (24 seeds, 3 settings x 2 shared packings, one store, ~40 s):
+plan, run into a resumable store, report; the report's numbers recomputed from the store."""
+from __future__ import annotations
+
+import importlib.util
+import json
+import math
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+import xarray as xr
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _study():
+    spec = importlib.util.spec_from_file_location("pile_scale", ROOT / "studies" / "pile_scale.py")
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules["pile_scale"] = mod  # its dataclasses look their module up
+    spec.loader.exec_module(mod)
+    return mod
+
+
+TINY = ["--sizes", "24", "--preset-base", "tiny", "--packings", "2", "--cdt-sizes",
+        "--settings", "optimum", "friction_pp_low", "friction_pp_high", "--quiet"]
+
+
+@pytest.fixture(scope="module")
+def study(tmp_path_factory):
+    P = _study()
+    out = tmp_path_factory.mktemp("pile_scale")
+    assert P.main(["--stage", "all", *TINY, "--out", str(out)]) == 0
+    (store,) = sorted((out / "stores").glob("*.nc"))
+    with xr.open_dataset(store) as ds:
+        return P, out, store, ds.load()
+
+
+def test_design_settings_and_fill_diameter():
+    P = _study()
+    s = {x["setting"]: x for x in P.settings()}
+    assert len(s) == 7 and s["optimum"]["factor"] is None
+    opt = s["optimum"]["params"]
+    for f in P.FACTORS:
+        lo, hi = s[f"{f}_low"]["params"], s[f"{f}_high"]["params"]
+        assert lo[f] < opt[f] < hi[f]
+        assert all(lo[k] == opt[k] == hi[k] for k in opt if k != f)  # one at a time, the others at the optimum
+    # the packing fraction grows with the size (fewer wall seeds), so a fixed 1.5 D fill needs a narrower cylinder
+    assert P.settled_packing(250) < P.settled_packing(1000) < P.settled_packing(2000)
+    assert P.settled_packing(2000, {2000: 0.31}) == 0.31
+    from jaxdem.scenarios.lifted_cylinder.config import fill_diameter
+
+    a = P.parse(["--sizes", "250", "2000", "--cdt-sizes", "2000"])
+    jobs = P.plan(a)
+    assert [(j.n_seeds, j.model) for j in jobs] == [(250, "edem"), (2000, "edem"), (2000, "cdt")]
+    assert jobs[1].cfg.cylinder_diameter == round(fill_diameter(2000, packing=P.settled_packing(2000)), 4)
+    assert jobs[2].cfg.rolling_model == "cdt" and jobs[1].cfg.stiffness_scale == 0.1  # the reduced base
+    assert jobs[1].store != jobs[2].store
+
+
+@pytest.mark.parametrize("argv", [["--packings", "1"], ["--settings", "nope"], ["--config", "nope=1"],
+                                  ["--fill-packing", "2000:2"], ["--workers", "0"]])
+def test_bad_arguments_exit_2(argv, capsys):
+    P = _study()
+    with pytest.raises(SystemExit) as exc:
+        P.main(argv)
+    assert exc.value.code == 2
+
+
+def test_store_has_the_design_on_shared_packings(study):
+    P, out, store, ds = study
+    assert ds.sizes["run"] == 3 and ds.sizes["replicate"] == 2
+    # common random numbers: replicate r is the same packing for every setting
+    assert (ds["packing_seed"].values == ds["packing_seed"].values[0]).all()
+    assert json.loads(ds.attrs["campaign_config"])["packing"] == "shared"
+    assert {"bulk_density", "discharge_fraction", "cpu_seconds", "pile_base_radius"} <= set(ds.data_vars)
+
+
+def test_report_numbers_follow_from_the_store(study):
+    P, out, store, ds = study
+    assert (out / "report.md").is_file() and (out / "analysis.nc").is_file()
+    text = (out / "report.md").read_text()
+    for head in ("## Fill aspect reached", "## Cost", "## Packing noise", "## Which parameters act",
+                 "## Correlations between observables", "### bulk density"):
+        assert head in text
+    settings = P.settings()
+    label = {i: s["setting"] for i, s in enumerate(settings)}
+    stats = pd.read_csv(out / "stats.csv")
+    y = ds["repose_angle"].values
+    for i, run in enumerate(ds["run"].values):
+        row = stats[(stats.setting == label[int(run)]) & (stats.observable == "repose_angle")].iloc[0]
+        v = y[i][np.isfinite(y[i])]
+        assert row.n == v.size and row["mean"] == pytest.approx(v.mean())
+        if v.size > 1:
+            assert row.sd == pytest.approx(v.std(ddof=1)) and row.se == pytest.approx(v.std(ddof=1) / math.sqrt(v.size))
+    # the effect of friction_pp on the bulk density: high - low, s.e. from the paired packings
+    eff = pd.read_csv(out / "effects.csv")
+    e = eff[(eff.factor == "friction_pp") & (eff.observable == "bulk_density")].iloc[0]
+    idx = {label[int(r)]: i for i, r in enumerate(ds["run"].values)}
+    hi, lo = ds["bulk_density"].values[idx["friction_pp_high"]], ds["bulk_density"].values[idx["friction_pp_low"]]
+    assert e.effect == pytest.approx(hi.mean() - lo.mean())
+    assert e.se_paired == pytest.approx(np.std(hi - lo, ddof=1) / math.sqrt(2))
+    assert e.se_independent == pytest.approx(math.sqrt(hi.var(ddof=1) / 2 + lo.var(ddof=1) / 2))
+    assert bool(e.acts) == (abs(e.effect) > 2 * e.se_paired)
+    # CPU seconds per pile from the store's process times
+    cost = pd.read_csv(out / "cost.csv").iloc[0]
+    assert cost.cpu_source == "cpu_seconds"
+    assert cost.cpu_s_per_pile == pytest.approx(float(ds["cpu_seconds"].sum()) / 6) and cost.cpu_s_per_pile > 0
+    noise = pd.read_csv(out / "noise.csv").set_index("observable")
+    var = float(noise.loc["bulk_density", "noise_sd"]) ** 2
+    assert e.info_per_cpu_hour == pytest.approx(3600 * e.effect**2 / (var * cost.cpu_s_per_pile))
+    # the fill aspect reached
+    fill = pd.read_csv(out / "fill.csv").iloc[0]
+    D = json.loads(ds.attrs["config"])["cylinder_diameter"]
+    assert fill.fill_height_D == pytest.approx(float(ds["fill_height"].mean()) / D)
+    with xr.open_dataset(out / "analysis.nc") as a:
+        assert "observable_units" in a.coords and a["effect"].attrs["units"]
+        units = dict(zip(a["observable"].values, a["observable_units"].values))
+        assert units["bulk_density"] == "kg m-3" and units["repose_angle"] == "degree"
+    for png in ("sd_vs_size.png", "effect_vs_size.png", "discharge_curves.png"):
+        assert (out / png).stat().st_size > 0
+
+
+def test_rerun_resumes_and_report_only_simulates_nothing(study):
+    P, out, store, ds = study
+    before = store.stat().st_mtime_ns
+    t0 = time.perf_counter()
+    assert P.main(["--stage", "run", *TINY, "--out", str(out)]) == 0  # nothing left to run
+    assert P.main(["--stage", "report", *TINY, "--out", str(out), "--report-dir", str(out / "again")]) == 0
+    assert time.perf_counter() - t0 < 30
+    assert store.stat().st_mtime_ns == before
+    assert (out / "again" / "report.md").is_file()

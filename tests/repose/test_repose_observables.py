@@ -208,3 +208,19 @@ def test_measure_pile_reports_shape_and_what_it_cannot(cone_factory, tmp_path, c
     assert main(["measure-pile", str(f), "--slices", "4", "--no-image"]) == 0
     text = capsys.readouterr().out
     assert "base r mm" in text and "bulk_density" in text
+
+
+def test_the_new_observables_are_responses_of_a_runs_store(tiny_run, tmp_path):
+    """screen / rsm / calibrate read any (run, replicate) variable as --response (surrogate.runs.runs_table)."""
+    from inference.cli._common import read_runs
+
+    _, _, ds = tiny_run
+    p = tmp_path / "runs.nc"
+    ds.to_netcdf(p)
+    df = read_runs(str(p), "stack", response="bulk_density")
+    assert {"bulk_density", "discharge_height_50", "discharge_height_90", "pile_base_radius", "outside_fraction",
+            "cpu_seconds"} <= set(df.columns)
+    assert "discharge_fraction" not in df.columns  # the curve (lift_height dim) is not a response
+    assert df.attrs["units"]["bulk_density"] == "kg m-3" and df.attrs["units"]["discharge_height_50"] == "m"
+    np.testing.assert_allclose(df.sort_values(["run", "replicate"])["bulk_density"],
+                               ds["bulk_density"].values.ravel())

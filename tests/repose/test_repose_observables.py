@@ -224,3 +224,41 @@ def test_the_new_observables_are_responses_of_a_runs_store(tiny_run, tmp_path):
     assert df.attrs["units"]["bulk_density"] == "kg m-3" and df.attrs["units"]["discharge_height_50"] == "m"
     np.testing.assert_allclose(df.sort_values(["run", "replicate"])["bulk_density"],
                                ds["bulk_density"].values.ravel())
+
+
+def test_an_overflow_inside_a_sampled_chunk_reruns_it_as_one_chunk():
+    """If the neighbour list regrows inside the sub-chunks, the chunk is run again whole from its start with
+    the configuration it started with (as the default advance would), and only its end is sampled."""
+    from types import SimpleNamespace
+
+    from jaxdem.scenarios.lifted_cylinder.build import LiftedCylinderBatch
+
+    def state_at(step):
+        return SimpleNamespace(step=np.array([step]), pos=np.zeros((1, 2, 3)), wall_offset=np.zeros((1, 2, 3)))
+
+    class Sim:
+        config, calls = "small", []
+
+        def run(self, state, params, n_steps, chunk, callback=None):
+            self.calls.append((self.config, int(state.step[0]), n_steps, chunk))
+            done = int(state.step[0])
+            for k in range(0, n_steps, chunk):
+                if callback is not None:
+                    callback(state_at(done + min(k + chunk, n_steps)))
+            if chunk < n_steps:
+                self.config = "grown"  # an overflow regrew the list inside the chunk
+            return state_at(done + n_steps)
+
+    scn = LiftedCylinderBatch.__new__(LiftedCylinderBatch)
+    scn.sim, scn.dt, scn.cfg, scn.fill = Sim(), 2e-5, get_preset("tiny"), {"top": np.zeros(1)}
+    scn.bodies = SimpleNamespace(volume=np.ones((1, 2)))
+    scn.samples = []
+    scn.record(state_at(100), "lift")
+    phase = phase_protocol(scn.cfg)[1]
+    new = scn.advance(state_at(100), None, 500, phase)
+    assert int(new.step[0]) == 600
+    # sub-chunked first (pieces of at most 1 mm of lift), then the whole chunk again from step 100 with "small"
+    pieces = math.ceil(500 * scn.cfg.lift_speed * scn.dt / DISCHARGE_STEP - 1e-9)
+    assert pieces > 1
+    assert Sim.calls == [("small", 100, 500, math.ceil(500 / pieces)), ("small", 100, 500, 500)]
+    assert [s[1] for s in scn.samples] == [100, 600]

@@ -364,7 +364,11 @@ def joint_information(g: pd.DataFrame, names, cpu: float) -> tuple[dict, pd.Data
             out[f] = np.nan
             continue
         e = (hi[names].mean() - lo[names].mean()).to_numpy(float)
-        out[f] = float(3600 * e @ np.linalg.solve(S, e) / cpu)
+        try:
+            w = np.linalg.solve(S, e)
+        except np.linalg.LinAlgError:  # an observable that is a copy of another: its information counts once
+            w = np.linalg.pinv(S) @ e
+        out[f] = float(3600 * e @ w / cpu)
     return out, pd.DataFrame(S, index=names, columns=names)
 
 

@@ -6,7 +6,7 @@ its own (:func:`jaxdem.measure.pile.pile_angles`): the repose angle, geometric (
 measured by the photo routine) and silhouette (the whole pile rendered); the pile height and base radius
 (m; where the fitted flank lines meet the plate) and the spheres on the plate.  A final pile cannot give
 the bulk density of the settled fill or the discharge curve (they need the fill before the lift and the
-lift itself: ``demcal simulate`` stores them, docs/repose.md "Observables").
+lift itself: ``demcal simulate`` stores them, docs/repose.md "Result Dataset").
 
 FILE is a LIGGGHTS text dump (``dump ... custom ... id type radius x y z``, the last snapshot) or a CSV of
 sphere centres and radii (what EDEM exports; see :mod:`jaxdem.measure.pilefiles`); the format follows the file

@@ -52,7 +52,7 @@ def simulate_repose(
     ``bulk_density``), the discharge (``discharge_fraction`` over ``lift_height``, ``outside_fraction``,
     ``outside_fraction_lift_end``, ``final_lift_height``, ``discharge_height_50``, ``_90``),
     ``simulated_time``, ``wall_seconds``, ``cpu_seconds``, ``packing_seed``, and provenance attrs (among them
-    ``rolling_model`` and ``limit_normal_force``); every variable with ``units`` (docs/repose.md, "Observables");
+    ``rolling_model`` and ``limit_normal_force``); every variable with ``units`` (docs/repose.md, "Result Dataset");
     with ``store_positions`` also the final sub-sphere
     centres ``final_sphere_position`` (run, replicate, sphere, xyz; m, float32) and ``sphere_radius`` (m),
     so the piles can be measured again (:func:`remeasure_repose`).

@@ -1,6 +1,7 @@
 """Gaussian likelihood of an observed response (e.g. the measured repose angle) given a surrogate.
 
-    y_obs ~ N(mu(theta), observation_variance + surrogate_var(theta) + simulation_variance)
+    y_obs ~ N(mu(theta), observation_variance + surrogate_var(theta) + simulation_variance
+                         [+ discrepancy_variance])
 
 * ``observation_variance``: variance of the observed value, by default ``sd**2 / n`` of ``n`` repeated
   photos (the standard error of their mean squared); the user may set it directly.
@@ -9,6 +10,11 @@
 * ``simulation_variance``: one simulated pile's run-to-run scatter (from replicates / centre points, the
   GP's white-noise term or the RSM's pure error), because the surrogate predicts the mean of many
   simulations while the measured pile is one realisation of the physical process; settable, 0 allowed.
+* ``discrepancy_variance`` (default 0): a model-discrepancy term.  The observation is taken as
+  ``y_obs = mu(theta) + delta + noise`` with a bias ``delta ~ N(0, s_delta^2)`` of the simulator against the
+  measured system (one bias for the observed mean: it does not average out over repeated photos);
+  ``delta`` is marginalised analytically, which adds ``s_delta^2`` to the variance of the observed mean.
+  0 leaves every other number unchanged bit for bit.
 All in response units (degrees for a repose angle).
 """
 from __future__ import annotations
@@ -43,14 +49,15 @@ class GaussianLikelihood:
     include_surrogate_variance: bool = True
     response: str = "repose_angle"
     units: str = "degree"
+    discrepancy_variance: float = 0.0
 
     def __post_init__(self):
-        for nm in ("observed", "observation_variance", "simulation_variance"):
+        for nm in ("observed", "observation_variance", "simulation_variance", "discrepancy_variance"):
             v = float(getattr(self, nm))
             if not np.isfinite(v):
                 raise ValueError(f"{nm} must be finite, got {v}")
             setattr(self, nm, v)
-        if self.observation_variance < 0 or self.simulation_variance < 0:
+        if min(self.observation_variance, self.simulation_variance, self.discrepancy_variance) < 0:
             raise ValueError("variances must be >= 0")
         if self.observation_variance + self.simulation_variance <= 0 and not self.include_surrogate_variance:
             raise ValueError("total likelihood variance is zero: set an observation sd or a simulation scatter")
@@ -59,6 +66,8 @@ class GaussianLikelihood:
         """Surrogate mean and total likelihood variance at natural-unit points ``(m, k)``."""
         mean, sd = predict_natural(self.surrogate, x)
         var = self.observation_variance + self.simulation_variance
+        if self.discrepancy_variance:
+            var = var + self.discrepancy_variance
         if self.include_surrogate_variance:
             var = var + sd**2
         return mean, np.maximum(np.broadcast_to(var, np.shape(mean)), 1e-300)
@@ -77,6 +86,7 @@ class GaussianLikelihood:
             "response": self.response, "units": self.units, "observed": self.observed,
             "observation_variance": self.observation_variance,
             "simulation_variance": self.simulation_variance,
+            "discrepancy_variance": self.discrepancy_variance,
             "include_surrogate_variance": int(self.include_surrogate_variance),
             "surrogate": getattr(self.surrogate, "label", type(self.surrogate).__name__),
         }

@@ -187,6 +187,8 @@ class Calibration:
             f"  surrogate: {getattr(self.likelihood.surrogate, 'label', '?')}",
             f"  likelihood variance: observation {self.likelihood.observation_variance:.4g} + simulation "
             f"{self.likelihood.simulation_variance:.4g}"
+            + (f" + model discrepancy {self.likelihood.discrepancy_variance:.4g}"
+               if getattr(self.likelihood, "discrepancy_variance", 0.0) else "")
             + (" + surrogate predictive variance" if self.likelihood.include_surrogate_variance else ""),
             "  prior: " + "; ".join(f"{n} ~ {d}" for n, d in self.prior.describe().items()),
         ]
@@ -235,6 +237,7 @@ def calibrate(
     seed: int = 0,
     response: str = "repose_angle",
     units: str = "degree",
+    discrepancy_sd: float = 0.0,
     **sampler_kwargs,
 ) -> Calibration:
     """Posterior of the surrogate's parameters given one observed response value.
@@ -244,6 +247,9 @@ def calibrate(
     a number, or ``"surrogate"`` to use the surrogate's own estimate (GP white noise, RSM pure error).
     ``priors``: a :class:`Prior`, or ``{name: (mu, sd)}`` normals truncated to the box (others uniform).
     ``fixed``: ``{name: value}`` parameters held fixed (natural units); the rest are calibrated.
+    ``discrepancy_sd``: s.d. of a model-discrepancy bias ``delta ~ N(0, discrepancy_sd^2)`` on the observed
+    value, marginalised analytically (adds ``discrepancy_sd^2`` to the likelihood variance,
+    :class:`GaussianLikelihood`); 0 (default): no discrepancy term, the same posterior bit for bit.
     ``sampler_kwargs``: see :func:`calibrate_likelihood` (``n_walkers``, ``max_steps``, ...).
     """
     sur: Surrogate = as_surrogate(surrogate)
@@ -256,9 +262,17 @@ def calibrate(
             raise ValueError(f"simulation_variance must be a number or 'surrogate', got {simulation_variance!r}")
         simulation_variance = float(sur.scatter_variance or 0.0)
     lik = GaussianLikelihood(sur, float(observed), float(obs_variance), float(simulation_variance),
-                             include_surrogate_variance, response, units)
+                             include_surrogate_variance, response, units, _discrepancy_variance(discrepancy_sd))
     return calibrate_likelihood(lik, priors=priors, fixed=fixed, seed=seed,
                                 created_by="inference.calibration.calibrate", **sampler_kwargs)
+
+
+def _discrepancy_variance(sd) -> float:
+    """``sd**2`` of a model-discrepancy s.d. (finite, >= 0), else ValueError."""
+    sd = float(sd)
+    if not np.isfinite(sd) or sd < 0:
+        raise ValueError(f"discrepancy sd must be a finite number >= 0, got {sd}")
+    return sd**2
 
 
 def calibrate_likelihood(

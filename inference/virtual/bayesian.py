@@ -16,7 +16,13 @@
    (:func:`inference.virtual.joint.calibrate_joint`, a second GP with its own noise).  Likelihood
    variance of each observed mean: lab s.d.^2 / n_lab + GP variance of the mean response; the simulation
    scatter is NOT added again (the lab's piles are simulated: their s.d. already is that scatter).
-3. **Posterior predictive check** per posterior: DEM runs at ``ppc_draws`` posterior draws (one new
+   With a model-discrepancy term (``discrepancy``: the lab is another code, :mod:`.discrepancy`) both
+   posteriors are computed a second time (keys ``angle|discrepancy``, ``angle+density|discrepancy``) on the
+   same GPs, a bias ``delta_q ~ N(0, s_delta_q^2)`` on each observed mean marginalised analytically (adds
+   ``s_delta_q^2`` to its likelihood variance).  The active loop is driven by the posterior without it
+   (the loop only chooses where to simulate; both posteriors share its runs).
+3. **Posterior predictive check** per posterior without the discrepancy term (the ones with it get no DEM
+   check of their own: their question is the coverage of their HDIs): DEM runs at ``ppc_draws`` posterior draws (one new
    packing each) and at the MAP (``verify_replicates`` packings); the fraction of the draws' piles within
    the observed mean +- 2 s.d. (lab s.d. of one pile).
 """
@@ -31,7 +37,18 @@ import xarray as xr
 
 from .lab import ANGLE, BAYES_FACTORS, DENSITY, DemRunner, design_frame, pb_centre, pb_factors
 
-__all__ = ["BayesianResult", "bayesian_procedure", "expected_bayesian_runs", "QUICK_SAMPLER", "DEFAULT_SAMPLER"]
+__all__ = ["BayesianResult", "bayesian_procedure", "expected_bayesian_runs", "QUICK_SAMPLER", "DEFAULT_SAMPLER",
+           "POSTERIORS", "DISCREPANCY_POSTERIORS", "with_discrepancy"]
+
+#: the final posteriors without a discrepancy term (each gets a posterior predictive check in the DEM)
+POSTERIORS = ("angle", "angle+density")
+#: the same with the model-discrepancy term (computed when ``discrepancy`` is given)
+DISCREPANCY_POSTERIORS = ("angle|discrepancy", "angle+density|discrepancy")
+
+
+def with_discrepancy(key: str) -> str:
+    """The key of posterior ``key`` with the discrepancy term."""
+    return f"{key}|discrepancy"
 
 #: emcee settings inside the active loop (as sequential_calibration's defaults) and for the final posteriors
 DEFAULT_SAMPLER = {"loop": dict(n_ensembles=2, n_walkers=24, max_steps=4000),
@@ -90,7 +107,7 @@ def _piles_xy(ds, names, var):
 def bayesian_procedure(runner: DemRunner, lab: xr.Dataset, *, names=BAYES_FACTORS, levels: str = "table2",
                        replicates: int = 2, n_initial: int = 8, max_points: int = 24, ppc_draws: int = 8,
                        verify_replicates: int = 3, seed: int = 0, sampler: dict | None = None,
-                       kernel: str = "quad+matern52", log=print) -> BayesianResult:
+                       kernel: str = "quad+matern52", discrepancy: dict | None = None, log=print) -> BayesianResult:
     """Run the Bayesian procedure against the lab observation (the stages of the module docstring).
 
     Stages: the active loop (:func:`_active_loop`, its DEM calls gathered by :func:`_loop_runs`), the final
@@ -119,13 +136,17 @@ def bayesian_procedure(runner: DemRunner, lab: xr.Dataset, *, names=BAYES_FACTOR
         ``{"loop": ..., "final": ...}`` emcee settings (default :data:`DEFAULT_SAMPLER`).
     kernel : str
         GP kernel.
+    discrepancy : dict, optional
+        ``{"repose_angle": s_delta, "bulk_density": s_delta}`` (response units): also compute both posteriors
+        with a model-discrepancy bias of that s.d. (:data:`DISCREPANCY_POSTERIORS`); None (default): not.
     log : callable
         Progress lines.
 
     Returns
     -------
     BayesianResult
-        The loop, the GPs, the two posteriors, their checks, DEM piles and seconds per stage.
+        The loop, the GPs, the posteriors (two, or four with ``discrepancy``), the checks of the two without
+        it, DEM piles and seconds per stage.
     """
     t0 = time.perf_counter()
     names = tuple(names)
@@ -143,9 +164,9 @@ def bayesian_procedure(runner: DemRunner, lab: xr.Dataset, *, names=BAYES_FACTOR
                        kernel=kernel, sampler=sampler["loop"], log=log)
     runs_ds, runs, dem_s = _loop_runs(sim.calls, sim.retries, replicates)
     gps, pooled, cals = _final_posteriors(runs_ds, names, lower, upper, obs, kernel, seed, sampler["final"], log,
-                                          notes)
-    ppc, ds_d, ds_m = _posterior_predictive(runner, cals, names, fixed, obs, ppc_draws, verify_replicates, seed,
-                                            log, runs, dem_s)
+                                          notes, discrepancy)
+    ppc, ds_d, ds_m = _posterior_predictive(runner, {k: cals[k] for k in POSTERIORS}, names, fixed, obs, ppc_draws,
+                                            verify_replicates, seed, log, runs, dem_s)
     if not res.stopped:
         notes.append(f"the active loop did NOT meet its stopping rule within {max_points} points")
     return BayesianResult(names=names, active=res, runs_ds=runs_ds, gps=gps, calibrations=cals, ppc=ppc,
@@ -271,7 +292,8 @@ def _loop_runs(calls: list, retries: list, replicates: int) -> tuple[xr.Dataset,
 
 
 def _final_posteriors(runs_ds: xr.Dataset, names: tuple, lower, upper, obs: dict, kernel: str, seed: int,
-                      final_sampler: dict, log, notes: list) -> tuple[dict, dict, dict]:
+                      final_sampler: dict, log, notes: list,
+                      discrepancy: dict | None = None) -> tuple[dict, dict, dict]:
     """2. GPs on every replicate pile (angle, bulk density) and the posteriors on the angle and on both.
 
     Parameters
@@ -290,16 +312,15 @@ def _final_posteriors(runs_ds: xr.Dataset, names: tuple, lower, upper, obs: dict
         Progress lines.
     notes : list
         Collects a note per unconverged posterior.
+    discrepancy : dict, optional
+        Quantity -> s_delta: also the posteriors with the discrepancy term (:func:`posteriors_on`).
 
     Returns
     -------
     tuple of dict
-        ``(GPs by quantity, pooled replicate sd by quantity, Calibrations "angle" and "angle+density")``.
+        ``(GPs by quantity, pooled replicate sd by quantity, Calibrations by key)``.
     """
-    from inference.calibration import calibrate
     from surrogate.gp import fit_gp
-
-    from .joint import calibrate_joint
 
     gps, pooled = {}, {}
     units = {"repose_angle": "degree", DENSITY: "kg m-3"}
@@ -309,19 +330,56 @@ def _final_posteriors(runs_ds: xr.Dataset, names: tuple, lower, upper, obs: dict
         pooled[q] = _pooled_sd(runs_ds[var].values)[0]
         log(f"  GP {q}: noise sd {np.sqrt(gps[q].noise_variance):.3g} {units[q]}, pooled replicate sd "
             f"{pooled[q]:.3g}")
-    a_mean, a_sd, a_n = obs["repose_angle"]
-    cals = {
-        "angle": calibrate(gps["repose_angle"], a_mean, observation_sd=a_sd, n_observations=a_n,
-                           simulation_variance=0.0, seed=seed + 7, **final_sampler),
-        "angle+density": calibrate_joint(
-            [gps["repose_angle"], gps[DENSITY]], [a_mean, obs[DENSITY][0]],
-            [a_sd**2 / a_n, obs[DENSITY][1] ** 2 / obs[DENSITY][2]], simulation_variances=0.0,
-            responses=["repose_angle", DENSITY], units=["degree", "kg m-3"], seed=seed + 7, **final_sampler),
-    }
+    cals = posteriors_on(gps, obs, seed, final_sampler)
+    if discrepancy is not None:
+        d = posteriors_on(gps, obs, seed, final_sampler, discrepancy)
+        cals.update({with_discrepancy(k): c for k, c in d.items()})
+        log("  posteriors with the model-discrepancy term: s_delta " + ", ".join(
+            f"{q} {float(v):.3g}" for q, v in discrepancy.items()))
     for k, c in cals.items():
         if not c.converged:
             notes.append(f"posterior '{k}' NOT converged: " + "; ".join(c.messages))
     return gps, pooled, cals
+
+
+def posteriors_on(gps: dict, obs: dict, seed: int, final_sampler: dict, discrepancy: dict | None = None) -> dict:
+    """The posteriors ``"angle"`` and ``"angle+density"`` on the GPs, with a model-discrepancy s.d. per quantity
+    (``discrepancy``, marginalised analytically) or without one (None: the likelihood of the no-discrepancy
+    study exactly).
+
+    Parameters
+    ----------
+    gps : dict
+        Quantity -> GP (``repose_angle``, ``bulk_density``).
+    obs : dict
+        Quantity -> the lab's (mean, sd, n).
+    seed : int
+        The samplers use ``seed + 7``.
+    final_sampler : dict
+        emcee settings.
+    discrepancy : dict, optional
+        Quantity -> s_delta.
+
+    Returns
+    -------
+    dict
+        ``"angle"``, ``"angle+density"`` -> Calibration.
+    """
+    from inference.calibration import calibrate
+
+    from .joint import calibrate_joint
+
+    a_mean, a_sd, a_n = obs["repose_angle"]
+    d = {"repose_angle": 0.0, DENSITY: 0.0, **{k: float(v) for k, v in (discrepancy or {}).items()}}
+    return {
+        "angle": calibrate(gps["repose_angle"], a_mean, observation_sd=a_sd, n_observations=a_n,
+                           simulation_variance=0.0, seed=seed + 7, discrepancy_sd=d["repose_angle"], **final_sampler),
+        "angle+density": calibrate_joint(
+            [gps["repose_angle"], gps[DENSITY]], [a_mean, obs[DENSITY][0]],
+            [a_sd**2 / a_n, obs[DENSITY][1] ** 2 / obs[DENSITY][2]], simulation_variances=0.0,
+            responses=["repose_angle", DENSITY], units=["degree", "kg m-3"], seed=seed + 7,
+            discrepancy_sds=[d["repose_angle"], d[DENSITY]], **final_sampler),
+    }
 
 
 def _posterior_predictive(runner: DemRunner, cals: dict, names: tuple, fixed: dict, obs: dict, ppc_draws: int,

@@ -387,6 +387,7 @@ def _box_behnken_stage(runner: DemRunner, box: dict, chosen: list, centre: dict,
     bbd = box_behnken(bbd_f, n_center=5, seed=seed + 1)
     ds_b = runner.run("bbd", "bbd", design_frame(bbd["natural"].values, chosen, centre, 0), replicates)
     yb, nb = _response(ds_b)
+    _retry_unmeasured(runner, bbd["natural"].values, chosen, centre, replicates, yb, nb, rec)
     ok = nb > 0
     if not ok.all():
         rec.notes.append(f"BBD runs {np.flatnonzero(~ok).tolist()} had no measurable pile and were left out of "
@@ -399,6 +400,50 @@ def _box_behnken_stage(runner: DemRunner, box: dict, chosen: list, centre: dict,
     rec.stages["bbd_runs"] = _light(ds_b)
     rec.dem("box_behnken", ds_b)
     return bbd_f, bbd, yb, ok
+
+
+#: run ids of the BBD's retries (kept apart from the Bayesian retries' ids in the same seed block)
+RETRY_RUN_OFFSET = 900
+
+
+def _retry_unmeasured(runner: DemRunner, points, chosen: list, centre: dict, replicates: int, yb, nb,
+                      rec: _Record, attempts: int = 2) -> None:
+    """BBD runs without any measurable pile simulated again on new packings (stores ``bbd_retryK``, at most
+    ``attempts``; as the Bayesian loop does), so that a few flat piles do not leave the quadratic model
+    unestimable.  ``yb`` and ``nb`` are updated in place; nothing runs when every run was measured.
+
+    Parameters
+    ----------
+    runner, replicates
+        As :func:`classical_procedure` (the retries use per-run packings, seed block ``retry``).
+    points : numpy.ndarray
+        The BBD's natural points (runs, factors).
+    chosen, centre
+        The BBD's factors; the other parameters.
+    yb, nb : numpy.ndarray
+        Replicate-mean angle and measured piles per run.
+    rec : _Record
+        Collects a note per retry and the retries' piles (``box_behnken_retries``).
+    attempts : int
+        Retries at most.
+    """
+    import dataclasses
+
+    retry = dataclasses.replace(runner, packing="per_run")
+    for k in range(attempts):
+        bad = np.flatnonzero(nb == 0)
+        if not bad.size:
+            return
+        d = design_frame(points[bad], chosen, centre, RETRY_RUN_OFFSET)
+        d["run"] = RETRY_RUN_OFFSET + bad
+        ds_r = retry.run(f"bbd_retry{k}", "retry", d, replicates)
+        y_r, n_r = _response(ds_r)
+        yb[bad], nb[bad] = y_r, n_r
+        rec.notes.append(f"BBD runs {bad.tolist()} had no measurable pile: simulated again on new packings "
+                         f"(retry {k + 1})")
+        n0, s0 = rec.runs.get("box_behnken_retries", 0), rec.dem_seconds.get("box_behnken_retries", 0.0)
+        rec.runs["box_behnken_retries"] = n0 + _piles(ds_r)
+        rec.dem_seconds["box_behnken_retries"] = s0 + _dem_seconds(ds_r)
 
 
 def _response_surface_stage(bbd: xr.Dataset, yb, ok, bbd_f: list, observed: float, seed: int, n_starts: int,

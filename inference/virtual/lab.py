@@ -20,6 +20,13 @@ netCDF store per stage (``<root>/<stage>.nc``), with independent packings for ev
 :class:`StageSeeds`), so an interrupted study resumes without redoing a finished batch, and the
 replicates of a stage are true replicates.  With ``simulate=False`` (``--report-only``) it refuses to
 run anything and raises :class:`MissingRuns` when a stage is not complete on disk.
+
+Lab engine.  The lab's piles may come from another code than the calibration's (``engine`` of
+:class:`DemRunner`, :func:`lab_runner`): ``"liggghts"`` runs the truth as LIGGGHTS 3.8 piles (the
+lifted-cylinder twin, :mod:`jaxdem.scenarios.lifted_cylinder.liggghts`) into its own store
+``<root>/lab_liggghts.nc`` (the engine is part of the store's identity, the finished piles are kept in
+``lab_liggghts.nc.piles/``: resumable), while every stage of the procedures stays jaxdem.  Both codes run the
+same configuration (the same rolling model: ``cdt``, which both have; :func:`check_lab_engine`).
 """
 from __future__ import annotations
 
@@ -35,7 +42,7 @@ import xarray as xr
 
 __all__ = ["BAYES_FACTORS", "PARAMETER_NAMES", "Truth", "default_truth", "draw_truths", "pb_factors", "pb_centre",
            "paper_optimum", "settled_bulk_density", "stage_observables", "StageSeeds", "DemRunner", "MissingRuns",
-           "design_frame", "lab_observation", "ANGLE", "DENSITY"]
+           "design_frame", "lab_observation", "lab_runner", "check_lab_engine", "LAB_ENGINES", "ANGLE", "DENSITY"]
 
 #: The paper's three calibrated factors (S5, S6, S7; Table 4/5): the factors the Bayesian procedure
 #: calibrates by default (the screening's verdict of the paper, not of our own PB runs).
@@ -45,6 +52,8 @@ ANGLE = "repose_angle_silhouette"
 #: the lab's bulk density of the settled fill, kg m-3
 DENSITY = "bulk_density"
 _MPA = {"youngs_modulus": 1e6}  # paper tables print MPa; the DEM takes Pa
+#: the codes the lab's piles may come from (the calibration itself always runs jaxdem)
+LAB_ENGINES = ("jaxdem", "liggghts")
 
 
 def _parameters():
@@ -264,7 +273,10 @@ class DemRunner:
     into ``workers`` campaign batches (one Dask task each) so that every worker has one at a time.
     ``packing="shared"`` (``--quick`` only): every stage uses the same packings (seed ``seeds.base``,
     replicate r -> ``base + r``), so the DEM's compiled programs are reused across batches of equal
-    size; the lab is then NOT independent of the procedures: machinery checks only."""
+    size; the lab is then NOT independent of the procedures: machinery checks only.
+    ``engine``: the code of :func:`~jaxdem.campaigns.run.run_campaign` (``"jaxdem"``; another one, e.g. the
+    lab's ``"liggghts"``, writes its stores as ``<stage>_<engine>.nc``); ``engine_options`` its own options
+    (``liggghts``, ``liggghts_timeout``, ``jobs``)."""
 
     root: Path
     preset: object = "reduced"
@@ -279,6 +291,8 @@ class DemRunner:
     campaign_kwargs: dict = field(default_factory=dict)
     workers: int = 1
     log: Callable = print
+    engine: str = "jaxdem"
+    engine_options: dict = field(default_factory=dict)
 
     def __post_init__(self):
         self.root = Path(self.root)
@@ -301,7 +315,7 @@ class DemRunner:
         return self.seeds.seed(kind, self.truth_index)
 
     def store(self, stage: str) -> Path:
-        return self.root / f"{stage}.nc"
+        return self.root / (f"{stage}.nc" if self.engine == "jaxdem" else f"{stage}_{self.engine}.nc")
 
     def missing(self, stage: str, run_ids) -> list:
         """Run ids of ``run_ids`` not yet in the stage's store."""
@@ -327,8 +341,10 @@ class DemRunner:
             raise MissingRuns(f"stage {stage!r}: {len(todo)} runs missing in {self.store(stage)} (report-only: "
                               "nothing simulated)")
         if todo:
-            self.log(f"  DEM {stage}: {len(todo)} new runs x {replicates} packings -> {self.store(stage)}")
-        ds = run_campaign("lifted_cylinder", design, self.store(stage), preset=self.preset,
+            self.log(f"  {'DEM' if self.engine == 'jaxdem' else self.engine} {stage}: {len(todo)} new runs x "
+                     f"{replicates} packings -> {self.store(stage)}")
+        eng = {} if self.engine == "jaxdem" else dict(engine=self.engine, engine_options=dict(self.engine_options))
+        ds = run_campaign("lifted_cylinder", design, self.store(stage), preset=self.preset, **eng,
                           replicates=int(replicates), seed=self._seed(kind),
                           batch_size=self.campaign_batch(replicates), quiet=self.quiet,
                           options=dict(packing=self.packing, measure_image=self.measure_image),
@@ -336,6 +352,40 @@ class DemRunner:
         ds = stage_observables(ds.load())
         ds.attrs.update(stage=stage, stage_kind=kind, truth_index=int(self.truth_index))
         return ds
+
+
+def check_lab_engine(engine: str, preset, config: dict) -> None:
+    """Refuse, in one line (ValueError), a lab engine that cannot run the study's configuration.
+
+    ``"jaxdem"``: anything.  ``"liggghts"``: the rolling model must be ``cdt`` (the one both codes have and
+    the twin compared; jaxdem's default ``edem`` has no LIGGGHTS equivalent), and every field LIGGGHTS can
+    express (:func:`jaxdem.scenarios.lifted_cylinder.liggghts.check_config`)."""
+    if engine not in LAB_ENGINES:
+        raise ValueError(f"unknown lab engine {engine!r}: allowed {list(LAB_ENGINES)}")
+    if engine == "jaxdem":
+        return
+    from jaxdem.scenarios.lifted_cylinder.config import resolve_config
+    from jaxdem.scenarios.lifted_cylinder.liggghts import check_config
+
+    cfg = resolve_config(preset, **config)
+    if cfg.rolling_model != "cdt":
+        what = ("edem (the default) has no LIGGGHTS equivalent" if cfg.rolling_model == "edem"
+                else f"{cfg.rolling_model} is not the model the twin compared")
+        raise ValueError(f"--lab-engine {engine}: rolling_model={what}: add --config rolling_model=cdt (the lab and "
+                         "the calibration then both run cdt)")
+    check_config(cfg)
+
+
+def lab_runner(runner: DemRunner, engine: str = "jaxdem", **engine_options) -> DemRunner:
+    """The runner of the lab's piles: ``runner`` itself for jaxdem; for another engine the same stores'
+    folder, seeds and configuration, the engine's own store (``lab_<engine>.nc``) and no Dask client (a
+    LIGGGHTS lab runs its piles as subprocesses, ``jobs`` at a time: default one per core)."""
+    if engine == "jaxdem":
+        return runner
+    import dataclasses
+
+    opts = {k: v for k, v in engine_options.items() if v is not None}
+    return dataclasses.replace(runner, engine=engine, engine_options=opts, campaign_kwargs={}, workers=1)
 
 
 def lab_observation(runner: DemRunner, truth: Truth, replicates: int = 6) -> xr.Dataset:
@@ -368,5 +418,6 @@ def lab_observation(runner: DemRunner, truth: Truth, replicates: int = 6) -> xr.
     out.attrs.update(title="virtual lab: the truth's measured repose angle and bulk density",
                      preset=str(ds.attrs.get("preset")), config=ds.attrs.get("config", ""),
                      truth_label=truth.label, truth_how=truth.how, lab_store=str(runner.store("lab")),
-                     versions=ds.attrs.get("versions", ""))
+                     versions=ds.attrs.get("versions", ""), engine=str(ds.attrs.get("engine", runner.engine)),
+                     liggghts_version=str(ds.attrs.get("liggghts_version", "none")))
     return out

@@ -271,7 +271,8 @@ def _next_batch(gp, cal, rng, lower, upper, b: int, n_candidates: int, observed:
 
     s = cal.samples
     k = s.shape[1]
-    cand = np.vstack([s[rng.choice(len(s), n_candidates // 2, replace=False)],
+    # (with replacement only where the sampler kept fewer draws than that: an unconverged short run)
+    cand = np.vstack([s[rng.choice(len(s), n_candidates // 2, replace=len(s) < n_candidates // 2)],
                       rng.uniform(lower, upper, (n_candidates - n_candidates // 2, k))])
     cand_c = code(cand, lower, upper)
     mu, sd = gp.predict_coded(cand_c)

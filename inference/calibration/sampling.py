@@ -82,8 +82,11 @@ def rhat_ess(ds: xr.Dataset, names) -> tuple[np.ndarray, np.ndarray, np.ndarray]
 
 
 def _tau(chain):
-    """emcee integrated autocorrelation time, (steps, walkers, k) -> (k,), no tolerance check."""
-    return emcee.autocorr.integrated_time(chain, tol=0, quiet=True)
+    """emcee integrated autocorrelation time, (steps, walkers, k) -> (k,), no tolerance check; a parameter whose
+    walkers never moved (no variance: NaN in emcee) counts as the chain's whole length (far from converged)."""
+    with np.errstate(invalid="ignore", divide="ignore"):
+        tau = emcee.autocorr.integrated_time(chain, tol=0, quiet=True)
+    return np.where(np.isfinite(tau), tau, float(chain.shape[0]))
 
 
 def _thin(chain: np.ndarray, thin: int) -> np.ndarray:

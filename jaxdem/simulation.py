@@ -25,7 +25,8 @@ from .physics.contact import NORMAL_REGISTRY, ROLLING_REGISTRY, TANGENTIAL_REGIS
 from .physics.forces import energies
 from .physics.integrate import angular_velocity, quat_to_matrix, sphere_positions
 from .physics.materials import ContactPair, Material, rayleigh_time_step
-from .physics.neighbors import NeighborList, count_pairs_numpy, grid_for_box, max_cell_numpy
+from .physics.neighbors import (BODY_SKIN_MARGIN, NeighborList, body_radii, count_pairs_numpy, grid_for_box,
+                                max_cell_numpy, uniform_clumps)
 from .physics.state import Bodies, State
 from .physics.step import batched_step, near_length, resize_pairs
 from .physics.walls import WALL_KINDS, Walls, make_walls, wall_geometry
@@ -38,8 +39,16 @@ ROLLING_MODELS = tuple(ROLLING_REGISTRY)  # names of the built-in rolling-resist
 
 #: default near-contact skin (x the largest sphere radius) of :meth:`Simulation.create`
 CONTACT_SKIN_FRACTION = 0.1
+#: the Verlet-list searches (:class:`Config` ``broad_phase``); 'auto' in :meth:`Simulation.create` picks
+#: 'bodies' for bodies of several contiguous spheres, the same number each, else 'spheres'
+BROAD_PHASES = ("spheres", "bodies")
 #: with the near-contact list, 'auto' pair capacities hold at least this many Verlet pairs per sphere
 NEAR_PAIR_SLOTS_PER_SPHERE = 2.0
+#: with the body-level broad phase, 'auto' body-pair capacities hold at least this many pairs per body
+#: (a settled bed of nine-sphere seeds has ~8.6: room from the start, a regrowth recompiles); and the
+#: body-cell capacity at least this fraction of (cell volume / mean body volume) + 4 (a dense bed)
+BODY_PAIR_SLOTS_PER_BODY = 12.0
+BODY_CELL_FILL = 0.75
 
 
 @dataclasses.dataclass(frozen=True)
@@ -62,7 +71,11 @@ class Config:
     closer than r_i + r_j + contact_skin (r + contact_skin for walls) are compacted at a cheap
     refresh whenever a sphere (plus a wall) has moved contact_skin / 2, and the kernel runs over
     them only, in blocks of contact_block entries (a dynamic trip count). The Verlet list (skin)
-    is then only the candidate set of the refresh, so it may be generous.
+    is then only the candidate set of the refresh, so it may be generous. broad_phase: how the Verlet
+    list is found, :data:`BROAD_PHASES`: 'spheres' (cell grid of the spheres) or 'bodies' (cell grid of
+    the bodies' bounding spheres, then the sphere pairs inside the body pairs; every body the same
+    number of contiguous spheres; the same list, cheaper for clumps): with 'bodies' the grid,
+    cell_size and max_per_cell are those of the bodies and body_pair_capacity bounds the body pairs.
     """
 
     dt: float
@@ -82,6 +95,8 @@ class Config:
     contact_block: int = 256
     normal_model: str = "hertz"
     tangential_model: str = "mindlin"
+    broad_phase: str = "spheres"
+    body_pair_capacity: int = 0
 
     def __post_init__(self):
         for aspect, registry in (("normal", NORMAL_REGISTRY), ("tangential", TANGENTIAL_REGISTRY),
@@ -99,7 +114,9 @@ class Config:
             raise ValueError(f"contact_skin={self.contact_skin!r} is out of range: allowed [0, skin={self.skin!r}] m")
         if self.contact_block < 1:
             raise ValueError(f"contact_block={self.contact_block!r} is out of range: allowed >= 1")
-        if self.max_per_cell < 0 or self.pair_capacity < 0 or self.wall_capacity < 0:
+        if self.broad_phase not in BROAD_PHASES:
+            raise ValueError(f"broad_phase={self.broad_phase!r} is not one of {BROAD_PHASES}")
+        if self.max_per_cell < 0 or self.pair_capacity < 0 or self.wall_capacity < 0 or self.body_pair_capacity < 0:
             raise ValueError("max_per_cell and pair_capacity must be >= 1 (or 0: size at init_state)")
 
 
@@ -260,7 +277,7 @@ def _empty_neighbor_list(B: int, P: int, Pn: int, S: int, W: int, K: int, dtype)
     return NeighborList(i=zi(P), j=zi(P), n_pairs=zi(), max_cell=zi(), overflow=jnp.zeros(B, bool), x_ref=zf(S, 3),
                         n_builds=zi(), wall_idx=jnp.full((B, W, K), S, jnp.int32), wall_n=zi(W), wall_ref=zf(W, 3),
                         c=jnp.full((B, Pn), P, jnp.int32), ci=zi(Pn), cj=zi(Pn), n_c=zi(), xc_ref=zf(S, 3),
-                        wall_cref=zf(W, 3))
+                        wall_cref=zf(W, 3), n_body_pairs=zi())
 
 
 def _initial_motion(B, N, dtype, positions, quaternions, velocities, angular_velocities, inertia):
@@ -289,7 +306,8 @@ def _initial_motion(B, N, dtype, positions, quaternions, velocities, angular_vel
 
 
 def _grown_capacities(cfg: Config, nbr) -> tuple:
-    """(pair_capacity, max_per_cell, wall_capacity) after an overflow flagged in the batched list ``nbr``."""
+    """(pair_capacity, max_per_cell, wall_capacity, body_pair_capacity) after an overflow flagged in the
+    batched list ``nbr``."""
     need_p = int(np.max(np.asarray(nbr.n_pairs)))
     need_c = int(np.max(np.asarray(nbr.max_cell)))
     new_p = max(cfg.pair_capacity, int(1.5 * need_p) + 64)
@@ -299,7 +317,10 @@ def _grown_capacities(cfg: Config, nbr) -> tuple:
         need_w = int(np.max(np.asarray(nbr.wall_n)))
         if need_w > nbr.wall_idx.shape[-1]:
             new_w = max(cfg.wall_capacity, int(1.5 * need_w) + 16)
-    if (new_p, new_c, new_w) == (cfg.pair_capacity, cfg.max_per_cell, cfg.wall_capacity):
+    bodies = cfg.broad_phase == "bodies"
+    new_b = max(cfg.body_pair_capacity, int(1.5 * int(np.max(np.asarray(nbr.n_body_pairs)))) + 64) if bodies \
+        else cfg.body_pair_capacity
+    if (new_p, new_c, new_w, new_b) == (cfg.pair_capacity, cfg.max_per_cell, cfg.wall_capacity, cfg.body_pair_capacity):
         # The overflow flag is sticky over a chunk, but the counts above are those of the LAST
         # build in it: an overflow at an earlier build may no longer show. Without this branch the
         # chunk would be repeated with the same capacities forever; grow all of them instead.
@@ -308,12 +329,22 @@ def _grown_capacities(cfg: Config, nbr) -> tuple:
         new_c = int(1.25 * cfg.max_per_cell) + 4
         if nbr.wall_n.shape[-1]:
             new_w = min(max(int(1.5 * cfg.wall_capacity), cfg.wall_capacity + 16), n_spheres)
-    return new_p, new_c, new_w
+        if bodies:
+            new_b = int(1.5 * cfg.body_pair_capacity) + 64
+    return new_p, new_c, new_w, new_b
 
 
-def _auto_capacities(cfg: Config, xs: np.ndarray, radius, body, walls0: Walls) -> Config:
+def _auto_capacities(cfg: Config, xs: np.ndarray, radius, body, walls0: Walls, body_pos=None, body_r=None,
+                     body_volume=None) -> Config:
     """``cfg`` with its 'auto' (0) capacities sized from sphere centres xs (B, S, 3) m (numpy, before
-    compiling): radius (S,) m, body (S,), walls0 the walls of one copy."""
+    compiling): radius (S,) m, body (S,), walls0 the walls of one copy; with the body-level broad phase
+    also body centres body_pos (B, N, 3) m, bounding radii body_r (N,) m and volumes body_volume (N,) m^3."""
+    if cfg.broad_phase == "bodies" and cfg.body_pair_capacity == 0:
+        n = np.arange(body_pos.shape[1])
+        bskin = cfg.skin * (1.0 + BODY_SKIN_MARGIN)
+        need = max(count_pairs_numpy(x, body_r, n, bskin) for x in body_pos)
+        cap = max(int(1.5 * need) + 64, int(BODY_PAIR_SLOTS_PER_BODY * len(n)))
+        cfg = dataclasses.replace(cfg, body_pair_capacity=-(-cap // 256) * 256)
     if cfg.pair_capacity == 0:
         need = max(count_pairs_numpy(x, radius, body, cfg.skin) for x in xs)
         cap = int(1.5 * need) + 16
@@ -323,7 +354,10 @@ def _auto_capacities(cfg: Config, xs: np.ndarray, radius, body, walls0: Walls) -
             cap = max(cap, int(NEAR_PAIR_SLOTS_PER_SPHERE * xs.shape[1]))
         cfg = dataclasses.replace(cfg, pair_capacity=-(-cap // 256) * 256)  # rounded: fewer distinct programs
     if cfg.max_per_cell == 0:
-        occ = max(max_cell_numpy(x, cfg.grid_lower, cfg.cell_size, cfg.grid_shape) for x in xs)
+        centres = body_pos if cfg.broad_phase == "bodies" else xs
+        occ = max(max_cell_numpy(x, cfg.grid_lower, cfg.cell_size, cfg.grid_shape) for x in centres)
+        if cfg.broad_phase == "bodies" and body_volume is not None:
+            occ = max(occ, int(np.ceil(BODY_CELL_FILL * cfg.cell_size**3 / float(np.mean(body_volume)) / 1.5)))
         cfg = dataclasses.replace(cfg, max_per_cell=-(-(int(1.5 * occ) + 4) // 4) * 4)
     if cfg.wall_capacity == 0:
         need = 0
@@ -333,6 +367,24 @@ def _auto_capacities(cfg: Config, xs: np.ndarray, radius, body, walls0: Walls) -
                 need = max(need, int(np.max(np.sum(np.asarray(d) > -cfg.skin, axis=1))))
         cfg = dataclasses.replace(cfg, wall_capacity=min(xs.shape[1], int(1.5 * need) + 16))
     return cfg
+
+
+def _largest_body_radii(bodies: Bodies):
+    """Bounding radius (N,) m of each body, the largest over the copies (None unless uniform clumps)."""
+    k = uniform_clumps(np.asarray(bodies.sphere_body).reshape(-1, np.shape(bodies.sphere_body)[-1])[0])
+    if not k:
+        return None
+    off = np.asarray(bodies.sphere_offset, float).reshape(-1, np.shape(bodies.sphere_offset)[-2], 3)
+    r = np.asarray(bodies.sphere_radius, float).reshape(-1, np.shape(bodies.sphere_radius)[-1])
+    return np.max([np.asarray(body_radii(o, rr, k)) for o, rr in zip(off, r)], axis=0)
+
+
+def _broad_phase(name: str, bodies: Bodies) -> str:
+    """'auto' -> 'bodies' for uniform contiguous clumps (every copy the same layout), else 'spheres'."""
+    if name != "auto":
+        return name
+    sb = np.asarray(bodies.sphere_body)
+    return "bodies" if uniform_clumps(sb.reshape(-1, sb.shape[-1])[0]) else "spheres"
 
 
 class Simulation:
@@ -352,10 +404,12 @@ class Simulation:
     @classmethod
     def create(cls, bodies: Bodies, *, dt: float, domain, skin: float | None = None,
                rolling_model: str = "edem", dtype: str = "float32", pair_capacity: int | None = None,
-               max_per_cell: int | None = None, contact_skin: float | None = None, **kw) -> "Simulation":
+               max_per_cell: int | None = None, contact_skin: float | None = None, broad_phase: str = "auto",
+               **kw) -> "Simulation":
         """Simulation for ``bodies`` in the box ``domain = (lower (3,), upper (3,))`` (m; the cell grid
         covers it; spheres outside still interact, at higher cell occupancy).
 
+        broad_phase 'auto' (default) picks the body-level search for clumps (see :class:`Config`).
         skin defaults to 0.4 x the largest sphere radius; contact_skin (the near-contact list, see
         :class:`Config`) to :data:`CONTACT_SKIN_FRACTION` x the largest sphere radius (0 turns it
         off; at most ``skin``). The capacities default to 'auto': sized
@@ -367,14 +421,19 @@ class Simulation:
         rmax = float(r.max())
         skin = 0.4 * rmax if skin is None else float(skin)
         contact_skin = min(CONTACT_SKIN_FRACTION * rmax, skin) if contact_skin is None else float(contact_skin)
-        cell = 2 * rmax + skin
+        broad_phase = _broad_phase(broad_phase, bodies)
+        if broad_phase == "bodies":  # the grid of the bodies' bounding spheres
+            cell = 2 * float(np.max(_largest_body_radii(bodies))) + skin * (1.0 + BODY_SKIN_MARGIN)
+        else:
+            cell = 2 * rmax + skin
         lower, shape = grid_for_box(domain[0], domain[1], cell)
         # capacities None: sized at init_state from the initial positions (0 = auto)
         max_per_cell = 0 if max_per_cell is None else int(max_per_cell)
         pair_capacity = 0 if pair_capacity is None else int(pair_capacity)
         cfg = Config(dt=float(dt), skin=skin, cell_size=cell, grid_lower=lower, grid_shape=shape,
                      max_per_cell=int(max_per_cell), pair_capacity=int(pair_capacity),
-                     rolling_model=rolling_model, dtype=dtype, contact_skin=contact_skin, **kw)
+                     rolling_model=rolling_model, dtype=dtype, contact_skin=contact_skin, broad_phase=broad_phase,
+                     **kw)
         return cls(cfg, bodies)
 
     @property
@@ -411,8 +470,10 @@ class Simulation:
         pos, quat, vel, L = _initial_motion(B, N, dt_, positions, quaternions, velocities, angular_velocities,
                                             inertia)
         W = params.walls.n_walls
-        if self.config.pair_capacity == 0 or self.config.max_per_cell == 0 or self.config.wall_capacity == 0:
-            self._size_capacities(np.asarray(jax.vmap(sphere_positions)(pos, quat, bodies)), pb)
+        c = self.config
+        if 0 in (c.pair_capacity, c.max_per_cell, c.wall_capacity) or (c.broad_phase == "bodies" and
+                                                                       c.body_pair_capacity == 0):
+            self._size_capacities(np.asarray(jax.vmap(sphere_positions)(pos, quat, bodies)), pb, np.asarray(pos))
         P, Pn, K = self.config.pair_capacity, near_length(self.config), min(self.config.wall_capacity, S)
         z = lambda *s: jnp.zeros((B,) + s, dt_)
         st = State(pos=pos, vel=vel, quat=quat, angmom=L, force=z(N, 3), torque=z(N, 3), wall_offset=z(W, 3),
@@ -420,13 +481,15 @@ class Simulation:
                    hist_t=z(Pn, 3), hist_r=z(Pn, 3), wall_hist_t=z(W, S, 3), wall_hist_r=z(W, S, 3))
         return self._refresh(st, pb)
 
-    def _size_capacities(self, xs: np.ndarray, pb: Params):
-        """Resolve 'auto' capacities from sphere centres xs (B, S, 3) (numpy, before compiling)."""
+    def _size_capacities(self, xs: np.ndarray, pb: Params, body_pos: np.ndarray):
+        """Resolve 'auto' capacities from sphere centres xs (B, S, 3) and body centres body_pos (B, N, 3)
+        (numpy, before compiling)."""
         b = self.bodies_np
         r, body = np.asarray(b.sphere_radius), np.asarray(b.sphere_body)
         r = r if r.ndim == 1 else r[0]
         body = body if body.ndim == 1 else body[0]
-        self.config = _auto_capacities(self.config, xs, r, body, jax.tree.map(lambda a: a[0], pb.walls))
+        self.config = _auto_capacities(self.config, xs, r, body, jax.tree.map(lambda a: a[0], pb.walls), body_pos,
+                                       _largest_body_radii(b), np.asarray(b.volume))
 
     def _refresh(self, state: State, pb: Params) -> State:
         """Rebuild the neighbour list (history kept) and recompute forces at the current state
@@ -446,8 +509,9 @@ class Simulation:
         """If ``state`` flags an overflow, enlarge ``self.config``'s capacities; return whether it did."""
         if not bool(np.any(np.asarray(state.nbr.overflow))):
             return False
-        new_p, new_c, new_w = _grown_capacities(self.config, state.nbr)
-        self.config = dataclasses.replace(self.config, pair_capacity=new_p, max_per_cell=new_c, wall_capacity=new_w)
+        new_p, new_c, new_w, new_b = _grown_capacities(self.config, state.nbr)
+        self.config = dataclasses.replace(self.config, pair_capacity=new_p, max_per_cell=new_c, wall_capacity=new_w,
+                                          body_pair_capacity=new_b)
         return True
 
     # -- running ------------------------------------------------------------------------------

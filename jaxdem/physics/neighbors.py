@@ -44,7 +44,8 @@ class NeighborList:
     up to whole kernel blocks), ci, cj (Pn,) their spheres; the pair histories of the ``State`` are
     then in this near order (entry k = near pair k), not in Verlet order; xc_ref (S, 3)
     the sphere centres and wall_cref (W, 3) the wall displacements at that refresh; the wall lists
-    are then refreshed with it (entries within r + contact_skin of the wall).
+    are then refreshed with it (entries within r + contact_skin of the wall). n_body_pairs: body pairs
+    found at the last build by the body-level broad phase (0 with the sphere-level one).
     """
 
     i: object
@@ -63,6 +64,7 @@ class NeighborList:
     n_c: object
     xc_ref: object
     wall_cref: object
+    n_body_pairs: object
 
 
 
@@ -96,22 +98,59 @@ def _cell_table(x, radius, body, lower, cell_size, shape, skin):
     return ijk, start, count, table
 
 
-def _store_kept(keys, fill, ok, jj, tri, capacity):
-    """Write the pair keys min(i, j) S + max(i, j) of the kept candidates ``ok`` (S, M) (sphere i = row,
-    candidate jj (S, M)) into ``keys`` (capacity,) from slot ``fill`` on. The slot of each kept candidate
-    is the sphere's offset (a cumsum over S) + its rank within the row (a small triangular matmul with
-    ``tri``); a cumsum over all S x M candidates is slow on XLA CPU. Returns (keys, new fill)."""
-    S = ok.shape[0]
-    ii = jnp.arange(S, dtype=jnp.int32)
+def _compact_keys(keys, fill, ok, row_keys, tri, capacity):
+    """Write ``row_keys`` (R, M) where ``ok`` (R, M) into ``keys`` (capacity,) from slot ``fill`` on, row by
+    row. The slot of each kept entry is its row's offset (a cumsum over R) + its rank within the row (a
+    small triangular matmul with ``tri`` (M, M)); a cumsum over all R x M entries is slow on XLA CPU.
+    Returns (keys, new fill)."""
     okv = ok.astype(tri.dtype)
     cnt = jnp.sum(ok, axis=1, dtype=jnp.int32)
     first = fill + jnp.cumsum(cnt, dtype=jnp.int32) - cnt
     rank = (okv @ tri).astype(jnp.int32)  # number kept in columns <= k
     pos = jnp.where(ok, first[:, None] + rank - 1, capacity)
+    keys = keys.at[pos.ravel()].set(row_keys.ravel(), mode="drop")
+    return keys, fill + jnp.sum(cnt, dtype=jnp.int32)
+
+
+def _store_kept(keys, fill, ok, jj, tri, capacity):
+    """Write the pair keys min(i, j) S + max(i, j) of the kept candidates ``ok`` (S, M) (sphere i = row,
+    candidate jj (S, M)) into ``keys`` (capacity,) from slot ``fill`` on (:func:`_compact_keys`).
+    Returns (keys, new fill)."""
+    S = ok.shape[0]
+    ii = jnp.arange(S, dtype=jnp.int32)
     a = jnp.minimum(ii[:, None], jj)
     b = jnp.maximum(ii[:, None], jj)
-    keys = keys.at[pos.ravel()].set((a * S + b).ravel(), mode="drop")
-    return keys, fill + jnp.sum(cnt, dtype=jnp.int32)
+    return _compact_keys(keys, fill, ok, a * S + b, tri, capacity)
+
+
+def _gather_kept(ok, a, b, S, capacity):
+    """The keys (a k + i) S + (b k + l) of the kept sphere pairs ``ok`` (R, k, k) of the body pairs (a, b)
+    (R,), compacted into (capacity,) (padding S * S; any order), and their number (may exceed the
+    capacity). No scatter over the R k k entries (slow on XLA CPU): output slot t finds its body pair
+    by a binary search in the running count of kept pairs per body pair, then its sphere i and sphere
+    l by counting within that pair's k x k block (two short cumsums)."""
+    R, k, _ = ok.shape
+    per_i = jnp.sum(ok, axis=2, dtype=jnp.int32)  # (R, k) kept per sphere i of body a
+    cnt = jnp.sum(per_i, axis=1, dtype=jnp.int32)
+    row_end = jnp.cumsum(cnt, dtype=jnp.int32)  # inclusive
+    t = jnp.arange(capacity, dtype=jnp.int32)
+    row = jnp.minimum(jnp.searchsorted(row_end, t, side="right"), R - 1)
+    rank = t - (row_end[row] - cnt[row])  # 0-based rank of slot t within its body pair
+    ci = jnp.cumsum(per_i[row], axis=1, dtype=jnp.int32)  # (capacity, k)
+    i_loc = jnp.minimum(jnp.sum(ci <= rank[:, None], axis=1, dtype=jnp.int32), k - 1)
+    rank_l = rank - jnp.take_along_axis(ci, i_loc[:, None], axis=1)[:, 0] + per_i[row, i_loc]
+    cl = jnp.cumsum(ok[row, i_loc].astype(jnp.int32), axis=1)  # (capacity, k)
+    l_loc = jnp.minimum(jnp.sum(cl <= rank_l[:, None], axis=1, dtype=jnp.int32), k - 1)
+    n = row_end[-1]
+    key = (a[row] * k + i_loc) * S + b[row] * k + l_loc
+    return jnp.where(t < n, key, S * S), n
+
+
+def _sorted_pairs(keys, S):
+    """Sorted pair keys (capacity,) -> (i, j); padding (key S * S) -> i = j = 0."""
+    keys = jnp.sort(keys)
+    valid = keys < S * S
+    return jnp.where(valid, keys // S, 0), jnp.where(valid, keys % S, 0)
 
 
 def build_pairs(x, radius, body, *, lower, cell_size, shape, max_per_cell, skin, capacity):
@@ -154,11 +193,63 @@ def build_pairs(x, radius, body, *, lower, cell_size, shape, max_per_cell, skin,
 
     init = (jnp.full(capacity, S * S, jnp.int32), jnp.int32(0))
     (keys, n_pairs), _ = jax.lax.scan(scan_offset, init, jnp.asarray(HALF_STENCIL))
-    keys = jnp.sort(keys)
-    valid = keys < S * S
-    pi = jnp.where(valid, keys // S, 0)
-    pj = jnp.where(valid, keys % S, 0)
+    pi, pj = _sorted_pairs(keys, S)
     return pi, pj, n_pairs, jnp.max(count)
+
+
+#: relative margin on the skin of the body-level search, so float rounding in the triangle inequality
+#: |X_a - X_b| <= (R_a - r_i) + |x_i - x_j| + (R_b - r_j) can never drop a sphere pair
+BODY_SKIN_MARGIN = 1e-3
+
+
+def body_radii(sphere_offset, sphere_radius, k: int):
+    """Bounding radius (N,) m of every body of ``k`` contiguous spheres: max over its spheres of the
+    distance of the sphere centre from the body centre + the sphere radius (body frame: rigid)."""
+    reach = jnp.sqrt(dot3(sphere_offset, sphere_offset)) + sphere_radius
+    return jnp.max(reach.reshape(-1, k), axis=1)
+
+
+def build_pairs_by_body(x, radius, body_pos, body_radius, *, lower, cell_size, shape, max_per_cell, skin,
+                        body_capacity, capacity):
+    """The same half list as :func:`build_pairs`, found through the bodies (clump-level broad phase).
+
+    Every body has the same number k = S / N of contiguous spheres (sphere s belongs to body s // k).
+    First the body pairs whose bounding spheres (``body_radius`` (N,) m about ``body_pos`` (N, 3) m) lie
+    within the skin (x (1 + BODY_SKIN_MARGIN)) of each other: :func:`build_pairs` over the N bodies in
+    the grid (lower, cell_size >= 2 R_max + skin, shape; ``max_per_cell`` bodies per cell), at most
+    ``body_capacity`` pairs. Then the k x k sphere pairs of every body pair, kept when
+    |x_i - x_j| < r_i + r_j + skin (the same test, in the same arithmetic, as :func:`build_pairs`:
+    the list is identical), compacted into ``capacity`` slots sorted by key i * S + j.
+
+    Returns (i, j, n_pairs, max_cell, n_body_pairs): as :func:`build_pairs` (max_cell: bodies in the
+    fullest cell) and the true number of body pairs (may exceed ``body_capacity``: overflow).
+    """
+    S, N = x.shape[0], body_pos.shape[0]
+    k = S // N
+    bskin = skin * (1.0 + BODY_SKIN_MARGIN)
+    a, b, n_b, max_cell = build_pairs(body_pos, body_radius, jnp.arange(N, dtype=jnp.int32), lower=lower,
+                                      cell_size=cell_size, shape=shape, max_per_cell=max_per_cell, skin=bskin,
+                                      capacity=body_capacity)
+    valid = jnp.arange(body_capacity) < jnp.minimum(n_b, body_capacity)
+    xr = x.reshape(N, k, 3)
+    own_r = (radius + 0.5 * skin).reshape(N, k)
+    d = xr[b][:, None, :, :] - xr[a][:, :, None, :]  # (Pb, k, k, 3): x_j - x_i
+    cut = own_r[a][:, :, None] + own_r[b][:, None, :]
+    ok = valid[:, None, None] & (dot3(d, d) < cut * cut)
+    keys, n_pairs = _gather_kept(ok, a, b, S, capacity)
+    pi, pj = _sorted_pairs(keys, S)
+    return pi, pj, n_pairs, max_cell, n_b
+
+
+def uniform_clumps(sphere_body) -> int:
+    """k if the spheres belong to bodies of k > 1 contiguous spheres each (sphere s in body s // k), else 0
+    (numpy, static: decides whether the body-level broad phase applies)."""
+    sb = np.asarray(sphere_body).reshape(-1)
+    n = int(sb.max()) + 1 if sb.size else 0
+    if n == 0 or sb.size % n:
+        return 0
+    k = sb.size // n
+    return k if k > 1 and np.array_equal(sb, np.arange(sb.size) // k) else 0
 
 
 def count_pairs_numpy(x, radius, body, skin):

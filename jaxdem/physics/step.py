@@ -14,7 +14,8 @@ import jax.numpy as jnp
 
 from .forces import compute_forces, contact_block_size, contact_blocks
 from .integrate import drift, kick, sphere_positions
-from .neighbors import build_pairs, build_wall_lists, contact_list, pair_keys, remap_history
+from .neighbors import (body_radii, build_pairs, build_pairs_by_body, build_wall_lists, contact_list, pair_keys,
+                        remap_history)
 
 __all__ = ["batched_step", "kick_drift", "force_kick", "rebuild", "refresh_contacts", "near_length",
            "resize_pairs", "verlet_history"]
@@ -25,22 +26,34 @@ def rebuild(cfg, state, xs, bodies, params):
     key), then the near-contact list (``cfg.contact_skin > 0``) or the wall lists (skin)."""
     S = xs.shape[0]
     nbr = state.nbr
-    i, j, n_pairs, max_cell = build_pairs(
-        xs, bodies.sphere_radius, bodies.sphere_body, lower=cfg.grid_lower, cell_size=cfg.cell_size,
-        shape=cfg.grid_shape, max_per_cell=cfg.max_per_cell, skin=cfg.skin, capacity=cfg.pair_capacity)
+    i, j, n_pairs, max_cell, n_bp = _verlet_pairs(cfg, state, xs, bodies)
     sentinel = S * S
     old = pair_keys(nbr.i, nbr.j, nbr.n_pairs, S)
     new = pair_keys(i, j, n_pairs, S)
     near = cfg.contact_skin > 0
     ht, hr = verlet_history(state) if near else (state.hist_t, state.hist_r)
     hist_t, hist_r = remap_history(old, new, sentinel, ht, hr)
-    overflow = nbr.overflow | (n_pairs > cfg.pair_capacity) | (max_cell > cfg.max_per_cell)
+    overflow = (nbr.overflow | (n_pairs > cfg.pair_capacity) | (max_cell > cfg.max_per_cell)
+                | (n_bp > cfg.body_pair_capacity))
     nbr = nbr.replace(i=i, j=j, n_pairs=n_pairs, max_cell=max_cell, overflow=overflow, x_ref=xs,
-                      n_builds=nbr.n_builds + 1)
+                      n_builds=nbr.n_builds + 1, n_body_pairs=n_bp)
     if near:
         return _select_near(cfg, state.replace(nbr=nbr), xs, bodies, params, hist_t, hist_r)
     state = state.replace(nbr=nbr, hist_t=hist_t, hist_r=hist_r)
     return _wall_lists(cfg, state, xs, bodies, params, cfg.skin)
+
+
+def _verlet_pairs(cfg, state, xs, bodies):
+    """The Verlet half list of one copy by ``cfg.broad_phase``: (i, j, n_pairs, max_cell, n_body_pairs)."""
+    kw = dict(lower=cfg.grid_lower, cell_size=cfg.cell_size, shape=cfg.grid_shape, max_per_cell=cfg.max_per_cell,
+              skin=cfg.skin, capacity=cfg.pair_capacity)
+    if cfg.broad_phase == "bodies":
+        k = xs.shape[0] // state.pos.shape[0]
+        rb = body_radii(bodies.sphere_offset, bodies.sphere_radius, k)
+        return build_pairs_by_body(xs, bodies.sphere_radius, state.pos, rb, body_capacity=cfg.body_pair_capacity,
+                                   **kw)
+    i, j, n_pairs, max_cell = build_pairs(xs, bodies.sphere_radius, bodies.sphere_body, **kw)
+    return i, j, n_pairs, max_cell, jnp.int32(0)
 
 
 def verlet_history(state):

@@ -169,3 +169,77 @@ def test_sticky_overflow_always_grows_capacities():
     assert after.wall_capacity > before.wall_capacity
     assert not sim._grow(st)  # no flag: nothing changes
     assert sim.config == after
+
+
+def _clump_cloud(n=300, seed=1):
+    """n nine-sphere seeds at random poses (overlapping) in a 20 x 20 x 12 mm box (float32)."""
+    import jax
+    import jax.numpy as jnp
+
+    from jaxdem.physics.integrate import sphere_positions
+    from jaxdem.physics.shapes import size_scales
+
+    rng = np.random.default_rng(seed)
+    b = Bodies.from_templates(green_onion_seed(), size_scales(n, sd=0.05, seed=seed + 1))
+    pos = jnp.asarray(rng.random((n, 3)) * np.array([0.02, 0.02, 0.012]), jnp.float32)
+    q = rng.normal(size=(n, 4))
+    q = jnp.asarray(q / np.linalg.norm(q, axis=1, keepdims=True), jnp.float32)
+    bj = jax.tree.map(jnp.asarray, b)
+    return b, pos, sphere_positions(pos, q, bj), jnp.asarray(b.sphere_radius, jnp.float32)
+
+
+@pytest.mark.parametrize("skin", [1e-5, 3e-4, 1e-3])
+def test_body_broad_phase_gives_the_sphere_list(skin):
+    """The clump-level search (bounding spheres, then the 9 x 9 sphere pairs of each body pair) lists
+    exactly the pairs of the sphere-level search, in the same order, and counts an overflow."""
+    import jax.numpy as jnp
+
+    from jaxdem.physics import neighbors as nb
+
+    b, pos, xs, r = _clump_cloud()
+    box = ((-5e-3,) * 3, (25e-3, 25e-3, 17e-3))
+    cell = 2 * float(r.max()) + skin
+    lower, shape = nb.grid_for_box(*box, cell)
+    i1, j1, n1, _ = nb.build_pairs(xs, r, jnp.asarray(b.sphere_body), lower=lower, cell_size=cell, shape=shape,
+                                   max_per_cell=96, skin=skin, capacity=40000)
+    rb = nb.body_radii(jnp.asarray(b.sphere_offset, jnp.float32), r, 9)
+    cb = 2 * float(rb.max()) + skin * (1 + nb.BODY_SKIN_MARGIN)
+    lb, sb = nb.grid_for_box(*box, cb)
+    kw = dict(lower=lb, cell_size=cb, shape=sb, max_per_cell=64, skin=skin, body_capacity=20000)
+    i2, j2, n2, max_cell, n_bp = nb.build_pairs_by_body(xs, r, pos, rb, capacity=40000, **kw)
+    assert int(n1) > 100 and int(n2) == int(n1) and int(max_cell) <= 64 and 0 < int(n_bp) <= 20000
+    np.testing.assert_array_equal(np.asarray(i2), np.asarray(i1))
+    np.testing.assert_array_equal(np.asarray(j2), np.asarray(j1))
+    # too small a capacity: the true count is returned (overflow), every stored pair is a real one
+    i3, j3, n3, _, _ = nb.build_pairs_by_body(xs, r, pos, rb, capacity=int(n1) // 2, **kw)
+    assert int(n3) == int(n1)
+    keys = set((np.asarray(i1) * 10**6 + np.asarray(j1))[: int(n1)].tolist())
+    assert set((np.asarray(i3) * 10**6 + np.asarray(j3)).tolist()) <= keys
+    # too few body-pair slots: counted too
+    _, _, _, _, n_bp_small = nb.build_pairs_by_body(xs, r, pos, rb, capacity=40000,
+                                                    **dict(kw, body_capacity=int(n_bp) // 2))
+    assert int(n_bp_small) == int(n_bp)
+
+
+def test_broad_phase_choice_and_body_capacity_regrowth(reference):
+    """'auto' picks the body search for clumps and the sphere search for spheres; a too-small body-pair
+    capacity is regrown and the run is the same as the sphere search's."""
+    from jaxdem.physics.neighbors import uniform_clumps
+    from jaxdem.physics.shapes import sphere
+
+    bodies, p, init, sim, st = reference
+    assert sim.config.broad_phase == "bodies" and uniform_clumps(bodies.sphere_body) == 9
+    balls = Bodies.from_templates(sphere(0.5e-3), n=4)
+    assert Simulation.create(balls, dt=1e-6, domain=DOMAIN).config.broad_phase == "spheres"
+    assert uniform_clumps(np.array([0, 0, 1, 1, 1])) == 0
+    small = Simulation.create(bodies, dt=5e-6, domain=DOMAIN, dtype="float64", rolling_model="epsd",
+                              body_pair_capacity=2, max_per_cell=1)
+    st_small = _run(small, p, init)
+    assert small.config.body_pair_capacity > 2 and small.config.max_per_cell > 1
+    spheres = Simulation.create(bodies, dt=5e-6, domain=DOMAIN, dtype="float64", rolling_model="epsd",
+                                broad_phase="spheres")
+    st_sph = _run(spheres, p, init)
+    _same(st_small, st)
+    _same(st_sph, st)
+    with pytest.raises(ValueError, match="broad_phase='cells'"):
+        Simulation.create(bodies, dt=5e-6, domain=DOMAIN, broad_phase="cells")

@@ -61,10 +61,13 @@ def simulate_side_by_side(trees: dict, preset: str, design: Path, stores: dict, 
     for core, (name, tree) in enumerate(trees.items()):
         cmd, env = _command(tree, preset, design, stores[name], batch, core=core % (os.cpu_count() or 1))
         procs[name] = subprocess.Popen(cmd, cwd=tree, env=env, stdout=subprocess.DEVNULL)
-    for name, p in procs.items():
-        if p.wait() != 0:
-            raise SystemExit(f"{name}: demcal simulate exited with {p.returncode}")
-        wall[name] = time.perf_counter() - t0
+    while len(wall) < len(procs):
+        for name, p in procs.items():
+            if name not in wall and p.poll() is not None:
+                if p.returncode != 0:
+                    raise SystemExit(f"{name}: demcal simulate exited with {p.returncode}")
+                wall[name] = time.perf_counter() - t0
+        time.sleep(0.5)
     return wall
 
 

@@ -30,8 +30,10 @@ import numpy as np
 
 
 def _timed(fn, state, repeats):
-    """Median CPU and wall seconds of one call of ``fn(state)`` (jitted; 10 calls per sample)."""
-    g = jax.jit(lambda s: jax.lax.fori_loop(0, 10, lambda k, c: fn(c), s))
+    """Median CPU and wall seconds of one call of ``fn(state, k)`` (jitted; 10 calls per sample, k the
+    call's index: the parts perturb their sphere centres by k x 1e-30 m, which changes no value but keeps
+    XLA from hoisting a build of unchanged positions out of the loop)."""
+    g = jax.jit(lambda s: jax.lax.fori_loop(0, 10, lambda k, c: fn(c, k), s))
     jax.block_until_ready(g(state))
     cpu, wall = [], []
     for _ in range(repeats):
@@ -52,32 +54,32 @@ def _parts(sim, bodies, params):
     h = cfg.dt
     vm = lambda f: jax.vmap(f)  # noqa: E731
 
-    def kd(s):
+    def kd(s, k):
         return vm(lambda s1, b1, p1: st.kick_drift(cfg, s1, b1, p1, h))(s, bodies, params)
 
-    def xs_of(s):
-        return vm(sphere_positions)(s.pos, s.quat, bodies)
+    def xs_of(s, k):
+        return vm(sphere_positions)(s.pos, s.quat, bodies) + (1e-30 * k)
 
-    def sp(s):
-        xs = xs_of(s)
+    def sp(s, k):
+        xs = xs_of(s, k)
         return s.replace(time=s.time + 0.0 * xs.sum(axis=(1, 2)))
 
-    def forces(s):
-        xs = xs_of(s)
+    def forces(s, k):
+        xs = xs_of(s, k)
         blocks = st.contact_blocks(cfg, s.nbr)
         f, t, ht, hr, wht, whr = vm(lambda s1, x1, b1, p1: compute_forces(cfg, s1, x1, b1, p1, h, blocks))(
             s, xs, bodies, params)
         return s.replace(force=f, torque=t, hist_t=ht, hist_r=hr, wall_hist_t=wht, wall_hist_r=whr)
 
-    def rebuild(s):
-        xs = xs_of(s)
+    def rebuild(s, k):
+        xs = xs_of(s, k)
         return vm(lambda s1, x1, b1, p1: st.rebuild(cfg, s1, x1, b1, p1))(s, xs, bodies, params)
 
-    def refresh(s):
-        xs = xs_of(s)
+    def refresh(s, k):
+        xs = xs_of(s, k)
         return vm(lambda s1, x1, b1, p1: st.refresh_contacts(cfg, s1, x1, b1, p1))(s, xs, bodies, params)
 
-    def step(s):
+    def step(s, k):
         return st.batched_step(cfg, s, bodies, params)
 
     return {"kick_drift": kd, "sphere_positions": sp, "forces": forces, "rebuild": rebuild, "refresh": refresh,

@@ -108,15 +108,10 @@ def read_template(path: Path):
 
 def run_liggghts(exe, script, ranks=1, variables=None, log_path=None, timeout=3600):
     """Run a LIGGGHTS input script (from the repository root); returns its stdout."""
-    cmd = [exe, "-in", str(LIGGGHTS_DIR / script), "-var", "outdir", str(OUT), "-var", "here", str(LIGGGHTS_DIR),
-           "-log", "none", "-echo", "none"]
-    for k, v in (variables or {}).items():
-        cmd += ["-var", k, str(v)]
-    if ranks > 1:
-        mpirun = shutil.which("mpirun")
-        if mpirun is None:
-            raise RuntimeError("mpirun not found: install openmpi-bin for the multi-rank LIGGGHTS runs")
-        cmd = [mpirun, "--allow-run-as-root", "--oversubscribe", "-np", str(ranks)] + cmd
+    from jaxdem.scenarios.lifted_cylinder.liggghts import liggghts_command
+
+    cmd = liggghts_command(exe, {"outdir": OUT, "here": LIGGGHTS_DIR, **(variables or {})}, ranks,
+                           input_file=LIGGGHTS_DIR / script)
     res = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT, timeout=timeout)
     if log_path is not None:
         Path(log_path).write_text(res.stdout + res.stderr)

@@ -457,6 +457,16 @@ def analysis_dataset(res: dict) -> xr.Dataset:
     return out
 
 
+def _save(fig, path, files: list):
+    """Lay out, write (dpi 110) and close ``fig``; append ``path`` to ``files``."""
+    import matplotlib.pyplot as plt
+
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    files.append(path)
+
+
 def plots(res: dict, out: Path) -> list[Path]:
     """s.d. vs n_seeds, effect vs n_seeds (+- 2 s.e.), information per CPU-hour, discharge curves."""
     import matplotlib
@@ -492,11 +502,7 @@ def plots(res: dict, out: Path) -> list[Path]:
             ax.axis("off")
         if axs.ravel()[0].get_legend_handles_labels()[0]:
             axs.ravel()[0].legend(fontsize=6)
-        fig.tight_layout()
-        p = out / f"{kind}_vs_size.png"
-        fig.savefig(p, dpi=110)
-        plt.close(fig)
-        files.append(p)
+        _save(fig, out / f"{kind}_vs_size.png", files)
     files += _info_and_curve_plots(res, out, plt)
     return files
 
@@ -517,11 +523,7 @@ def _info_and_curve_plots(res, out, plt) -> list[Path]:
         ax.set_ylabel("information per CPU-hour (1/h)")
         if ax.get_legend_handles_labels()[0]:
             ax.legend(fontsize=6)
-        fig.tight_layout()
-        p = out / "information_vs_size.png"
-        fig.savefig(p, dpi=110)
-        plt.close(fig)
-        files.append(p)
+        _save(fig, out / "information_vs_size.png", files)
     if res["curves"]:
         fig, ax = plt.subplots(figsize=(5, 3.6))
         for (n, m), (h, f, D) in sorted(res["curves"].items()):
@@ -530,11 +532,7 @@ def _info_and_curve_plots(res, out, plt) -> list[Path]:
         ax.set_ylabel("mass fraction outside the cylinder")
         ax.set_title("discharge at the optimum (mean over packings)", fontsize=9)
         ax.legend(fontsize=7)
-        fig.tight_layout()
-        p = out / "discharge_curves.png"
-        fig.savefig(p, dpi=110)
-        plt.close(fig)
-        files.append(p)
+        _save(fig, out / "discharge_curves.png", files)
     return files
 
 

@@ -406,9 +406,10 @@ def input_variables() -> set:
     return set(re.findall(r"^variable\s+(\S+)\s+index\s", INPUT.read_text(), flags=re.M))
 
 
-def liggghts_command(exe, variables: dict, ranks: int = 1) -> list:
-    """The command line of one pile (``mpirun -np ranks`` in front for ``ranks`` > 1)."""
-    cmd = [str(exe), "-in", str(INPUT), "-log", "none", "-echo", "none"]
+def liggghts_command(exe, variables: dict, ranks: int = 1, input_file=INPUT) -> list:
+    """The command line of one LIGGGHTS run of ``input_file`` (default: the lifted-cylinder pile) with
+    ``-var`` ``variables`` (``mpirun -np ranks`` in front for ``ranks`` > 1)."""
+    cmd = [str(exe), "-in", str(input_file), "-log", "none", "-echo", "none"]
     for k, v in variables.items():
         cmd += ["-var", k, str(v)]
     if ranks > 1:

@@ -144,7 +144,8 @@ def report(a, s: dict) -> str:
         for q, unit in OBSERVABLES.items():
             if q in cell["difference"]:
                 j, g = cell["jaxdem"][q]["effect"], cell["liggghts"][q]["effect"]
-                lines.append(f"| {q} ({unit}) | {j['value']:+.2f} +- {j['se']:.2f} | {g['value']:+.2f} +- {g['se']:.2f} |")
+                lines.append(f"| {q} ({unit}) | {j['value']:+.2f} +- {j['se']:.2f} | "
+                             f"{g['value']:+.2f} +- {g['se']:.2f} |")
         lines += ["", f"Median process CPU seconds per pile: jaxdem {cell['jaxdem']['cpu_seconds_median']:.0f}, "
                   f"LIGGGHTS {cell['liggghts']['cpu_seconds_median']:.0f}.", ""]
     return "\n".join(lines) + "\n"

@@ -1,5 +1,5 @@
 """Which pile carries the parameters: scatter, effects and information per CPU-hour against pile size
-(issue #20, item 2: jaxdem; LIGGGHTS, item 3, is not in this script).
+(issue #20, item 2: jaxdem; item 3: LIGGGHTS 3.8 on the same scenario, ``--liggghts-sizes``).
 
 Design
 ------
@@ -18,6 +18,12 @@ Design
   every setting (and both rolling models) of a size, common random numbers; ``per_run``: every pile its own.
 * Rolling models: ``edem`` at every size, ``cdt`` (to compare with LIGGGHTS) at ``--cdt-sizes`` (default
   250 2000).
+* LIGGGHTS (item 3): at ``--liggghts-sizes`` (default 250 2000) the same scenario (size, diameter, base
+  preset) runs on the ``liggghts`` engine (:mod:`jaxdem.scenarios.lifted_cylinder.liggghts`, rolling model
+  ``cdt``: LIGGGHTS has no ``edem``) at ``--liggghts-settings`` (default friction_pp low and high), the same
+  number of packings, measured with this project's measurement; in every table it is the model
+  ``cdt-liggghts`` beside jaxdem's ``cdt``.  Its packings are LIGGGHTS' own ``insert/pack`` (seeded from the
+  same packing seeds), so they are shared between its settings but not with jaxdem's piles.
 * The rest of the configuration is ``--preset-base`` (default ``reduced``: stiffness 0.1, dt 40 % Rayleigh;
   at 2000 seeds it is ``medium`` but for the diameter).
 
@@ -90,6 +96,13 @@ GEOMETRY = ("repose_angle", "pile_height", "pile_base_radius")
 MEASURED_PACKING = {100: 0.246, 250: 0.262, 500: 0.273, 2000: 0.305}
 #: core-seconds per pile measured for the issue (reduced stiffness, 2-core CPU): 45 at 250, 554 at 2000 seeds
 COST_POINTS = {250: 45.0, 2000: 554.0}
+#: LIGGGHTS 3.8 core-seconds per pile (estimates: reduced twin benchmark 10.4 s per angle on 2 jobs; at 2000
+#: seeds a 620 s pile while three processes shared the 2 cores)
+LIGGGHTS_COST_POINTS = {250: 21.0, 2000: 413.0}
+#: the settings LIGGGHTS runs by default (issue #20 item 3: friction_pp low / high)
+LIGGGHTS_SETTINGS = ("friction_pp_low", "friction_pp_high")
+#: plot style per model column
+STYLE = {"edem": "o-", "cdt": "s--", "cdt-liggghts": "^:"}
 
 
 # ---------------------------------------------------------------------------------------------------
@@ -139,17 +152,25 @@ def design_frame(chosen: list[dict]) -> pd.DataFrame:
 
 @dataclass(frozen=True)
 class Job:
-    """One store: ``n_seeds``, rolling ``model``, its configuration, ``packing_fraction`` used and path."""
+    """One store: ``n_seeds``, rolling ``model``, its configuration, ``packing_fraction`` used and path;
+    ``engine`` (``jaxdem`` or ``liggghts``) and the ``settings`` it runs (None: ``--settings``)."""
 
     n_seeds: int
     model: str
     cfg: object
     packing_fraction: float
     store: Path
+    engine: str = "jaxdem"
+    settings: tuple | None = None
+
+    @property
+    def label(self) -> str:
+        """The model column of the tables: the rolling model, ``-liggghts`` appended for that engine."""
+        return self.model if self.engine == "jaxdem" else f"{self.model}-{self.engine}"
 
 
 def plan(a) -> list[Job]:
-    """The stores of the study (sizes ascending, edem before cdt)."""
+    """The stores of the study (sizes ascending; edem, cdt, then cdt on LIGGGHTS)."""
     from jaxdem.scenarios.lifted_cylinder.config import fill_diameter, get_preset
 
     base = get_preset(a.preset_base, **a.config)
@@ -161,30 +182,35 @@ def plan(a) -> list[Job]:
             if model == "cdt" and n not in a.cdt_sizes:
                 continue
             cfg = base.replace(name=f"{base.name}_n{n}", n_seeds=int(n), cylinder_diameter=D, rolling_model=model)
-            jobs.append(Job(int(n), model, cfg, phi, Path(a.out) / "stores" / f"n{n}_{model}_D{D * 1e3:.1f}mm.nc"))
+            jobs.append(Job(int(n), model, cfg, phi, Path(a.out) / "stores" / f"n{n}_{model}_D{D * 1e3:.1f}mm.nc",
+                            settings=tuple(a.settings) if a.settings else None))
+        if n in a.liggghts_sizes:
+            cfg = base.replace(name=f"{base.name}_n{n}", n_seeds=int(n), cylinder_diameter=D, rolling_model="cdt")
+            jobs.append(Job(int(n), "cdt", cfg, phi, Path(a.out) / "stores" / f"n{n}_cdt_liggghts_D{D * 1e3:.1f}mm.nc",
+                            engine="liggghts", settings=tuple(a.liggghts_settings)))
     return jobs
 
 
-def estimated_core_seconds(n: int) -> float:
-    """Core-seconds per pile at ``n`` seeds (power law through :data:`COST_POINTS`; reduced stiffness)."""
-    (n0, c0), (n1, c1) = sorted(COST_POINTS.items())
+def estimated_core_seconds(n: int, engine: str = "jaxdem") -> float:
+    """Core-seconds per pile at ``n`` seeds (power law through :data:`COST_POINTS`, LIGGGHTS:
+    :data:`LIGGGHTS_COST_POINTS`; reduced stiffness)."""
+    (n0, c0), (n1, c1) = sorted((COST_POINTS if engine == "jaxdem" else LIGGGHTS_COST_POINTS).items())
     k = math.log(c1 / c0) / math.log(n1 / n0)
     return c0 * (n / n0) ** k
 
 
 def print_plan(jobs, a) -> None:
-    n_set = len(settings(a.settings))
     total = 0.0
-    print(f"pile-scale study: {n_set} settings x {a.packings} packings ({a.packing}) per store, base preset "
-          f"{a.preset_base}")
+    print(f"pile-scale study: {len(settings(a.settings))} settings (LIGGGHTS {len(a.liggghts_settings)}) x "
+          f"{a.packings} packings ({a.packing}) per store, base preset {a.preset_base}")
     for j in jobs:
-        piles = n_set * a.packings
-        cost = piles * estimated_core_seconds(j.n_seeds)
+        piles = len(settings(j.settings)) * a.packings
+        cost = piles * estimated_core_seconds(j.n_seeds, j.engine)
         total += cost
-        print(f"  n={j.n_seeds:5d} {j.model:5s} D={j.cfg.cylinder_diameter * 1e3:5.1f} mm "
+        print(f"  n={j.n_seeds:5d} {j.label:12s} D={j.cfg.cylinder_diameter * 1e3:5.1f} mm "
               f"(phi {j.packing_fraction:.3f}) {piles:3d} piles ~{cost / 3600:5.1f} core-h  {j.store}")
     print(f"  total ~{total / 3600:.1f} core-hours (~{total / 3600 / max(1, a.workers):.1f} h on {max(1, a.workers)} "
-          "workers; estimated from 45 / 554 core-s per pile at 250 / 2000 seeds, reduced stiffness)")
+          "workers; estimated from 45 / 554 core-s per pile at 250 / 2000 seeds, reduced stiffness; LIGGGHTS 21 / 413)")
 
 
 # ---------------------------------------------------------------------------------------------------
@@ -201,17 +227,18 @@ def run_stores(jobs, a) -> None:
     from jaxdem.campaigns.run import run_campaign
 
     enable_compilation_cache()
-    design = design_frame(settings(a.settings))
     batch = a.batch_size or max(1, 8 // a.packings)
     ctx = resolve_client("local", a.workers) if a.workers > 1 else contextlib.nullcontext(None)
     with ctx as client:
         for j in jobs:
             j.store.parent.mkdir(parents=True, exist_ok=True)
+            design = design_frame(settings(j.settings))
+            eng = {} if j.engine == "jaxdem" else {"engine": j.engine}
             t0, c0 = time.perf_counter(), time.process_time()
-            print(f"[{_dt.datetime.now():%H:%M:%S}] n={j.n_seeds} {j.model}: {len(design)} settings x {a.packings} "
+            print(f"[{_dt.datetime.now():%H:%M:%S}] n={j.n_seeds} {j.label}: {len(design)} settings x {a.packings} "
                   f"packings -> {j.store}", flush=True)
             ds = run_campaign("lifted_cylinder", design, j.store, preset=j.cfg, replicates=a.packings, seed=a.seed,
-                              batch_size=batch, quiet=a.quiet, client=client,
+                              batch_size=batch, quiet=a.quiet, client=client, **eng,
                               options={"packing": a.packing, "measure_image": True})
             print(f"  done: {ds.sizes['run']} runs, {time.perf_counter() - t0:.0f} s wall, "
                   f"{time.process_time() - c0:.0f} s CPU in this process", flush=True)
@@ -242,7 +269,7 @@ def pile_table(ds: xr.Dataset, j: Job) -> pd.DataFrame:
                 raise ValueError(f"{j.store}: run {run} has {p}={float(ds[p].values[i])}, not the {s['setting']} "
                                  f"setting's {s['params'][p]}")
         for r in range(ds.sizes["replicate"]):
-            row = {"n_seeds": j.n_seeds, "model": j.model, "setting": s["setting"], "factor": s["factor"],
+            row = {"n_seeds": j.n_seeds, "model": j.label, "setting": s["setting"], "factor": s["factor"],
                    "level": s["level"], "packing": int(ds["packing_seed"].values[i, r])}
             for q in OBSERVABLES:
                 row[q] = float(ds[q].values[i, r]) if q in ds else np.nan
@@ -383,32 +410,32 @@ def analyse(jobs) -> dict:
         g = pile_table(ds, j)
         piles.append(g)
         c = cost_of(ds)
-        costs.append({"n_seeds": j.n_seeds, "model": j.model, "cylinder_diameter_mm": 1e3 * j.cfg.cylinder_diameter,
+        costs.append({"n_seeds": j.n_seeds, "model": j.label, "cylinder_diameter_mm": 1e3 * j.cfg.cylinder_diameter,
                       **c})
         D = j.cfg.cylinder_diameter
-        fills.append({"n_seeds": j.n_seeds, "model": j.model, "cylinder_diameter_mm": 1e3 * D,
+        fills.append({"n_seeds": j.n_seeds, "model": j.label, "cylinder_diameter_mm": 1e3 * D,
                       "packing_fraction_used": j.packing_fraction,
                       "fill_height_D": float(np.nanmean(g.fill_height)) / D, "fill_height_D_sd": _sd(g.fill_height) / D,
                       "fill_level_D": float(np.nanmean(g.fill_level)) / D})
         var = noise(g)
         for q in OBSERVABLES:
-            noises.append({"n_seeds": j.n_seeds, "model": j.model, "observable": q,
+            noises.append({"n_seeds": j.n_seeds, "model": j.label, "observable": q,
                            "noise_sd": math.sqrt(var[q][0]) if var[q][0] >= 0 else np.nan, "dof": var[q][1],
                            "packing_share": packing_share(g, q)})
             for f in FACTORS:
                 r = effect_row(g, f, q, var[q][0], c["cpu_s_per_pile"])
                 if r is not None:
-                    effects.append({"n_seeds": j.n_seeds, "model": j.model, **r})
+                    effects.append({"n_seeds": j.n_seeds, "model": j.label, **r})
         for label, names in (("geometry", GEOMETRY), ("all", tuple(OBSERVABLES))):
             info, S = joint_information(g, names, c["cpu_s_per_pile"])
-            joint.append({"n_seeds": j.n_seeds, "model": j.model, "observables": label, **info})
+            joint.append({"n_seeds": j.n_seeds, "model": j.label, "observables": label, **info})
             if S is not None:
                 covs.append(S.stack().rename("covariance").rename_axis(["observable", "observable_2"]).reset_index()
-                            .assign(n_seeds=j.n_seeds, model=j.model, observables=label))
+                            .assign(n_seeds=j.n_seeds, model=j.label, observables=label))
         res = residuals(g, OBSERVABLES)
-        corr[(j.n_seeds, j.model)] = res.corr()
+        corr[(j.n_seeds, j.label)] = res.corr()
         if "discharge_fraction" in ds and "optimum" in set(g.setting):
-            curves[(j.n_seeds, j.model)] = (ds["lift_height"].values, ds["discharge_fraction"].sel(run=0).values, D)
+            curves[(j.n_seeds, j.label)] = (ds["lift_height"].values, ds["discharge_fraction"].sel(run=0).values, D)
     return {"piles": pd.concat(piles, ignore_index=True) if piles else pd.DataFrame(),
             "stats": setting_stats(pd.concat(piles, ignore_index=True)) if piles else pd.DataFrame(),
             "effects": pd.DataFrame(effects), "joint": pd.DataFrame(joint), "cost": pd.DataFrame(costs),
@@ -485,12 +512,12 @@ def plots(res: dict, out: Path) -> list[Path]:
             if kind == "sd":
                 for m, t in nz[nz.observable == q].groupby("model"):
                     t = t.sort_values("n_seeds")
-                    ax.plot(t.n_seeds, t.noise_sd, "o-" if m == "edem" else "s--", label=m)
+                    ax.plot(t.n_seeds, t.noise_sd, STYLE.get(m, "d-."), label=m)
             elif len(ef):
                 for (m, f), t in ef[ef.observable == q].groupby(["model", "factor"]):
                     t = t.sort_values("n_seeds")
                     se = t.se_paired.where(t.se_paired.notna(), t.se_independent)
-                    ax.errorbar(t.n_seeds, t.effect, yerr=2 * se, fmt="o-" if m == "edem" else "s--", capsize=3,
+                    ax.errorbar(t.n_seeds, t.effect, yerr=2 * se, fmt=STYLE.get(m, "d-."), capsize=3,
                                 label=f"{f} {m}")
             ax.set_xscale("log")
             ax.set_title(OBSERVABLES[q], fontsize=9)
@@ -527,7 +554,7 @@ def _info_and_curve_plots(res, out, plt) -> list[Path]:
     if res["curves"]:
         fig, ax = plt.subplots(figsize=(5, 3.6))
         for (n, m), (h, f, D) in sorted(res["curves"].items()):
-            ax.plot(h / D, np.nanmean(f, axis=0), "-" if m == "edem" else "--", label=f"{n} seeds {m}")
+            ax.plot(h / D, np.nanmean(f, axis=0), STYLE.get(m, "d-.")[1:], label=f"{n} seeds {m}")
         ax.set_xlabel("lift height / cylinder diameter")
         ax.set_ylabel("mass fraction outside the cylinder")
         ax.set_title("discharge at the optimum (mean over packings)", fontsize=9)
@@ -606,7 +633,7 @@ def write_report(res: dict, jobs, a, files, out: Path) -> Path:
          f"(`--packing {a.packing}`); base preset `{a.preset_base}`.", "", "## Stores", ""]
     have = {(int(r.n_seeds), r.model) for _, r in res["cost"].iterrows()} if len(res["cost"]) else set()
     for j in jobs:
-        L.append(f"- n={j.n_seeds} {j.model}: `{j.store}`" + ("" if (j.n_seeds, j.model) in have else " (not run yet)"))
+        L.append(f"- n={j.n_seeds} {j.label}: `{j.store}`" + ("" if (j.n_seeds, j.label) in have else " (not run yet)"))
     if len(res["fill"]):
         L += ["", "## Fill aspect reached (aim: fill_height = 1.5 D)", ""] + _md(res["fill"])
     if len(res["cost"]):
@@ -692,6 +719,10 @@ def parse(argv=None):
     ap.add_argument("--sizes", type=int, nargs="+", default=[250, 1000, 2000], help="seed counts")
     ap.add_argument("--cdt-sizes", type=int, nargs="*", default=[250, 2000],
                     help="sizes that also run the cdt rolling model (none: empty)")
+    ap.add_argument("--liggghts-sizes", type=int, nargs="*", default=[250, 2000],
+                    help="sizes that also run on LIGGGHTS 3.8 (cdt; none: empty)")
+    ap.add_argument("--liggghts-settings", nargs="+", default=list(LIGGGHTS_SETTINGS),
+                    help="the settings LIGGGHTS runs (default friction_pp low and high)")
     ap.add_argument("--packings", type=int, default=6, help="packings per setting (>= 2)")
     ap.add_argument("--packing", choices=("shared", "per_run"), default="shared")
     ap.add_argument("--settings", nargs="+", default=None, help="a subset of the 7 settings (names as in the report)")
@@ -713,6 +744,7 @@ def parse(argv=None):
         ap.error(f"--workers {a.workers}: need >= 1")
     try:
         settings(a.settings)
+        settings(a.liggghts_settings)
         from jaxdem.scenarios.lifted_cylinder.config import get_preset
 
         a.config = dict(a.config)

@@ -25,7 +25,7 @@ def _study():
     return mod
 
 
-TINY = ["--sizes", "24", "--preset-base", "tiny", "--packings", "2", "--cdt-sizes",
+TINY = ["--sizes", "24", "--preset-base", "tiny", "--packings", "2", "--cdt-sizes", "--liggghts-sizes",
         "--settings", "optimum", "friction_pp_low", "friction_pp_high", "--quiet"]
 
 
@@ -53,16 +53,23 @@ def test_design_settings_and_fill_diameter():
     assert P.settled_packing(2000, {2000: 0.31}) == 0.31
     from jaxdem.scenarios.lifted_cylinder.config import fill_diameter
 
-    a = P.parse(["--sizes", "250", "2000", "--cdt-sizes", "2000"])
+    a = P.parse(["--sizes", "250", "2000", "--cdt-sizes", "2000", "--liggghts-sizes"])
     jobs = P.plan(a)
     assert [(j.n_seeds, j.model) for j in jobs] == [(250, "edem"), (2000, "edem"), (2000, "cdt")]
+    assert {j.engine for j in jobs} == {"jaxdem"}
+    # by default LIGGGHTS runs friction_pp low / high (cdt) at 250 and 2000 seeds, in stores of its own
+    lig = [j for j in P.plan(P.parse(["--sizes", "250", "2000"])) if j.engine == "liggghts"]
+    assert [(j.n_seeds, j.label, j.settings) for j in lig] == [
+        (n, "cdt-liggghts", ("friction_pp_low", "friction_pp_high")) for n in (250, 2000)]
+    assert all("liggghts" in j.store.name and j.cfg.rolling_model == "cdt" for j in lig)
     assert jobs[1].cfg.cylinder_diameter == round(fill_diameter(2000, packing=P.settled_packing(2000)), 4)
     assert jobs[2].cfg.rolling_model == "cdt" and jobs[1].cfg.stiffness_scale == 0.1  # the reduced base
     assert jobs[1].store != jobs[2].store
 
 
 @pytest.mark.parametrize("argv", [["--packings", "1"], ["--settings", "nope"], ["--config", "nope=1"],
-                                  ["--fill-packing", "2000:2"], ["--workers", "0"]])
+                                  ["--fill-packing", "2000:2"], ["--workers", "0"],
+                                  ["--liggghts-settings", "nope"]])
 def test_bad_arguments_exit_2(argv, capsys):
     P = _study()
     with pytest.raises(SystemExit) as exc:
@@ -133,3 +140,24 @@ def test_rerun_resumes_and_report_only_simulates_nothing(study):
     assert time.perf_counter() - t0 < 30
     assert store.stat().st_mtime_ns == before
     assert (out / "again" / "report.md").is_file()
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(__import__("shutil").which("liggghts") is None,
+                    reason="LIGGGHTS not installed (apt-get install -y liggghts)")
+def test_liggghts_stores_enter_the_tables_as_their_own_model(tmp_path):
+    """Item 3: a tiny LIGGGHTS store (friction_pp low / high, 2 packings) beside jaxdem's, model cdt-liggghts."""
+    P = _study()
+    argv = ["--sizes", "24", "--preset-base", "tiny", "--packings", "2", "--cdt-sizes", "24", "--liggghts-sizes", "24",
+            "--settings", "friction_pp_low", "friction_pp_high", "--quiet", "--out", str(tmp_path)]
+    assert P.main(["--stage", "all", *argv]) == 0
+    (lig,) = sorted((tmp_path / "stores").glob("*liggghts*.nc"))
+    with xr.open_dataset(lig) as ds:
+        assert ds.sizes["run"] == 2 and ds.sizes["replicate"] == 2
+        angles = ds["repose_angle"].values
+    stats = pd.read_csv(tmp_path / "stats.csv")
+    assert {"edem", "cdt", "cdt-liggghts"} <= set(stats.model)
+    row = stats[(stats.model == "cdt-liggghts") & (stats.setting == "friction_pp_high")
+                & (stats.observable == "repose_angle")].iloc[0]
+    assert row["mean"] == pytest.approx(np.nanmean(angles[1]))
+    assert "cdt-liggghts" in (tmp_path / "report.md").read_text()

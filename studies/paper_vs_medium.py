@@ -62,14 +62,19 @@ def config(preset: str) -> dict:
 
 def simulate(a) -> None:
     """``medium`` first (minutes), then ``paper`` (~40 min per pile per core), one pile per worker."""
+    import contextlib
+
+    from jaxdem.campaigns.dask import resolve_client
     from jaxdem.campaigns.run import run_campaign
 
     a.out.mkdir(parents=True, exist_ok=True)
     design = pd.DataFrame([OPTIMUM] * a.packings)
-    for preset in ("medium", "paper"):
-        run_campaign("lifted_cylinder", design, a.out / f"{preset}.nc", preset=preset, replicates=1, seed=0,
-                     batch_size=1, quiet=a.quiet, workers=a.workers if a.workers > 1 else None,
-                     options=dict(packing="per_run"), **config(preset))
+    ctx = resolve_client("local", a.workers) if a.workers > 1 else contextlib.nullcontext(None)
+    with ctx as client:
+        for preset in ("medium", "paper"):
+            run_campaign("lifted_cylinder", design, a.out / f"{preset}.nc", preset=preset, replicates=1, seed=0,
+                         batch_size=1, quiet=a.quiet, client=client, options=dict(packing="per_run"),
+                         **config(preset))
 
 
 def _stats(x) -> dict:

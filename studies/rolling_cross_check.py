@@ -69,15 +69,19 @@ def store(a, engine: str, model: str) -> Path:
 
 def simulate(a) -> None:
     """Every (engine, model) store, each on a Dask cluster of ``--workers`` pinned workers."""
+    import contextlib
+
+    from jaxdem.campaigns.dask import resolve_client
     from jaxdem.campaigns.run import run_campaign
 
     a.out.mkdir(parents=True, exist_ok=True)
-    for model in a.models:
-        for engine in ENGINES:
-            run_campaign("lifted_cylinder", design(), store(a, engine, model), engine=engine, preset=a.preset,
-                         replicates=a.packings, seed=a.seed, batch_size=1, quiet=a.quiet,
-                         workers=a.workers if a.workers > 1 else None,
-                         options=dict(packing="shared"), rolling_model=model)
+    ctx = resolve_client("local", a.workers) if a.workers > 1 else contextlib.nullcontext(None)
+    with ctx as client:
+        for model in a.models:
+            for engine in ENGINES:
+                run_campaign("lifted_cylinder", design(), store(a, engine, model), engine=engine, preset=a.preset,
+                             replicates=a.packings, seed=a.seed, batch_size=1, quiet=a.quiet, client=client,
+                             options=dict(packing="shared"), rolling_model=model)
 
 
 def _stats(x: np.ndarray) -> dict:

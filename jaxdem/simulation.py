@@ -61,7 +61,8 @@ class Config:
     contact models by name (:data:`~jaxdem.physics.contact.NORMAL_REGISTRY`: 'hertz';
     :data:`~jaxdem.physics.contact.TANGENTIAL_REGISTRY`: 'mindlin', 'none';
     :data:`~jaxdem.physics.contact.ROLLING_REGISTRY`: 'edem' (constant directional torque with the
-    body's own w and R_i = contact point to COM), 'cdt' (LIGGGHTS), 'epsd' (LIGGGHTS epsd2) or 'none');
+    body's own w and R_i = contact point to COM), 'cdt' (LIGGGHTS), 'epsd' (Ai et al. spring, no
+    dashpot), 'epsd2' (LIGGGHTS epsd2) or 'none');
     rolling_omega_reg (rad/s): regularisation of w/|w| below this speed; limit_normal_force: clip the
     total normal force at 0 (default False: restitution = e); rebuild_every: 0 = skin criterion,
     k > 0 = rebuild every k steps (for tests); dtype: 'float32' or 'float64'; wall_capacity:

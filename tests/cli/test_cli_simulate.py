@@ -16,7 +16,7 @@ def _one_line_error(capsys, argv, msg):
 
 
 @pytest.mark.parametrize("argv, msg", [
-    (["--config", "rolling_model=epsd2"], "rolling_model='epsd2' is out of range: allowed one of ('edem', 'cdt'"),
+    (["--config", "rolling_model=epsd3"], "rolling_model='epsd3' is out of range: allowed one of ('edem', 'cdt'"),
     (["--config", "limit_normal_force=maybe"], "true or false"),
     (["--carry", "repose_angle"], "--carry needs --design"),
 ])

@@ -25,7 +25,7 @@ def _args(wall=False):
 
 def test_names_derive_from_the_registry():
     assert ROLLING_MODELS == tuple(rolling.ROLLING_REGISTRY)
-    assert set(ROLLING_MODELS) == {"edem", "cdt", "epsd", "none"}
+    assert set(ROLLING_MODELS) == {"edem", "cdt", "epsd", "epsd2", "none"}
     with pytest.raises(ValueError, match="rolling_model='bogus'"):
         Config(dt=1e-6, skin=1e-4, cell_size=1e-3, grid_lower=(0, 0, 0), grid_shape=(1, 1, 1), max_per_cell=1,
                pair_capacity=1, rolling_model="bogus")
@@ -55,3 +55,23 @@ def test_models(wall):
     kr = 2.25 * 1e4 * 0.1**2 * 5e-4**2
     assert float(h[0, 1]) == pytest.approx(-kr * w_rel * 1e-6, rel=1e-5)  # spring below the cap
     np.testing.assert_allclose(np.asarray(ti), np.asarray(h))
+    # LIGGGHTS 3.8 epsd2: k_r = k_t R*^2, k_t = 8 G* sqrt(R* d) (Mindlin), cap mu_r R* |F_n total|
+    ti, tj, h = model["epsd2"](**a)
+    kt = 8 * 4e6 * np.sqrt(5e-4 * 1e-5)
+    assert float(h[0, 1]) == pytest.approx(-kt * 5e-4**2 * w_rel * 1e-6, rel=1e-5)  # below the cap
+    np.testing.assert_allclose(np.asarray(ti), np.asarray(h))
+    np.testing.assert_allclose(np.asarray(tj), -np.asarray(ti))
+    big = dict(a, dt=1.0)  # one huge increment: the torque is capped at mu_r R* |F_n| (total, not elastic)
+    ti, _, _ = model["epsd2"](**big)
+    assert float(np.linalg.norm(np.asarray(ti)[0])) == pytest.approx(0.1 * 5e-4 * 2.0, rel=1e-5)
+    assert float(ti[0, 1]) < 0  # against the relative rolling
+
+
+def test_epsd2_ignores_torsion_and_keeps_its_history_unrotated():
+    a = _args(False)
+    spin = jnp.array([[0.0, 0.0, 5.0]])  # relative rotation about the normal only: no rolling torque
+    ti, _, h = rolling.ROLLING_REGISTRY["epsd2"].torque(**dict(a, c=a["c"]._replace(w_i=spin, w_j=0 * spin)))
+    assert not np.any(np.asarray(ti)) and not np.any(np.asarray(h))
+    old = jnp.array([[1e-9, 0.0, 2e-9]])  # LIGGGHTS adds to the stored torque as it is (normal part kept)
+    _, _, h = rolling.ROLLING_REGISTRY["epsd2"].torque(**dict(a, hist=old, c=a["c"]._replace(w_i=spin, w_j=0 * spin)))
+    np.testing.assert_allclose(np.asarray(h), np.asarray(old))

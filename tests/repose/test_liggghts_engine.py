@@ -79,7 +79,7 @@ def test_variables_are_the_inputs_and_jaxdem_numbers():
             v = LIG.liggghts_variables(scn, p, LIG.insertion_seed(3), Path("/tmp/x"), "pile", LIG.size_seed(3))
             assert set(v) == LIG.input_variables()
             assert v["rolling"] == name and v["limitforce"] == ("on" if limit else "off")
-    assert set(LIG.ROLLING.values()) == {"cdt", "epsd2", "off"}
+    assert LIG.ROLLING == {"cdt": "cdt", "epsd2": "epsd2", "none": "off"}  # jaxdem's epsd is not LIGGGHTS' epsd2
     text = LIG.INPUT.read_text()
     assert "rolling_friction ${rolling}" in text and "limitForce ${limitforce}" in text
     assert "thermo_modify lost ignore" in text and "nspheres ${nspheres}" in text
@@ -117,6 +117,10 @@ def test_refusals_name_the_field(monkeypatch):
         LIG.check_config(get_preset("tiny"))  # edem, the default
     assert "rolling_model=edem" in str(e.value) and "--config rolling_model=cdt" in str(e.value)
     assert "\n" not in str(e.value)
+    with pytest.raises(ValueError, match=r"^rolling_model=epsd \(Ai et al.*use --config rolling_model=epsd2"):
+        LIG.check_config(tiny(rolling_model="epsd"))  # jaxdem's epsd is not LIGGGHTS' epsd2 (cross-checked)
+    with pytest.raises(ValueError, match=r"^rolling_omega_reg=0.001 cannot be expressed"):
+        LIG.check_config(tiny(rolling_model="cdt", rolling_omega_reg=0.001))  # LIGGGHTS has no regularisation
     for template in ("cube", "sphere:0.0008"):
         with pytest.raises(ValueError, match=f"^template='{template}' cannot be expressed in the LIGGGHTS input"):
             LIG.check_config(tiny(template=template))

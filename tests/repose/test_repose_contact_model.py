@@ -11,8 +11,10 @@ def test_rolling_model_is_validated_against_the_registry():
     assert get_preset("tiny").rolling_model == "edem" and get_preset("tiny").limit_normal_force is False
     for name in ROLLING_MODELS:
         assert get_preset("tiny", rolling_model=name).rolling_model == name
-    with pytest.raises(ValueError, match=r"rolling_model='epsd2' is out of range: allowed one of \('edem'"):
-        get_preset("tiny", rolling_model="epsd2")
+    with pytest.raises(ValueError, match=r"rolling_model='epsd3' is out of range: allowed one of \('edem'"):
+        get_preset("tiny", rolling_model="epsd3")
+    with pytest.raises(ValueError, match="rolling_omega_reg=0.0 is out of range"):
+        get_preset("tiny", rolling_omega_reg=0.0)
     with pytest.raises(ValueError, match="limit_normal_force"):
         get_preset("tiny", limit_normal_force="yes")
 

@@ -18,7 +18,11 @@ One signature for every model:
 
 ``edem``: EDEM constant directional torque -mu_r F_n R_i w_i/|w_i| on each body with its OWN w and
 R_i = |contact point - COM|; ``cdt``: LIGGGHTS ``rolling_friction cdt`` on the relative w;
-``epsd``: LIGGGHTS ``epsd2`` rolling spring with history; ``none``: no rolling resistance.
+``epsd``: the EPSD rolling spring of Ai et al. (2011), k_r = 2.25 k_n mu_r^2 R*^2, with history and without
+its dashpot (it is NOT LIGGGHTS' ``epsd2``: the pair was cross-checked, ``studies/rolling_cross_check.py``);
+``epsd2``: LIGGGHTS 3.8 ``rolling_friction epsd2`` as written there, k_r = k_t R*^2 with the Mindlin tangential
+stiffness k_t = 8 G* sqrt(R* d), capped at mu_r R* |F_n| (total normal force), no dashpot; ``none``: no rolling
+resistance.
 """
 from __future__ import annotations
 
@@ -60,7 +64,7 @@ def rolling_torque_cdt(mu_r, fn_el, r_eff, omega_rel, omega_reg):
 
 
 def rolling_torque_epsd(m_old, n, omega_rel, kn, r_eff, mu_r, fn_el, dt):
-    """Elastic-plastic spring-dashpot rolling resistance as LIGGGHTS ``epsd2`` (no rolling dashpot).
+    """Elastic-plastic spring rolling resistance with Ai et al.'s (2011) stiffness (no rolling dashpot).
 
     A rolling spring torque M (history (K, 3), N m, on i) is incremented by -k_r w_roll dt with
     k_r = 2.25 k_n mu_r^2 R*^2 (k_n (N/m) = F_n,el / d, the secant normal stiffness) and
@@ -75,6 +79,24 @@ def rolling_torque_epsd(m_old, n, omega_rel, kn, r_eff, mu_r, fn_el, dt):
     ln = norm3(m_new)
     m_new = m_new * jnp.where(ln > cap, cap / jnp.where(ln > 0, ln, 1.0), 1.0)[..., None]
     return m_new, m_new
+
+
+def rolling_torque_epsd2(m_old, n, omega_rel, kt, r_eff, mu_r, fn, dt):
+    """LIGGGHTS 3.8 ``rolling_friction epsd2`` (``torsionTorque off``): the spring torque M (history (K, 3),
+    N m, on i) is incremented by -k_r w_roll dt with k_r = k_t R*^2 (k_t (N/m) the tangential stiffness),
+    w_roll = w_rel minus its normal (torsion) part; |M| is capped at mu_r R* |F_n| (F_n the total normal
+    force, N). As LIGGGHTS, the history is not rotated with the contact. Returns (torque on i, new M)."""
+    w_roll = omega_rel - dot3(omega_rel, n)[..., None] * n
+    m_new = m_old - (kt * r_eff**2)[..., None] * w_roll * dt
+    cap = mu_r * r_eff * jnp.abs(fn)
+    ln = norm3(m_new)
+    m_new = m_new * jnp.where(ln > cap, cap / jnp.where(ln > 0, ln, 1.0), 1.0)[..., None]
+    return m_new, m_new
+
+
+def mindlin_stiffness(shear_modulus, r_eff, delta):
+    """Mindlin tangential stiffness k_t = 8 G* sqrt(R* d) (N/m), as LIGGGHTS' Hertz model computes it."""
+    return 8.0 * shear_modulus * jnp.sqrt(r_eff * delta)
 
 
 def _omega_rel(c):
@@ -103,8 +125,15 @@ def cdt(c, p, nf, hist, dt, omega_reg):
 
 
 def epsd(c, p, nf, hist, dt, omega_reg):
-    """LIGGGHTS ``rolling_friction epsd2`` spring with history (:func:`rolling_torque_epsd`)."""
+    """Ai et al.'s EPSD spring with history, without the dashpot (:func:`rolling_torque_epsd`)."""
     ti, h = rolling_torque_epsd(hist, c.n, _omega_rel(c), nf.stiffness, c.r_eff, p.rolling_friction, nf.elastic, dt)
+    return ti, -ti, h
+
+
+def epsd2(c, p, nf, hist, dt, omega_reg):
+    """LIGGGHTS 3.8 ``rolling_friction epsd2`` (:func:`rolling_torque_epsd2`)."""
+    kt = mindlin_stiffness(p.shear_modulus, c.r_eff, c.delta)
+    ti, h = rolling_torque_epsd2(hist, c.n, _omega_rel(c), kt, c.r_eff, p.rolling_friction, nf.total, dt)
     return ti, -ti, h
 
 
@@ -122,4 +151,5 @@ def register(name: str, torque: Callable, parameters: dict | None = None, replac
 register("edem", edem)
 register("cdt", cdt)
 register("epsd", epsd)
+register("epsd2", epsd2)
 register("none", none)

@@ -74,6 +74,7 @@ def _new_sim(bodies, dt, domain, cfg: ReposeConfig):
     # (avoids regrowth/recompiles as the pile spreads over the plate)
     kw["wall_capacity"] = int(np.shape(bodies.sphere_radius)[-1])
     sim = Simulation.create(bodies, dt=dt, domain=domain, rolling_model=cfg.rolling_model,
+                            rolling_omega_reg=float(cfg.rolling_omega_reg),
                             limit_normal_force=bool(cfg.limit_normal_force), dtype=cfg.dtype, **kw)
     return sim
 

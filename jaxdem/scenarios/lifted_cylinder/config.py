@@ -78,7 +78,9 @@ class ReposeConfig:
     slabs of ``slice_width`` m through the pile axis
     (geometric angle); ``n_views`` rendered views, of the same slabs (image angle) and of the whole pile
     (silhouette angle).  Contact model: ``rolling_model`` (``edem`` constant directional torque, LIGGGHTS
-    ``cdt`` or ``epsd`` (epsd2), ``none``; :data:`jaxdem.physics.contact.ROLLING_REGISTRY`) and
+    ``cdt``, Ai et al.'s ``epsd`` spring, LIGGGHTS ``epsd2``, ``none``;
+    :data:`jaxdem.physics.contact.ROLLING_REGISTRY`), ``rolling_omega_reg`` (rad/s: w/|w| of ``edem`` and
+    ``cdt`` shrinks linearly below this speed; LIGGGHTS has no such regularisation) and
     ``limit_normal_force`` (clip the total normal force at 0; default False: restitution = e).
     """
 
@@ -104,6 +106,7 @@ class ReposeConfig:
     slice_width: float = 3e-3
     n_views: int = 24
     rolling_model: str = "edem"
+    rolling_omega_reg: float = 0.1
     limit_normal_force: bool = False
 
     def __post_init__(self):
@@ -121,6 +124,7 @@ class ReposeConfig:
             ("dtype", self.dtype in ("float32", "float64"), "float32 or float64"),
             ("skin_fraction", 0 < self.skin_fraction <= 2, "(0, 2]"),
             ("rolling_model", self.rolling_model in _rolling_models(), f"one of {_rolling_models()}"),
+            ("rolling_omega_reg", self.rolling_omega_reg > 0, "> 0 rad/s"),
             ("limit_normal_force",
              isinstance(self.limit_normal_force, (bool, int)) and self.limit_normal_force in (0, 1), "True or False"),
         ]

@@ -12,7 +12,7 @@ The scenario (``liggghts/lifted_cylinder.in``, every value passed with ``-var``)
 size classes of the preset's truncated-normal size factor; the preset's cylinder as an open ASCII-STL mesh of
 the same height as jaxdem's, moved by ``fix move/mesh``; the steel plate a ``zplane`` wall; seed material
 (E x ``stiffness_scale``) and steel (:meth:`jaxdem.physics.materials.Material.steel`); Hertz-Mindlin with
-history and the rolling model (:data:`ROLLING`: ``cdt``, ``epsd`` = LIGGGHTS ``epsd2``, ``none`` = ``off``;
+history and the rolling model (:data:`ROLLING`: ``cdt``, ``epsd2`` = LIGGGHTS ``epsd2``, ``none`` = ``off``;
 jaxdem's default ``edem`` has no LIGGGHTS equivalent and is refused); ``limit_normal_force`` = ``limitForce``;
 jaxdem's time step and skin; the phases of :func:`~jaxdem.scenarios.lifted_cylinder.phase_protocol` with
 jaxdem's at-rest rule checked every ``chunk_steps``.  The seeds are inserted by ``fix insert/pack`` (random,
@@ -71,7 +71,7 @@ CYL_ROW = 10e-3
 INSERT_FRACTION = 0.25
 INSERT_TRIES = 4
 #: jaxdem rolling_model -> LIGGGHTS rolling_friction
-ROLLING = {"cdt": "cdt", "epsd": "epsd2", "none": "off"}
+ROLLING = {"cdt": "cdt", "epsd2": "epsd2", "none": "off"}
 INSTALL_HINT = "LIGGGHTS not found: install with apt-get install -y liggghts (or pass --liggghts PATH)"
 #: the executables tried, in order (Debian's package installs liggghts; LAMMPS-style builds lmp_*)
 EXECUTABLES = ("liggghts", "lmp_auto", "lmp_serial", "lmp_mpi", "lmp")
@@ -180,7 +180,10 @@ def check_config(cfg: ReposeConfig) -> ReposeConfig:
     """
     if cfg.rolling_model == "edem":
         raise ValueError("rolling_model=edem (the default) has no LIGGGHTS equivalent: use --config rolling_model=cdt "
-                         "(or epsd = LIGGGHTS epsd2, or none)")
+                         "(or epsd2, or none)")
+    if cfg.rolling_model == "epsd":
+        raise ValueError("rolling_model=epsd (Ai et al.'s spring 2.25 k_n mu_r^2 R*^2, no dashpot) has no LIGGGHTS "
+                         "equivalent: use --config rolling_model=epsd2 (LIGGGHTS epsd2, k_t R*^2) or cdt")
     if cfg.rolling_model not in ROLLING:
         raise ValueError(f"rolling_model={cfg.rolling_model} cannot be written for LIGGGHTS: allowed {sorted(ROLLING)}")
     for f in dataclasses.fields(cfg):

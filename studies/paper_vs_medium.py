@@ -85,6 +85,12 @@ def _stats(x) -> dict:
             "se": sd / np.sqrt(len(x)) if len(x) else float("nan")}
 
 
+def _per_pile(da) -> np.ndarray:
+    """One value per pile (run; one replicate each): ``da[:, 0]``, or ``da`` for a per-run variable."""
+    v = np.asarray(da.values, float)
+    return v[:, 0] if v.ndim == 2 else v
+
+
 def summarise(a) -> dict:
     """Per observable: both presets' values per packing, their statistics and the paired differences."""
     ds = {}
@@ -100,7 +106,7 @@ def summarise(a) -> dict:
     for q in OBSERVABLES:
         if not all(q in ds[p] for p in PRESETS):
             continue
-        v = {p: ds[p][q].values[:, 0].astype(float) for p in PRESETS}
+        v = {p: _per_pile(ds[p][q]) for p in PRESETS}
         out[q] = {**{p: {"values": v[p].tolist(), **_stats(v[p])} for p in PRESETS},
                   "difference": _stats(v["paper"] - v["medium"])}
     return out

@@ -22,7 +22,8 @@ def _store(path, angles, seeds=(0, 1000), dt=1e-5):
     n = len(angles)
     ds = xr.Dataset({"repose_angle": (("run", "replicate"), np.asarray(angles, float)[:, None]),
                      "packing_seed": (("run", "replicate"), np.asarray(seeds)[:, None]),
-                     "at_rest": (("run", "replicate"), np.ones((n, 1), bool))}, attrs={"dt": dt})
+                     "at_rest": (("run", "replicate"), np.ones((n, 1), bool)),
+                     "cpu_seconds": ("run", np.full(n, 100.0 / dt * 1e-5))}, attrs={"dt": dt})
     ds.to_netcdf(path)
 
 
@@ -37,6 +38,7 @@ def test_paired_differences(tmp_path):
     assert s["repose_angle"]["medium"]["sd"] == pytest.approx(np.std([29.0, 31.0], ddof=1))
     assert s["dt"] == {"paper": 2e-6, "medium": 1e-5} and "bulk_density" not in s
     assert "+1.5 +- 0.5" in S.report(a, s)
+    assert s["cpu_seconds"]["difference"]["mean"] == pytest.approx(400.0)  # a per-run variable: one per pile
 
 
 def test_unpaired_stores_are_refused(tmp_path):

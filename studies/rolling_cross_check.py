@@ -120,6 +120,13 @@ def simulate(a) -> None:
                              options=dict(packing="shared"), **config(a, engine, model))
 
 
+def _cpu_per_pile(ds: xr.Dataset) -> float:
+    """Process CPU seconds per pile: ``cpu_seconds`` (per run, or per run and replicate) summed / piles."""
+    if "cpu_seconds" not in ds:
+        return float("nan")
+    return float(np.nansum(ds["cpu_seconds"].values) / (ds.sizes["run"] * ds.sizes["replicate"]))
+
+
 def _stats(x: np.ndarray) -> dict:
     x = x[np.isfinite(x)]
     n = len(x)
@@ -157,8 +164,7 @@ def summarise(a) -> dict:
             lo, hi = int(np.argmin(levels)), int(np.argmax(levels))
             cell[engine] = {q: {"low": _stats(ds[q].values[lo]), "high": _stats(ds[q].values[hi])}
                             for q in OBSERVABLES if q in ds}
-            cell[engine]["cpu_seconds_median"] = float(np.nanmedian(ds["cpu_seconds"].values)) \
-                if "cpu_seconds" in ds else float("nan")
+            cell[engine]["cpu_seconds_per_pile"] = _cpu_per_pile(ds)
             for q in OBSERVABLES:
                 if q in ds:
                     cell[engine][q]["effect"] = _effect(ds[q].values[hi].astype(float), ds[q].values[lo].astype(float))
@@ -205,8 +211,8 @@ def report(a, s: dict) -> str:
                 d = cell["effect_difference"][q]
                 lines.append(f"| {q} ({unit}) | {j['value']:+.2f} +- {j['se']:.2f} | "
                              f"{g['value']:+.2f} +- {g['se']:.2f} | {d['value']:+.2f} +- {d['se']:.2f} | {_z(d)} |")
-        lines += ["", f"Median process CPU seconds per pile: jaxdem {cell['jaxdem']['cpu_seconds_median']:.0f}, "
-                  f"LIGGGHTS {cell['liggghts']['cpu_seconds_median']:.0f}.", ""]
+        lines += ["", f"Process CPU seconds per pile: jaxdem {cell['jaxdem']['cpu_seconds_per_pile']:.0f}, "
+                  f"LIGGGHTS {cell['liggghts']['cpu_seconds_per_pile']:.0f} (0: rebuilt from finished piles).", ""]
     return "\n".join(lines) + "\n"
 
 

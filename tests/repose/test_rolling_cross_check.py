@@ -40,6 +40,7 @@ def test_summary_differences_and_effects(tmp_path):
     assert s["difference"]["repose_angle"]["high"]["value"] == pytest.approx(3.0)
     assert s["difference"]["repose_angle"]["high"]["se"] == pytest.approx(np.sqrt(2 / 3))
     assert s["difference"]["bulk_density"]["low"]["value"] == pytest.approx(70.0)
+    assert s["jaxdem"]["cpu_seconds_per_pile"] == pytest.approx(10.0)  # stored per run and replicate here
     assert "repose_angle_silhouette" not in s["difference"]  # absent from the stores: left out, not invented
     text = S.report(a, S.summarise(a))
     assert "jaxdem `epsd` vs LIGGGHTS `epsd2`" in text and "+3.00" in text

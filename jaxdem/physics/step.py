@@ -17,8 +17,8 @@ from .integrate import drift, kick, sphere_positions
 from .neighbors import (body_radii, build_pairs, build_pairs_by_body, build_wall_lists, contact_list, pair_keys,
                         remap_history)
 
-__all__ = ["batched_step", "kick_drift", "force_kick", "rebuild", "refresh_contacts", "near_length",
-           "resize_pairs", "verlet_history"]
+__all__ = ["batched_step", "run_steps", "KINEMATIC_FIELDS", "kick_drift", "force_kick", "rebuild", "refresh_contacts",
+           "near_length", "resize_pairs", "verlet_history"]
 
 
 def rebuild(cfg, state, xs, bodies, params):
@@ -133,22 +133,42 @@ def _vmapped(fn, cfg, xs, bodies, params):
     return lambda s: jax.vmap(lambda s1, x1, b1, p1: fn(cfg, s1, x1, b1, p1))(s, xs, bodies, params)
 
 
-def _update_lists(cfg, state, xs, bodies, params, force_rebuild):
-    """The batch's list maintenance at sphere centres xs (B, S, 3): a Verlet rebuild of every copy when
-    due (ONE decision for the batch), else (near-contact list) a refresh when due."""
+def _lists_due(cfg, state, xs):
+    """(Verlet rebuild due, near refresh due) of the batch at sphere centres xs (B, S, 3): ONE decision each
+    for the whole batch (the refresh flag is False without the near-contact list)."""
     near = cfg.contact_skin > 0  # wall lists follow the near-contact refresh, not the Verlet build
     if cfg.rebuild_every > 0:
         need = (state.step[0] % cfg.rebuild_every) == 0
     else:
         need = _largest_displacement(state, xs, state.nbr.x_ref, state.nbr.wall_ref, walls=not near) > 0.5 * cfg.skin
+    if not near:
+        return need, jnp.asarray(False)
+    moved = _largest_displacement(state, xs, state.nbr.xc_ref, state.nbr.wall_cref, walls=True)
+    return need, moved > 0.5 * cfg.contact_skin
+
+
+def _update_lists(cfg, state, xs, bodies, params, force_rebuild):
+    """The batch's list maintenance at sphere centres xs (B, S, 3): a Verlet rebuild of every copy when
+    due (ONE decision for the batch), else (near-contact list) a refresh when due."""
+    need, need_c = _lists_due(cfg, state, xs)
     need = need | force_rebuild
     rebuild_all = _vmapped(rebuild, cfg, xs, bodies, params)
-    if not near:
+    if not cfg.contact_skin > 0:
         return jax.lax.cond(need, rebuild_all, lambda s: s, state)
     refresh = _vmapped(refresh_contacts, cfg, xs, bodies, params)
-    moved = _largest_displacement(state, xs, state.nbr.xc_ref, state.nbr.wall_cref, walls=True)
-    need_c = moved > 0.5 * cfg.contact_skin
     return jax.lax.cond(need, rebuild_all, lambda s: jax.lax.cond(need_c, refresh, lambda s1: s1, s), state)
+
+
+def _first_half(cfg, state, bodies, params, h):
+    """kick_drift of every copy and the sphere centres (B, S, 3) it gives."""
+    state = jax.vmap(lambda s, b, p: kick_drift(cfg, s, b, p, h))(state, bodies, params)
+    return state, jax.vmap(sphere_positions)(state.pos, state.quat, bodies)
+
+
+def _second_half(cfg, state, xs, bodies, params, h):
+    """Forces at xs over the lists as they are and the second half kick of every copy."""
+    blocks = contact_blocks(cfg, state.nbr) if cfg.contact_skin > 0 else None  # one trip count for the batch
+    return jax.vmap(lambda s, x, b, p: force_kick(cfg, s, x, b, p, h, blocks))(state, xs, bodies, params)
 
 
 def batched_step(cfg, state, bodies, params, dt=None, force_rebuild=False):
@@ -159,22 +179,65 @@ def batched_step(cfg, state, bodies, params, dt=None, force_rebuild=False):
     Returns the new state.
     """
     h = jnp.asarray(cfg.dt if dt is None else dt, state.pos.dtype)
-    state = jax.vmap(lambda s, b, p: kick_drift(cfg, s, b, p, h))(state, bodies, params)
-    xs = jax.vmap(sphere_positions)(state.pos, state.quat, bodies)
+    state, xs = _first_half(cfg, state, bodies, params, h)
     state = _update_lists(cfg, state, xs, bodies, params, force_rebuild)
-    blocks = contact_blocks(cfg, state.nbr) if cfg.contact_skin > 0 else None  # one trip count for the batch
-    return jax.vmap(lambda s, x, b, p: force_kick(cfg, s, x, b, p, h, blocks))(state, xs, bodies, params)
+    return _second_half(cfg, state, xs, bodies, params, h)
+
+
+#: the State fields that kick_drift changes (the rest only change in the list update and force_kick)
+KINEMATIC_FIELDS = ("pos", "vel", "quat", "angmom", "wall_offset", "time", "step")
+
+
+def run_steps(cfg, state, bodies, params, n_steps, dt=None, force_rebuild=False):
+    """``n_steps`` (may be traced) of :func:`batched_step` without a ``lax.cond`` in the steps that need no list
+    update: the same arithmetic (equal to round-off; XLA fuses the two loops differently).
+
+    A ``cond`` carrying the whole state costs ~0.5 ms per step at 18,000 spheres on XLA's CPU backend, even
+    when nothing is due, and four steps in five need nothing. So the steps run in two nested
+    ``while_loop`` loops: the inner one completes step k and does the first half of step k + 1 for as long as
+    no rebuild or refresh is due; the outer one does the list update (the ``cond`` calls of
+    :func:`batched_step`) where one is due, and at the chunk's first step (``force_rebuild``). The carry
+    holds the drifted state of the next step and the kinematic fields (:data:`KINEMATIC_FIELDS`) of the
+    last completed one, which is returned (kick_drift changes nothing else).
+    """
+    h = jnp.asarray(cfg.dt if dt is None else dt, state.pos.dtype)
+    kin = lambda s: {f: getattr(s, f) for f in KINEMATIC_FIELDS}  # noqa: E731
+
+    def complete(c):
+        k, s, xs, _, _ = c
+        s = _second_half(cfg, s, xs, bodies, params, h)
+        done = kin(s)
+        s, xs = _first_half(cfg, s, bodies, params, h)
+        need, need_c = _lists_due(cfg, s, xs)
+        return k + 1, s, xs, done, need | need_c
+
+    def outer(c):
+        k, s, xs, done, _ = c
+        s = _update_lists(cfg, s, xs, bodies, params, force_rebuild & (k == 0))
+        c = complete((k, s, xs, done, False))
+        return jax.lax.while_loop(lambda c: (c[0] < n_steps) & ~c[4], complete, c)
+
+    s, xs = _first_half(cfg, state, bodies, params, h)
+    c = (jnp.int32(0), s, xs, kin(state), jnp.asarray(False))
+    _, s, _, done, _ = jax.lax.while_loop(lambda c: c[0] < n_steps, outer, c)
+    return s.replace(**done)
 
 
 def _largest_displacement(state, xs, x_ref, wall_ref, walls: bool):
     """Largest sphere displacement (m) since ``x_ref`` (B, S, 3) over the whole batch, plus (``walls``) the
     largest wall displacement since ``wall_ref`` (B, W, 3) (a moving wall closes the gap to the spheres)."""
-    dx = xs - x_ref
-    disp = jnp.sqrt(jnp.max(dx[..., 0] ** 2 + dx[..., 1] ** 2 + dx[..., 2] ** 2))
+    disp = _largest_norm(xs - x_ref)
     if walls and state.wall_hist_t.shape[1]:
-        dw = state.wall_offset - wall_ref
-        disp = disp + jnp.sqrt(jnp.max(dw[..., 0] ** 2 + dw[..., 1] ** 2 + dw[..., 2] ** 2))
+        disp = disp + _largest_norm(state.wall_offset - wall_ref)
     return disp
+
+
+def _largest_norm(d):
+    """max |d| (m) over the vectors d (..., 3), with the components moved to the leading axis first: XLA's CPU
+    backend reduces the strided (..., 3) layout ~15x slower (benchmarks/README.md, "displacement check"); the
+    same arithmetic per vector, so the same value bit for bit."""
+    t = jnp.moveaxis(d, -1, 0).reshape(3, -1)
+    return jnp.sqrt(jnp.max(t[0] ** 2 + t[1] ** 2 + t[2] ** 2))
 
 
 def near_length(cfg, pair_capacity: int | None = None) -> int:

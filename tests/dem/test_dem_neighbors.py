@@ -243,3 +243,37 @@ def test_broad_phase_choice_and_body_capacity_regrowth(reference):
     _same(st_sph, st)
     with pytest.raises(ValueError, match="broad_phase='cells'"):
         Simulation.create(bodies, dt=5e-6, domain=DOMAIN, broad_phase="cells")
+
+
+def test_run_steps_is_the_loop_of_batched_step(reference):
+    """The chunk loop (:func:`run_steps`, no ``cond`` in steps without a list update) is a ``fori_loop`` of
+    :func:`batched_step`: bit for bit for 0 and 1 steps (with a forced rebuild), to round-off over 400 steps
+    with Verlet rebuilds and near refreshes (XLA fuses the two loops differently: last-digit differences,
+    then the chaos of the bed), with the same list updates; also without the near-contact list."""
+    import jax
+
+    from jaxdem.physics.step import batched_step, run_steps
+    from jaxdem.simulation import broadcast_params
+
+    bodies, p, init, sim, st = reference
+    for s_ in (sim, Simulation.create(bodies, dt=5e-6, domain=DOMAIN, dtype="float64", rolling_model="epsd",
+                                      contact_skin=0.0)):
+        s0 = s_.run(s_.init_state(p, **init), p, 300)  # a moving bed with contacts
+        cfg = s_.config  # sized by init_state
+        B = s0.pos.shape[0]
+        bb, pb = s_.bodies(B), broadcast_params(p, B, s_.dtype)
+        loop = jax.jit(lambda s, n, f: jax.lax.fori_loop(
+            0, n, lambda k, c: batched_step(cfg, c, bb, pb, cfg.dt, f & (k == 0)), s))
+        fast = jax.jit(lambda s, n, f: run_steps(cfg, s, bb, pb, n, cfg.dt, f))
+        builds0 = np.asarray(s0.nbr.n_builds)
+        for n, force in ((0, False), (1, True)):
+            a, b = loop(s0, n, force), fast(s0, n, force)
+            for (path, x), y in zip(jax.tree_util.tree_leaves_with_path(a), jax.tree.leaves(b)):
+                np.testing.assert_array_equal(np.asarray(x), np.asarray(y), err_msg=f"{n} steps {path}")
+        assert np.all(np.asarray(b.nbr.n_builds) == builds0 + 1)
+        for force in (True, False):
+            a, b = loop(s0, 400, force), fast(s0, 400, force)
+            _same(b, a)
+            np.testing.assert_array_equal(np.asarray(b.nbr.n_builds), np.asarray(a.nbr.n_builds))
+            assert np.all(np.asarray(b.nbr.n_builds) > builds0 + 1)  # rebuilds inside the loop
+            assert int(np.asarray(b.step).max()) == int(np.asarray(s0.step).max()) + 400

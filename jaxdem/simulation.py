@@ -28,7 +28,7 @@ from .physics.materials import ContactPair, Material, rayleigh_time_step
 from .physics.neighbors import (BODY_SKIN_MARGIN, NeighborList, body_radii, count_pairs_numpy, grid_for_box,
                                 max_cell_numpy, uniform_clumps)
 from .physics.state import Bodies, State
-from .physics.step import batched_step, near_length, resize_pairs, run_steps
+from .physics.step import batched_step, near_length, resize_pairs
 from .physics.walls import WALL_KINDS, Walls, make_walls, wall_geometry
 
 __all__ = ["Config", "Params", "Simulation", "ROLLING_MODELS", "CONTACT_SKIN_FRACTION", "NEAR_PAIR_SLOTS_PER_SPHERE",
@@ -522,7 +522,9 @@ class Simulation:
 
         def make():
             def chunk(state, bodies, params, n_steps, dt, force_rebuild):
-                return run_steps(cfg, state, bodies, params, n_steps, dt, force_rebuild)
+                def body(k, s):
+                    return batched_step(cfg, s, bodies, params, dt, force_rebuild & (k == 0))
+                return jax.lax.fori_loop(0, n_steps, body, state)
             return jax.jit(chunk)
         return compiled("chunk", cfg, make)
 

@@ -31,6 +31,9 @@ import pandas as pd
 import xarray as xr
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from studies._common import sample_stats  # noqa: E402
 
 #: the configuration changes that give ``paper`` medium's geometry and phase times
 ALIGN = {"cylinder_diameter": 0.0247, "settle_time": 0.3, "rest_time": 0.6, "rest_speed": 3e-3}
@@ -62,27 +65,16 @@ def config(preset: str) -> dict:
 
 def simulate(a) -> None:
     """``medium`` first (minutes), then ``paper`` (~40 min per pile per core), one pile per worker."""
-    import contextlib
-
-    from jaxdem.campaigns.dask import resolve_client
+    from jaxdem.campaigns.dask import local_client
     from jaxdem.campaigns.run import run_campaign
 
     a.out.mkdir(parents=True, exist_ok=True)
     design = pd.DataFrame([OPTIMUM] * a.packings)
-    ctx = resolve_client("local", a.workers) if a.workers > 1 else contextlib.nullcontext(None)
-    with ctx as client:
+    with local_client(a.workers) as client:
         for preset in ("medium", "paper"):
             run_campaign("lifted_cylinder", design, a.out / f"{preset}.nc", preset=preset, replicates=1, seed=0,
                          batch_size=1, quiet=a.quiet, client=client, options=dict(packing="per_run"),
                          **config(preset))
-
-
-def _stats(x) -> dict:
-    x = np.asarray(x, float)
-    x = x[np.isfinite(x)]
-    sd = float(np.std(x, ddof=1)) if len(x) > 1 else float("nan")
-    return {"n": int(len(x)), "mean": float(np.mean(x)) if len(x) else float("nan"), "sd": sd,
-            "se": sd / np.sqrt(len(x)) if len(x) else float("nan")}
 
 
 def _per_pile(da) -> np.ndarray:
@@ -107,8 +99,8 @@ def summarise(a) -> dict:
         if not all(q in ds[p] for p in PRESETS):
             continue
         v = {p: _per_pile(ds[p][q]) for p in PRESETS}
-        out[q] = {**{p: {"values": v[p].tolist(), **_stats(v[p])} for p in PRESETS},
-                  "difference": _stats(v["paper"] - v["medium"])}
+        out[q] = {**{p: {"values": v[p].tolist(), **sample_stats(v[p])} for p in PRESETS},
+                  "difference": sample_stats(v["paper"] - v["medium"])}
     return out
 
 

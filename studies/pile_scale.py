@@ -220,16 +220,13 @@ def print_plan(jobs, a) -> None:
 
 def run_stores(jobs, a) -> None:
     """Run (or resume) every store; one embedded Dask cluster for all with ``--workers`` > 1."""
-    import contextlib
-
     from jaxdem.campaigns.compile_cache import enable_compilation_cache
-    from jaxdem.campaigns.dask import resolve_client
+    from jaxdem.campaigns.dask import local_client
     from jaxdem.campaigns.run import run_campaign
 
     enable_compilation_cache()
     batch = a.batch_size or max(1, 8 // a.packings)
-    ctx = resolve_client("local", a.workers) if a.workers > 1 else contextlib.nullcontext(None)
-    with ctx as client:
+    with local_client(a.workers) as client:
         for j in jobs:
             j.store.parent.mkdir(parents=True, exist_ok=True)
             design = design_frame(settings(j.settings))

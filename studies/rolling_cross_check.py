@@ -40,6 +40,8 @@ import xarray as xr
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from studies._common import sample_stats  # noqa: E402
+
 ENGINES = ("jaxdem", "liggghts")
 OBSERVABLES = {"repose_angle": "deg", "repose_angle_silhouette": "deg", "bulk_density": "kg m-3"}
 FACTOR = "rolling_friction_pp"
@@ -105,14 +107,11 @@ def config(a, engine: str, model: str) -> dict:
 
 def simulate(a) -> None:
     """Every (engine, model) store, each on a Dask cluster of ``--workers`` pinned workers."""
-    import contextlib
-
-    from jaxdem.campaigns.dask import resolve_client
+    from jaxdem.campaigns.dask import local_client
     from jaxdem.campaigns.run import run_campaign
 
     a.out.mkdir(parents=True, exist_ok=True)
-    ctx = resolve_client("local", a.workers) if a.workers > 1 else contextlib.nullcontext(None)
-    with ctx as client:
+    with local_client(a.workers) as client:
         for model in a.models:
             for engine in ENGINES:
                 run_campaign("lifted_cylinder", design(), store(a, engine, model), engine=engine, preset=a.preset,
@@ -125,13 +124,6 @@ def _cpu_per_pile(ds: xr.Dataset) -> float:
     if "cpu_seconds" not in ds:
         return float("nan")
     return float(np.nansum(ds["cpu_seconds"].values) / (ds.sizes["run"] * ds.sizes["replicate"]))
-
-
-def _stats(x: np.ndarray) -> dict:
-    x = x[np.isfinite(x)]
-    n = len(x)
-    sd = float(np.std(x, ddof=1)) if n > 1 else float("nan")
-    return {"n": n, "mean": float(np.mean(x)) if n else float("nan"), "sd": sd, "se": sd / np.sqrt(n)}
 
 
 def _diff(a: dict, b: dict) -> dict:
@@ -148,7 +140,7 @@ def _effect(hi: np.ndarray, lo: np.ndarray) -> dict:
     ok = np.isfinite(hi) & np.isfinite(lo)
     d = hi[ok] - lo[ok]
     paired = float(np.std(d, ddof=1) / np.sqrt(len(d))) if len(d) > 1 else float("nan")
-    welch = _diff(_stats(hi), _stats(lo))
+    welch = _diff(sample_stats(hi), sample_stats(lo))
     return {"value": welch["value"], "se": paired, "se_independent": welch["se"]}
 
 
@@ -162,7 +154,7 @@ def summarise(a) -> dict:
                 ds = ds.load()
             levels = ds[FACTOR].values
             lo, hi = int(np.argmin(levels)), int(np.argmax(levels))
-            cell[engine] = {q: {"low": _stats(ds[q].values[lo]), "high": _stats(ds[q].values[hi])}
+            cell[engine] = {q: {"low": sample_stats(ds[q].values[lo]), "high": sample_stats(ds[q].values[hi])}
                             for q in OBSERVABLES if q in ds}
             cell[engine]["cpu_seconds_per_pile"] = _cpu_per_pile(ds)
             for q in OBSERVABLES:

@@ -666,14 +666,11 @@ def write_json(out: Path, results, s) -> Path:
 
 def _dem_client(workers: int, report_only: bool):
     """One embedded Dask cluster for the whole study (``workers`` > 1 and something to simulate)."""
-    import contextlib
+    from jaxdem.campaigns.dask import local_client
 
-    if int(workers) <= 1 or report_only:
-        return contextlib.nullcontext(None)
-    from jaxdem.campaigns.dask import resolve_client
-
-    print(f"DEM on an embedded Dask LocalCluster of {workers} pinned worker processes", flush=True)
-    return resolve_client("local", int(workers))
+    if int(workers) > 1 and not report_only:
+        print(f"DEM on an embedded Dask LocalCluster of {workers} pinned worker processes", flush=True)
+    return local_client(1 if report_only else workers)
 
 
 def main(argv=None) -> int:

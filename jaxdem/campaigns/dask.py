@@ -52,8 +52,8 @@ import uuid
 
 from distributed.diagnostics.plugin import WorkerPlugin
 
-__all__ = ["is_address", "resolve_client", "local_cluster", "worker_cores", "WorkerSetup", "run_batch_task",
-           "device_slot"]
+__all__ = ["is_address", "resolve_client", "local_client", "local_cluster", "worker_cores", "WorkerSetup",
+           "run_batch_task", "device_slot"]
 
 _ADDRESS = re.compile(r"^(tcp|tls|ucx|inproc|ws|wss)://|^[\w.\-]+:\d+$")
 
@@ -224,6 +224,15 @@ def local_cluster(workers: int | None = None, *, dashboard_address=None, env: di
         cluster = LocalCluster(n_workers=int(workers), threads_per_worker=1, processes=True,
                                dashboard_address=dashboard_address, env=worker_env, **kwargs)
     return cluster, sets
+
+
+def local_client(workers: int):
+    """The usual choice of a study or CLI: an embedded LocalCluster of ``workers`` pinned worker processes
+    (:func:`resolve_client` with ``'local'``) for ``workers`` > 1, else a context giving None (run in this
+    process)."""
+    if int(workers) > 1:
+        return resolve_client("local", int(workers))
+    return contextlib.nullcontext(None)
 
 
 @contextlib.contextmanager

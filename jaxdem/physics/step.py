@@ -1,7 +1,8 @@
 """The pure time step: per-copy kick / drift / force functions and the list maintenance, ``vmap``-ed over
-the batch by :func:`batched_step`, EXCEPT the neighbour-list rebuild decision: one ``lax.cond`` for the
-whole batch, taken when the largest sphere displacement over all copies exceeds skin / 2 (so a batch
-does not rebuild every copy every step, which a per-copy ``cond`` under ``vmap`` would do).
+the batch by :func:`batched_step`, EXCEPT the neighbour-list rebuild decision: one decision for the
+whole batch (a ``while_loop`` of 0 or 1 trips), taken when the largest sphere displacement over all copies
+exceeds skin / 2 (so a batch does not rebuild every copy every step, which a per-copy ``cond`` under
+``vmap`` would do).
 
 ``cfg`` is a :class:`jaxdem.simulation.Config` (static), ``params`` a :class:`jaxdem.simulation.Params`
 (traced), ``state`` a :class:`~jaxdem.physics.state.State`, ``bodies`` a
@@ -17,7 +18,7 @@ from .integrate import drift, kick, sphere_positions
 from .neighbors import (body_radii, build_pairs, build_pairs_by_body, build_wall_lists, contact_list, pair_keys,
                         remap_history)
 
-__all__ = ["batched_step", "run_steps", "KINEMATIC_FIELDS", "kick_drift", "force_kick", "rebuild", "refresh_contacts",
+__all__ = ["batched_step", "kick_drift", "force_kick", "rebuild", "refresh_contacts",
            "near_length", "resize_pairs", "verlet_history"]
 
 
@@ -149,14 +150,21 @@ def _lists_due(cfg, state, xs):
 
 def _update_lists(cfg, state, xs, bodies, params, force_rebuild):
     """The batch's list maintenance at sphere centres xs (B, S, 3): a Verlet rebuild of every copy when
-    due (ONE decision for the batch), else (near-contact list) a refresh when due."""
+    due (ONE decision for the batch), else (near-contact list) a refresh when due.
+
+    The update runs in a ``while_loop`` of 0 or 1 trips, not a ``lax.cond``: a loop's carry stays in place,
+    while a ``cond`` over the whole state cost ~0.5 ms per step at 18,000 spheres on XLA's CPU backend even
+    when nothing was due (four steps in five); the ``cond`` between rebuild and refresh runs only inside it."""
     need, need_c = _lists_due(cfg, state, xs)
     need = need | force_rebuild
     rebuild_all = _vmapped(rebuild, cfg, xs, bodies, params)
-    if not cfg.contact_skin > 0:
-        return jax.lax.cond(need, rebuild_all, lambda s: s, state)
-    refresh = _vmapped(refresh_contacts, cfg, xs, bodies, params)
-    return jax.lax.cond(need, rebuild_all, lambda s: jax.lax.cond(need_c, refresh, lambda s1: s1, s), state)
+    if cfg.contact_skin > 0:
+        refresh = _vmapped(refresh_contacts, cfg, xs, bodies, params)
+        update, due = (lambda s: jax.lax.cond(need, rebuild_all, refresh, s)), need | need_c
+    else:
+        update, due = rebuild_all, need
+    _, state = jax.lax.while_loop(lambda c: c[0], lambda c: (jnp.asarray(False), update(c[1])), (due, state))
+    return state
 
 
 def _first_half(cfg, state, bodies, params, h):
@@ -182,45 +190,6 @@ def batched_step(cfg, state, bodies, params, dt=None, force_rebuild=False):
     state, xs = _first_half(cfg, state, bodies, params, h)
     state = _update_lists(cfg, state, xs, bodies, params, force_rebuild)
     return _second_half(cfg, state, xs, bodies, params, h)
-
-
-#: the State fields that kick_drift changes (the rest only change in the list update and force_kick)
-KINEMATIC_FIELDS = ("pos", "vel", "quat", "angmom", "wall_offset", "time", "step")
-
-
-def run_steps(cfg, state, bodies, params, n_steps, dt=None, force_rebuild=False):
-    """``n_steps`` (may be traced) of :func:`batched_step` without a ``lax.cond`` in the steps that need no list
-    update: the same arithmetic (equal to round-off; XLA fuses the two loops differently).
-
-    A ``cond`` carrying the whole state costs ~0.5 ms per step at 18,000 spheres on XLA's CPU backend, even
-    when nothing is due, and four steps in five need nothing. So the steps run in two nested
-    ``while_loop`` loops: the inner one completes step k and does the first half of step k + 1 for as long as
-    no rebuild or refresh is due; the outer one does the list update (the ``cond`` calls of
-    :func:`batched_step`) where one is due, and at the chunk's first step (``force_rebuild``). The carry
-    holds the drifted state of the next step and the kinematic fields (:data:`KINEMATIC_FIELDS`) of the
-    last completed one, which is returned (kick_drift changes nothing else).
-    """
-    h = jnp.asarray(cfg.dt if dt is None else dt, state.pos.dtype)
-    kin = lambda s: {f: getattr(s, f) for f in KINEMATIC_FIELDS}  # noqa: E731
-
-    def complete(c):
-        k, s, xs, _, _ = c
-        s = _second_half(cfg, s, xs, bodies, params, h)
-        done = kin(s)
-        s, xs = _first_half(cfg, s, bodies, params, h)
-        need, need_c = _lists_due(cfg, s, xs)
-        return k + 1, s, xs, done, need | need_c
-
-    def outer(c):
-        k, s, xs, done, _ = c
-        s = _update_lists(cfg, s, xs, bodies, params, force_rebuild & (k == 0))
-        c = complete((k, s, xs, done, False))
-        return jax.lax.while_loop(lambda c: (c[0] < n_steps) & ~c[4], complete, c)
-
-    s, xs = _first_half(cfg, state, bodies, params, h)
-    c = (jnp.int32(0), s, xs, kin(state), jnp.asarray(False))
-    _, s, _, done, _ = jax.lax.while_loop(lambda c: c[0] < n_steps, outer, c)
-    return s.replace(**done)
 
 
 def _largest_displacement(state, xs, x_ref, wall_ref, walls: bool):

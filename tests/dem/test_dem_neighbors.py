@@ -245,14 +245,32 @@ def test_broad_phase_choice_and_body_capacity_regrowth(reference):
         Simulation.create(bodies, dt=5e-6, domain=DOMAIN, broad_phase="cells")
 
 
-def test_run_steps_is_the_loop_of_batched_step(reference):
-    """The chunk loop (:func:`run_steps`, no ``cond`` in steps without a list update) is a ``fori_loop`` of
-    :func:`batched_step`: bit for bit for 0 and 1 steps (with a forced rebuild), to round-off over 400 steps
-    with Verlet rebuilds and near refreshes (XLA fuses the two loops differently: last-digit differences,
-    then the chaos of the bed), with the same list updates; also without the near-contact list."""
+def _cond_step(cfg, s, bodies, params, force_rebuild):
+    """batched_step as it was written with ``lax.cond`` (the list update before issue #19's while-loop form)."""
     import jax
 
-    from jaxdem.physics.step import batched_step, run_steps
+    from jaxdem.physics import step as stp
+
+    h = jax.numpy.asarray(cfg.dt, s.pos.dtype)
+    s, xs = stp._first_half(cfg, s, bodies, params, h)
+    need, need_c = stp._lists_due(cfg, s, xs)
+    need = need | force_rebuild
+    rb = stp._vmapped(stp.rebuild, cfg, xs, bodies, params)
+    if cfg.contact_skin > 0:
+        rf = stp._vmapped(stp.refresh_contacts, cfg, xs, bodies, params)
+        s = jax.lax.cond(need, rb, lambda q: jax.lax.cond(need_c, rf, lambda q1: q1, q), s)
+    else:
+        s = jax.lax.cond(need, rb, lambda q: q, s)
+    return stp._second_half(cfg, s, xs, bodies, params, h)
+
+
+def test_list_update_loop_is_the_cond_bit_for_bit(reference):
+    """The list update as a while loop of 0 or 1 trips (no copy of the state in the steps that need none) is
+    the ``lax.cond`` form bit for bit: over 400 steps with Verlet rebuilds and near refreshes, from a forced
+    rebuild or not, with and without the near-contact list."""
+    import jax
+
+    from jaxdem.physics.step import batched_step
     from jaxdem.simulation import broadcast_params
 
     bodies, p, init, sim, st = reference
@@ -262,18 +280,15 @@ def test_run_steps_is_the_loop_of_batched_step(reference):
         cfg = s_.config  # sized by init_state
         B = s0.pos.shape[0]
         bb, pb = s_.bodies(B), broadcast_params(p, B, s_.dtype)
-        loop = jax.jit(lambda s, n, f: jax.lax.fori_loop(
-            0, n, lambda k, c: batched_step(cfg, c, bb, pb, cfg.dt, f & (k == 0)), s))
-        fast = jax.jit(lambda s, n, f: run_steps(cfg, s, bb, pb, n, cfg.dt, f))
+
+        def loop(step):
+            return jax.jit(lambda s, n, f: jax.lax.fori_loop(0, n, lambda k, c: step(c, f & (k == 0)), s))
+
+        new = loop(lambda c, f: batched_step(cfg, c, bb, pb, cfg.dt, f))
+        old = loop(lambda c, f: _cond_step(cfg, c, bb, pb, f))
         builds0 = np.asarray(s0.nbr.n_builds)
-        for n, force in ((0, False), (1, True)):
-            a, b = loop(s0, n, force), fast(s0, n, force)
+        for n, force in ((1, True), (400, True), (400, False)):
+            a, b = old(s0, n, force), new(s0, n, force)
             for (path, x), y in zip(jax.tree_util.tree_leaves_with_path(a), jax.tree.leaves(b)):
-                np.testing.assert_array_equal(np.asarray(x), np.asarray(y), err_msg=f"{n} steps {path}")
-        assert np.all(np.asarray(b.nbr.n_builds) == builds0 + 1)
-        for force in (True, False):
-            a, b = loop(s0, 400, force), fast(s0, 400, force)
-            _same(b, a)
-            np.testing.assert_array_equal(np.asarray(b.nbr.n_builds), np.asarray(a.nbr.n_builds))
-            assert np.all(np.asarray(b.nbr.n_builds) > builds0 + 1)  # rebuilds inside the loop
-            assert int(np.asarray(b.step).max()) == int(np.asarray(s0.step).max()) + 400
+                np.testing.assert_array_equal(np.asarray(y), np.asarray(x), err_msg=f"{n} steps {path}")
+            assert np.all(np.asarray(b.nbr.n_builds) >= builds0 + (2 if n > 1 else 1))  # rebuilds inside

@@ -3,7 +3,6 @@
 Fast unit tests of the pieces, and one run of the whole chain in ``--quick`` mode (tiny preset, machinery
 only: its numbers mean nothing), followed by a ``--report-only`` replay that must reproduce the same
 summary from the stores without simulating anything (the resume path)."""
-import importlib.util
 import json
 import math
 from pathlib import Path
@@ -13,6 +12,7 @@ import pytest
 import xarray as xr
 
 from inference.virtual import lab as L
+from studies._common import load_study
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -128,10 +128,7 @@ def test_joint_calibration_narrows_a_ridge():
 
 
 def _study():
-    spec = importlib.util.spec_from_file_location("virtual_calibration", ROOT / "studies" / "virtual_calibration.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return load_study("virtual_calibration")
 
 
 @pytest.fixture(scope="module")

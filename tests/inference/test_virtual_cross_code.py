@@ -8,7 +8,6 @@ two tiny piles in its own resumable store.  Slow: the whole study on ``tiny`` (`
 """
 from __future__ import annotations
 
-import importlib.util
 import json
 import shutil
 from pathlib import Path
@@ -21,6 +20,7 @@ from inference.calibration import GaussianLikelihood, LinearSurrogate, calibrate
 from inference.virtual import discrepancy as D
 from inference.virtual import lab as L
 from inference.virtual.joint import calibrate_joint
+from studies._common import load_study
 
 ROOT = Path(__file__).resolve().parents[2]
 REAL = shutil.which("liggghts")
@@ -29,10 +29,7 @@ SAMPLER = dict(n_ensembles=2, n_walkers=16, max_steps=3000, n_predictive=200, se
 
 
 def _study():
-    spec = importlib.util.spec_from_file_location("virtual_calibration", ROOT / "studies" / "virtual_calibration.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return load_study("virtual_calibration")
 
 
 # ---- the discrepancy term ----------------------------------------------------------------------------

@@ -1,21 +1,18 @@
 """studies/paper_vs_medium.py: paired differences from synthetic stores (no DEM), the pairing check, refusals."""
 from __future__ import annotations
 
-import importlib.util
 from pathlib import Path
 
 import numpy as np
 import pytest
 import xarray as xr
+from studies._common import load_study
 
 ROOT = Path(__file__).resolve().parents[2]
 
 
 def _study():
-    spec = importlib.util.spec_from_file_location("paper_vs_medium", ROOT / "studies" / "paper_vs_medium.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return load_study("paper_vs_medium")
 
 
 def _store(path, angles, seeds=(0, 1000), dt=1e-5):

@@ -2,10 +2,8 @@
 plan, run into a resumable store, report; the report's numbers recomputed from the store."""
 from __future__ import annotations
 
-import importlib.util
 import json
 import math
-import sys
 import time
 from pathlib import Path
 
@@ -13,16 +11,13 @@ import numpy as np
 import pandas as pd
 import pytest
 import xarray as xr
+from studies._common import load_study
 
 ROOT = Path(__file__).resolve().parents[2]
 
 
 def _study():
-    spec = importlib.util.spec_from_file_location("pile_scale", ROOT / "studies" / "pile_scale.py")
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules["pile_scale"] = mod  # its dataclasses look their module up
-    spec.loader.exec_module(mod)
-    return mod
+    return load_study("pile_scale")
 
 
 TINY = ["--sizes", "24", "--preset-base", "tiny", "--packings", "2", "--cdt-sizes", "--liggghts-sizes",

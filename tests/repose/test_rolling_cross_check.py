@@ -1,21 +1,18 @@
 """studies/rolling_cross_check.py: its statistics from synthetic stores (no DEM) and its refusals."""
 from __future__ import annotations
 
-import importlib.util
 from pathlib import Path
 
 import numpy as np
 import pytest
 import xarray as xr
+from studies._common import load_study
 
 ROOT = Path(__file__).resolve().parents[2]
 
 
 def _study():
-    spec = importlib.util.spec_from_file_location("rolling_cross_check", ROOT / "studies" / "rolling_cross_check.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return load_study("rolling_cross_check")
 
 
 def _store(path, angles_low, angles_high, density):

@@ -1,5 +1,5 @@
 """What the study scripts share: sample statistics of per-pile values, and loading a study script as a module
-(for the tests, and for a notebook)."""
+(for the tests, and for a notebook), and the options every resumable study takes."""
 from __future__ import annotations
 
 import importlib.util
@@ -29,3 +29,20 @@ def load_study(name: str):
     sys.modules[name] = mod
     spec.loader.exec_module(mod)
     return mod
+
+
+def add_run_options(parser, out, packings: int = 6, workers: int = 2) -> None:
+    """The options of a resumable study: --packings, --workers, --out (default ``out``), --report-only, --quiet."""
+    parser.add_argument("--packings", type=int, default=packings)
+    parser.add_argument("--workers", type=int, default=workers)
+    parser.add_argument("--out", type=Path, default=out)
+    parser.add_argument("--report-only", action="store_true", help="simulate nothing: report the stores")
+    parser.add_argument("--quiet", action="store_true")
+
+
+def check_run_options(parser, a, why: str = "a standard error needs two packings") -> None:
+    """A one-line usage error (exit 2) for --packings < 2 or --workers < 1."""
+    if a.packings < 2:
+        parser.error(f"--packings {a.packings}: at least 2 ({why})")
+    if a.workers < 1:
+        parser.error(f"--workers {a.workers}: at least 1")

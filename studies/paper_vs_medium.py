@@ -33,7 +33,7 @@ import xarray as xr
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from studies._common import sample_stats  # noqa: E402
+from studies._common import add_run_options, check_run_options, sample_stats  # noqa: E402
 
 #: the configuration changes that give ``paper`` medium's geometry and phase times
 ALIGN = {"cylinder_diameter": 0.0247, "settle_time": 0.3, "rest_time": 0.6, "rest_speed": 3e-3}
@@ -45,16 +45,9 @@ PRESETS = ("paper", "medium")
 
 def parse(argv=None) -> argparse.Namespace:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--packings", type=int, default=2)
-    p.add_argument("--workers", type=int, default=2)
-    p.add_argument("--out", type=Path, default=ROOT / "studies" / "results" / "paper_vs_medium")
-    p.add_argument("--report-only", action="store_true", help="simulate nothing: report the stores")
-    p.add_argument("--quiet", action="store_true")
+    add_run_options(p, ROOT / "studies" / "results" / "paper_vs_medium", packings=2)
     a = p.parse_args(argv)
-    if a.packings < 2:
-        p.error(f"--packings {a.packings}: at least 2 (a paired s.d. needs two packings)")
-    if a.workers < 1:
-        p.error(f"--workers {a.workers}: at least 1")
+    check_run_options(p, a, "a paired s.d. needs two packings")
     return a
 
 

@@ -40,7 +40,7 @@ import xarray as xr
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from studies._common import sample_stats  # noqa: E402
+from studies._common import add_run_options, check_run_options, sample_stats  # noqa: E402
 
 ENGINES = ("jaxdem", "liggghts")
 OBSERVABLES = {"repose_angle": "deg", "repose_angle_silhouette": "deg", "bulk_density": "kg m-3"}
@@ -55,17 +55,10 @@ def parse(argv=None) -> argparse.Namespace:
     p.add_argument("--models", nargs="+", default=["cdt", "epsd", "epsd2"], choices=sorted(LIGGGHTS_MODEL))
     p.add_argument("--jaxdem-config", action="append", default=[], metavar="FIELD=VALUE",
                    help="a preset field changed for jaxdem's piles only (repeatable)")
-    p.add_argument("--packings", type=int, default=6)
-    p.add_argument("--workers", type=int, default=2)
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--out", type=Path, default=ROOT / "studies" / "results" / "rolling_cross_check")
-    p.add_argument("--report-only", action="store_true", help="simulate nothing: report the stores")
-    p.add_argument("--quiet", action="store_true")
+    add_run_options(p, ROOT / "studies" / "results" / "rolling_cross_check")
     a = p.parse_args(argv)
-    if a.packings < 2:
-        p.error(f"--packings {a.packings}: at least 2 (a standard error needs two packings)")
-    if a.workers < 1:
-        p.error(f"--workers {a.workers}: at least 1")
+    check_run_options(p, a)
     a.jaxdem_changes = {}
     for text in a.jaxdem_config:
         name, sep, value = text.partition("=")

@@ -3,7 +3,8 @@
 Full mode (default): the whole scenario (packing, compile, settle, lift, rest, measurement) for a batch
 of parameter sets, run as ``P x B`` = P processes at once, each simulating a batch of B runs (so
 ``1x8`` is one process with a batch of 8 using the machine as XLA likes, ``2x4`` two processes of 4,
-each pinned to its share of the cores with a single-threaded XLA).  Per-angle wall time = wall time
+each pinned to its share of the cores with a single-threaded XLA; ``2x4/1``: the same, each process
+simulating its 4 runs one pile at a time, ``copies_per_program=1``).  Per-angle wall time = wall time
 until the last process finished / angles.  Every mode is repeated ``--repeats`` times in this one
 invocation, alternating, and the median is reported.  The runs are the same in every mode: friction_pp
 from 0.30 to 0.60 over the batch, the rest at the defaults, one packing per run (``per_run``), so the
@@ -12,7 +13,7 @@ angles of two modes are the same piles (same seeds), up to the chaos of a differ
 Window mode (``--window S``): only ``S`` simulated seconds of plain stepping after compilation,
 extrapolated to the preset's total simulated time (quick, for the step rate).
 
-    python benchmarks/lifted_cylinder.py [--preset reduced] [--batch 8] [--modes 1x8 2x4] [--repeats 2]
+    python benchmarks/lifted_cylinder.py [--preset reduced] [--batch 8] [--modes 1x8 2x4 2x4/1] [--repeats 2]
         [--compile-cache warm|cold] [--json]
     python benchmarks/lifted_cylinder.py --window 0.01 --batches 1 4 8
 """
@@ -40,8 +41,9 @@ def _single_thread_env(cores):
     return env
 
 
-def child(preset: str, runs: list[int], batch_total: int, out: str):
-    """One process: simulate the runs ``runs`` (of a batch of ``batch_total``) and write timings."""
+def child(preset: str, runs: list[int], batch_total: int, out: str, copies: int | None = None):
+    """One process: simulate the runs ``runs`` (of a batch of ``batch_total``; ``copies`` piles per program)
+    and write timings."""
     cores = os.environ.get("JAXDEM_BENCH_CORES")
     if cores:
         os.sched_setaffinity(0, {int(c) for c in cores.split(",")})
@@ -54,7 +56,7 @@ def child(preset: str, runs: list[int], batch_total: int, out: str):
     mu = np.linspace(0.3, 0.6, batch_total)[runs]
     t1 = time.perf_counter()
     ds = simulate_repose({"friction_pp": mu}, preset=preset, run_ids=np.asarray(runs), packing="per_run",
-                         progress=False)
+                         progress=False, copies_per_program=copies)
     t2 = time.perf_counter()
     res = {"runs": runs, "import_s": t1 - t0, "simulate_repose_s": t2 - t1,
            "sphere_steps": int(ds.attrs["sphere_steps"]),
@@ -65,8 +67,9 @@ def child(preset: str, runs: list[int], batch_total: int, out: str):
     Path(out).write_text(json.dumps(res))
 
 
-def run_mode(preset: str, n_proc: int, batch_total: int, cache: str) -> dict:
-    """All ``batch_total`` runs split over ``n_proc`` concurrent processes; wall time to the last one."""
+def run_mode(preset: str, n_proc: int, batch_total: int, cache: str, copies: int | None = None) -> dict:
+    """All ``batch_total`` runs split over ``n_proc`` concurrent processes (``copies`` piles per program);
+    wall time to the last one."""
     runs = np.array_split(np.arange(batch_total), n_proc)
     with tempfile.TemporaryDirectory() as tmp:
         procs = []
@@ -77,6 +80,7 @@ def run_mode(preset: str, n_proc: int, batch_total: int, cache: str) -> dict:
             out = os.path.join(tmp, f"p{k}.json")
             cmd = [sys.executable, str(Path(__file__)), "--child", "--preset", preset, "--batch", str(batch_total),
                    "--runs", ",".join(str(int(r)) for r in rr), "--child-out", out]
+            cmd += ["--copies", str(copies)] if copies else []
             procs.append((subprocess.Popen(cmd, env=env), out))
         for p, _ in procs:
             if p.wait() != 0:
@@ -84,7 +88,8 @@ def run_mode(preset: str, n_proc: int, batch_total: int, cache: str) -> dict:
         wall = time.perf_counter() - t0
         parts = [json.loads(Path(o).read_text()) for _, o in procs]
     angles = [a for part in parts for a in part["repose_angle"]]
-    return {"mode": f"{n_proc}x{batch_total // n_proc}", "wall_s": wall, "seconds_per_angle": wall / batch_total,
+    mode = f"{n_proc}x{batch_total // n_proc}" + (f"/{copies}" if copies else "")
+    return {"mode": mode, "wall_s": wall, "seconds_per_angle": wall / batch_total,
             "sphere_steps_per_s": sum(p["sphere_steps"] for p in parts) / wall,
             "process_seconds": [round(p["import_s"] + p["simulate_repose_s"], 1) for p in parts],
             "simulated_time_s": [p["simulated_time_s"] for p in parts], "repose_angle": angles,
@@ -152,9 +157,10 @@ def main(argv=None):
     ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--runs", default="", help=argparse.SUPPRESS)
     ap.add_argument("--child-out", default="", help=argparse.SUPPRESS)
+    ap.add_argument("--copies", type=int, default=None, help=argparse.SUPPRESS)
     a = ap.parse_args(argv)
     if a.child:
-        return child(a.preset, [int(r) for r in a.runs.split(",")], a.batch, a.child_out)
+        return child(a.preset, [int(r) for r in a.runs.split(",")], a.batch, a.child_out, a.copies)
     if a.window is not None:
         rows = [window_benchmark(a.preset, b, a.window, a.total_time) for b in a.batches]
         for r in rows:
@@ -165,17 +171,22 @@ def main(argv=None):
         return
     modes = []
     for m in a.modes:
-        p, b = (int(v) for v in m.lower().split("x"))
-        if p * b != a.batch or p < 1:
-            raise SystemExit(f"mode {m!r}: P x B must equal --batch={a.batch}")
-        modes.append(p)
+        try:
+            pb, _, k = m.lower().partition("/")
+            p, b = (int(v) for v in pb.split("x"))
+            k = int(k) if k else None
+        except ValueError:
+            raise SystemExit(f"mode {m!r} is not PxB or PxB/K (e.g. 2x4, 2x4/1)") from None
+        if p * b != a.batch or p < 1 or (k is not None and k < 1):
+            raise SystemExit(f"mode {m!r}: P x B must equal --batch={a.batch} and K >= 1")
+        modes.append((p, k))
     if a.compile_cache == "warm":
-        for p in sorted(set(modes)):
-            run_mode(a.preset, p, a.batch, "warm")  # fills the cache (not reported)
+        for p, k in sorted(set(modes), key=str):
+            run_mode(a.preset, p, a.batch, "warm", k)  # fills the cache (not reported)
     results = {m: [] for m in a.modes}
     for _ in range(a.repeats):
-        for m, p in zip(a.modes, modes):
-            r = run_mode(a.preset, p, a.batch, a.compile_cache)
+        for m, (p, k) in zip(a.modes, modes):
+            r = run_mode(a.preset, p, a.batch, a.compile_cache, k)
             results[m].append(r)
             print(f"{a.preset} {r['mode']}: {r['wall_s']:7.1f} s wall, {r['seconds_per_angle']:6.1f} s per angle, "
                   f"{r['sphere_steps_per_s']:.3g} sphere-steps/s, processes {r['process_seconds']} s, angles "

@@ -45,7 +45,9 @@ setting means) and their joint covariance; process CPU seconds per pile (``cpu_s
 ``time.process_time`` of the simulating process, compilation of the first batch of a process included);
 information per CPU-hour ``3600 effect^2 / (variance x CPU s per pile)`` per observable and jointly
 ``3600 e' S^-1 e / CPU s`` (S the joint covariance: angle, height and base radius are tied by geometry,
-so their information is not added up as if independent); and common random numbers: the correlation
+so their information is not added up as if independent), each as plugged in and bias-corrected (the
+plug-in value counts the effect's own sampling noise, and the inverse of an estimated covariance, as
+information: ``unbiased_information``); and common random numbers: the correlation
 between two settings on the same packing, the variance share of the packing, and the ratio of the
 paired to the independent s.e. of an effect.
 
@@ -231,12 +233,14 @@ def run_stores(jobs, a) -> None:
             j.store.parent.mkdir(parents=True, exist_ok=True)
             design = design_frame(settings(j.settings))
             eng = {} if j.engine == "jaxdem" else {"engine": j.engine}
+            layout = {"copies_per_program": a.copies_per_program} if j.engine == "jaxdem" and a.copies_per_program \
+                else {}
             t0, c0 = time.perf_counter(), time.process_time()
             print(f"[{_dt.datetime.now():%H:%M:%S}] n={j.n_seeds} {j.label}: {len(design)} settings x {a.packings} "
                   f"packings -> {j.store}", flush=True)
             ds = run_campaign("lifted_cylinder", design, j.store, preset=j.cfg, replicates=a.packings, seed=a.seed,
                               batch_size=batch, quiet=a.quiet, client=client, **eng,
-                              options={"packing": a.packing, "measure_image": True})
+                              options={"packing": a.packing, "measure_image": True, **layout})
             print(f"  done: {ds.sizes['run']} runs, {time.perf_counter() - t0:.0f} s wall, "
                   f"{time.process_time() - c0:.0f} s CPU in this process", flush=True)
 
@@ -282,7 +286,8 @@ def units_of(ds: xr.Dataset) -> dict:
 
 def cost_of(ds: xr.Dataset) -> dict:
     """CPU (and wall) seconds per pile of a store: ``cpu_seconds`` summed / piles (``wall_seconds`` for stores
-    without it), and the largest and smallest batch's per-pile value (the first batch of a process compiles)."""
+    without it), the largest and smallest batch's per-pile value (the first batch of a process compiles) and
+    the layout (``copies_per_program``: a vmapped batch costs more per pile on a CPU than one pile at a time)."""
     piles = ds.sizes["run"] * ds.sizes["replicate"]
     src = "cpu_seconds" if "cpu_seconds" in ds else "wall_seconds"
     per_run = ds[src].values.astype(float)
@@ -290,7 +295,9 @@ def cost_of(ds: xr.Dataset) -> dict:
     return {"piles": int(piles), "cpu_source": src, "cpu_s_per_pile": float(per_run.sum() / piles),
             "cpu_s_per_pile_min": float(per_pile.min()), "cpu_s_per_pile_max": float(per_pile.max()),
             "wall_s_per_pile": float(ds["wall_seconds"].values.sum() / piles),
-            "cpu_hours": float(per_run.sum() / 3600)}
+            "cpu_hours": float(per_run.sum() / 3600),
+            # the layout: piles per compiled program (a store's first batch; absent: the whole batch vmapped)
+            "copies_per_program": str(ds.attrs.get("copies_per_program", f"batch ({ds.sizes['replicate']} x runs)"))}
 
 
 def _sd(v) -> float:
@@ -345,8 +352,20 @@ def packing_share(g: pd.DataFrame, q: str) -> float:
     return var_pack / tot if tot > 0 else np.nan
 
 
-def effect_row(g: pd.DataFrame, factor: str, q: str, var: float, cpu: float) -> dict | None:
-    """One parameter's effect on one observable: high - low over the shared packings."""
+def unbiased_information(plug_in: float, dof: int, n_obs: int, c: float) -> float:
+    """Unbiased estimate of e' Sigma^-1 e from its plug-in value e_hat' S^-1 e_hat: the estimated effect
+    e_hat ~ N(e, c Sigma) and the covariance S ~ Wishart(Sigma / dof, dof) (independent of e_hat, n_obs
+    observables) give E[e_hat' S^-1 e_hat] = dof / (dof - n_obs - 1) (e' Sigma^-1 e + c n_obs), so
+    ``(dof - n_obs - 1) / dof x plug_in - c n_obs`` (it may come out negative for an effect lost in the noise);
+    NaN where dof <= n_obs + 1."""
+    if not np.isfinite(plug_in) or dof <= n_obs + 1:
+        return np.nan
+    return (dof - n_obs - 1) / dof * plug_in - c * n_obs
+
+
+def effect_row(g: pd.DataFrame, factor: str, q: str, var: float, cpu: float, dof: int = 0) -> dict | None:
+    """One parameter's effect on one observable: high - low over the shared packings (``var`` the pooled
+    per-pile noise variance with ``dof`` degrees of freedom)."""
     hi = g[g.setting == f"{factor}_high"].set_index("packing")[q]
     lo = g[g.setting == f"{factor}_low"].set_index("packing")[q]
     if hi.empty or lo.empty:
@@ -360,40 +379,52 @@ def effect_row(g: pd.DataFrame, factor: str, q: str, var: float, cpu: float) -> 
         else np.nan
     var_d = _sd(d) ** 2 if len(d) > 1 else np.nan
     se = se_pair if np.isfinite(se_pair) else se_ind
+    n_hi, n_lo = int(hi.notna().sum()), int(lo.notna().sum())
+    ok = var > 0 and cpu > 0
+    ratio = e**2 / var if ok else np.nan
+    ratio_crn = e**2 / (0.5 * var_d) if var_d > 0 and cpu > 0 else np.nan
+    unb = unbiased_information(ratio, dof, 1, 1 / max(1, n_hi) + 1 / max(1, n_lo)) if ok else np.nan
+    unb_crn = unbiased_information(ratio_crn, len(d) - 1, 1, 2 / len(d)) if len(d) > 1 else np.nan
     return {"factor": factor, "observable": q, "effect": e, "se_paired": se_pair, "se_independent": se_ind,
             "crn_correlation": rho, "se_ratio": se_pair / se_ind if se_ind > 0 else np.nan,
             "effect_to_noise": abs(e) / se if se > 0 else np.nan,
             "effect_per_sd": abs(e) / math.sqrt(var) if var > 0 else np.nan,
             "acts": bool(se > 0 and abs(e) > 2 * se),
             "info_per_cpu_hour": 3600 * e**2 / (var * cpu) if var > 0 and cpu > 0 else np.nan,
-            "info_crn_per_cpu_hour": 3600 * e**2 / (0.5 * var_d * cpu) if var_d > 0 and cpu > 0 else np.nan}
+            "info_crn_per_cpu_hour": 3600 * ratio_crn / cpu if np.isfinite(ratio_crn) else np.nan,
+            "info_unbiased_per_cpu_hour": 3600 * unb / cpu if ok else np.nan,
+            "info_crn_unbiased_per_cpu_hour": 3600 * unb_crn / cpu if cpu > 0 else np.nan}
 
 
-def joint_information(g: pd.DataFrame, names, cpu: float) -> tuple[dict, pd.DataFrame | None]:
+def joint_information(g: pd.DataFrame, names, cpu: float) -> tuple[dict, dict, pd.DataFrame | None]:
     """Information per CPU-hour of each parameter from the observables ``names`` together:
-    ``3600 e' S^-1 e / cpu`` (S the pooled residual covariance of the piles with every observable finite);
-    NaN where the residual degrees of freedom do not exceed the number of observables."""
+    ``3600 e' S^-1 e / cpu`` (S the pooled residual covariance of the piles with every observable finite),
+    as plugged in and bias-corrected (:func:`unbiased_information`: with 9 observables and ~35 residual
+    degrees of freedom the plug-in value overstates by ~1.4x plus 9 x the effect's own variance); NaN where
+    the residual degrees of freedom do not exceed the number of observables + 1."""
     names = [q for q in names if g[q].notna().any()]
     ok = g[names].notna().all(axis=1)
     h = g[ok]
     dof = len(h) - h["setting"].nunique()
-    if dof <= len(names) or cpu <= 0:
-        return {f: np.nan for f in FACTORS}, None
+    nan = {f: np.nan for f in FACTORS}
+    if dof <= len(names) + 1 or cpu <= 0:
+        return nan, dict(nan), None
     res = residuals(h, names).to_numpy(float)
     S = res.T @ res / dof
-    out = {}
+    plug, unb = dict(nan), dict(nan)
     for f in FACTORS:
         hi, lo = h[h.setting == f"{f}_high"], h[h.setting == f"{f}_low"]
         if hi.empty or lo.empty:
-            out[f] = np.nan
             continue
         e = (hi[names].mean() - lo[names].mean()).to_numpy(float)
         try:
             w = np.linalg.solve(S, e)
         except np.linalg.LinAlgError:  # an observable that is a copy of another: its information counts once
             w = np.linalg.pinv(S) @ e
-        out[f] = float(3600 * e @ w / cpu)
-    return out, pd.DataFrame(S, index=names, columns=names)
+        v = float(e @ w)
+        plug[f] = 3600 * v / cpu
+        unb[f] = 3600 * unbiased_information(v, dof, len(names), 1 / len(hi) + 1 / len(lo)) / cpu
+    return plug, unb, pd.DataFrame(S, index=names, columns=names)
 
 
 def analyse(jobs) -> dict:
@@ -420,12 +451,14 @@ def analyse(jobs) -> dict:
                            "noise_sd": math.sqrt(var[q][0]) if var[q][0] >= 0 else np.nan, "dof": var[q][1],
                            "packing_share": packing_share(g, q)})
             for f in FACTORS:
-                r = effect_row(g, f, q, var[q][0], c["cpu_s_per_pile"])
+                r = effect_row(g, f, q, var[q][0], c["cpu_s_per_pile"], var[q][1])
                 if r is not None:
                     effects.append({"n_seeds": j.n_seeds, "model": j.label, **r})
         for label, names in (("geometry", GEOMETRY), ("all", tuple(OBSERVABLES))):
-            info, S = joint_information(g, names, c["cpu_s_per_pile"])
-            joint.append({"n_seeds": j.n_seeds, "model": j.label, "observables": label, **info})
+            info, unb, S = joint_information(g, names, c["cpu_s_per_pile"])
+            joint.append({"n_seeds": j.n_seeds, "model": j.label, "observables": label, "estimate": "plug-in", **info})
+            joint.append({"n_seeds": j.n_seeds, "model": j.label, "observables": label, "estimate": "bias-corrected",
+                          **unb})
             if S is not None:
                 covs.append(S.stack().rename("covariance").rename_axis(["observable", "observable_2"]).reset_index()
                             .assign(n_seeds=j.n_seeds, model=j.label, observables=label))
@@ -454,7 +487,8 @@ def analysis_dataset(res: dict) -> xr.Dataset:
     if len(res["effects"]):
         ef = res["effects"].set_index(["n_seeds", "model", "factor", "observable"]).to_xarray()
         parts.append(ef[["effect", "se_paired", "se_independent", "crn_correlation", "effect_to_noise",
-                         "info_per_cpu_hour", "info_crn_per_cpu_hour"]])
+                         "info_per_cpu_hour", "info_crn_per_cpu_hour", "info_unbiased_per_cpu_hour",
+                         "info_crn_unbiased_per_cpu_hour"]])
     out = xr.merge(parts, join="outer", compat="no_conflicts")
     units = res["units"]
     out.coords["observable_units"] = ("observable", [units.get(q, "") for q in out["observable"].values])
@@ -467,6 +501,8 @@ def analysis_dataset(res: dict) -> xr.Dataset:
             "effect_to_noise": "|effect| / s.e. (paired); the factor acts where > 2",
             "info_per_cpu_hour": "3600 effect^2 / (pooled per-pile variance x CPU s per pile), 1/h",
             "info_crn_per_cpu_hour": "the same with the variance of a paired pile (var of differences / 2)",
+            "info_unbiased_per_cpu_hour": "info_per_cpu_hour bias-corrected (unbiased_information)",
+            "info_crn_unbiased_per_cpu_hour": "info_crn_per_cpu_hour bias-corrected (unbiased_information)",
             "packing_share": "share of the noise variance common to all settings on a packing",
             "noise_sd": "pooled within-setting s.d. (observable_units)"}
     for k, v in desc.items():
@@ -536,15 +572,16 @@ def _info_and_curve_plots(res, out, plt) -> list[Path]:
     jt = res["joint"]
     if len(jt):
         fig, ax = plt.subplots(figsize=(5, 3.6))
-        for (m, lab), t in jt.groupby(["model", "observables"]):
+        for (m, lab), t in jt[jt.estimate == "bias-corrected"].groupby(["model", "observables"]):
             t = t.sort_values("n_seeds")
             for f in FACTORS:
-                if t[f].notna().any():
-                    ax.plot(t.n_seeds, t[f], "o-" if lab == "all" else "s:", label=f"{f} {m} ({lab})")
+                y = t[f].where(t[f] > 0)  # an effect lost in the noise has a corrected value <= 0
+                if y.notna().any():
+                    ax.plot(t.n_seeds, y, "o-" if lab == "all" else "s:", label=f"{f} {m} ({lab})")
         ax.set_xscale("log")
         ax.set_yscale("log")
         ax.set_xlabel("seeds")
-        ax.set_ylabel("information per CPU-hour (1/h)")
+        ax.set_ylabel("information per CPU-hour (1/h, bias-corrected)")
         if ax.get_legend_handles_labels()[0]:
             ax.legend(fontsize=6)
         _save(fig, out / "information_vs_size.png", files)
@@ -586,14 +623,19 @@ def report_tables(res: dict) -> list[str]:
         e = ef[ef.observable == q]
         if len(e):
             L += ["", "effect (high - low) +- s.e. (paired), effect / s.e., ACTS where > 2; CRN correlation rho, "
-                      "paired / independent s.e.", ""]
+                      "paired / independent s.e.; information per CPU-hour e^2 / (var x CPU s), as plugged in and "
+                      "bias-corrected (`unbiased_information`), from independent packings and from the paired "
+                      "(CRN) differences", ""]
             rows = []
             for _, r in e.iterrows():
                 rows.append({"n_seeds": r.n_seeds, "model": r.model, "factor": r.factor,
                              "effect": f"{_fmt(r.effect)} +- {_fmt(r.se_paired, 2)}",
                              "effect/s.e.": _fmt(r.effect_to_noise), "acts": "yes" if r.acts else "no",
                              "rho": _fmt(r.crn_correlation, 2), "se ratio": _fmt(r.se_ratio, 2),
-                             "info/CPU-h": _fmt(r.info_per_cpu_hour), "info/CPU-h CRN": _fmt(r.info_crn_per_cpu_hour)})
+                             "info/CPU-h": _fmt(r.info_per_cpu_hour),
+                             "corrected": _fmt(r.info_unbiased_per_cpu_hour),
+                             "info/CPU-h CRN": _fmt(r.info_crn_per_cpu_hour),
+                             "CRN corrected": _fmt(r.info_crn_unbiased_per_cpu_hour)})
             L += _md(pd.DataFrame(rows))
     return L
 
@@ -608,11 +650,14 @@ def report_summary(res: dict) -> list[str]:
         text = "; ".join(f"{f}: {', '.join(v) if v else 'none'}" for f, v in by.items() if f in set(t.factor))
         L.append(f"- {n} seeds, {m}: {text}")
     if len(jt):
-        L += ["", "## Information per CPU-hour, observables together (e' S^-1 e / CPU s, 1/h)", ""]
+        L += ["", "## Information per CPU-hour, observables together (e' S^-1 e / CPU s, 1/h)", "",
+              "plug-in: e_hat' S^-1 e_hat; bias-corrected: (dof - p - 1) / dof x plug-in - p (1/n_high + 1/n_low) "
+              "(p observables, dof residual degrees of freedom; `unbiased_information`), the estimate to compare "
+              "between sizes: the plug-in value counts the effect's own noise as information", ""]
         L += _md(jt)
         best = []
         for f in FACTORS:
-            t = jt[(jt.observables == "all") & jt[f].notna()]
+            t = jt[(jt.observables == "all") & (jt.estimate == "bias-corrected") & jt[f].notna()]
             if len(t):
                 r = t.loc[t[f].idxmax()]
                 best.append(f"- {f}: most information per CPU-hour at {int(r.n_seeds)} seeds ({r.model}), "
@@ -730,6 +775,9 @@ def parse(argv=None):
                     help="settled packing fraction at N seeds (the diameter: fill 1.5 D); repeatable")
     ap.add_argument("--workers", type=int, default=1, help="Dask worker processes (1: in this process)")
     ap.add_argument("--batch-size", type=int, default=None, help="settings per batch (default 8 // packings)")
+    ap.add_argument("--copies-per-program", type=int, default=1, metavar="K",
+                    help="jaxdem piles simulated together within a batch, one group after another (default 1: "
+                         "fastest on a CPU; 0: the whole batch in one vmapped program, as on a GPU)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", default=str(ROOT / "studies" / "out" / "pile_scale"), help="stores and outputs")
     ap.add_argument("--report-dir", default=None, help="report folder (default --out)")
@@ -739,6 +787,8 @@ def parse(argv=None):
         ap.error(f"--packings {a.packings}: need at least 2 (a scatter)")
     if a.workers < 1:
         ap.error(f"--workers {a.workers}: need >= 1")
+    if a.copies_per_program < 0:
+        ap.error(f"--copies-per-program {a.copies_per_program}: need >= 0 (0: the whole batch at once)")
     try:
         settings(a.settings)
         settings(a.liggghts_settings)

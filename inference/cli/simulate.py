@@ -72,6 +72,9 @@ def register(subparsers):
                    help="shared: replicate r uses one packing for every run (common random numbers); "
                         "per_run: every run and replicate gets its own packing (default shared)")
     p.add_argument("--batch-size", type=int, default=8, metavar="K", help="runs simulated together (default 8)")
+    p.add_argument("--copies-per-program", type=int, default=None, metavar="K",
+                   help="jaxdem: simulate at most K piles (run x replicate) together, one group after another "
+                        "(1 is fastest on a CPU; default: the whole batch in one vmapped program)")
     p.add_argument("--no-image", action="store_true", help="skip the image-based angle (rendered silhouettes)")
     p.add_argument("--out", default=None, metavar="FILE.nc", help="netCDF store (resumable campaign)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
@@ -287,6 +290,11 @@ def _checked_inputs(args, PARAMETERS, validate_parameters):
         raise CLIError(f"--replicates {args.replicates} is out of range: allowed >= 1")
     if args.batch_size < 1:
         raise CLIError(f"--batch-size {args.batch_size} is out of range: allowed >= 1")
+    if args.copies_per_program is not None:
+        if args.copies_per_program < 1:
+            raise CLIError(f"--copies-per-program {args.copies_per_program} is out of range: allowed >= 1")
+        if args.engine != "jaxdem":
+            raise CLIError(f"--copies-per-program needs --engine jaxdem (got {args.engine!r})")
     return sets, configs, design_df, carried
 
 
@@ -296,6 +304,8 @@ def _simulate(args, scenario, sets, configs, design_df, client):
     from jaxdem.campaigns.run import run_campaign, simulate
 
     options = dict(measure_image=not args.no_image, packing=args.packing)
+    if args.copies_per_program is not None:
+        options["copies_per_program"] = args.copies_per_program
     engine = dict(engine=args.engine, engine_options=_engine_options(args, scenario, configs))
     if args.design is None and args.out is None and client is None:
         return simulate(scenario.name, sets, preset=args.preset, replicates=args.replicates, seed=args.seed,

@@ -62,6 +62,29 @@ def test_design_settings_and_fill_diameter():
     assert jobs[1].store != jobs[2].store
 
 
+@pytest.mark.parametrize("p, dof", [(1, 35), (3, 35), (9, 35), (1, 5)])
+def test_unbiased_information_is_unbiased(p, dof):
+    """Monte Carlo: effects e_hat ~ N(e, c Sigma) and pooled covariances S with dof degrees of freedom; the
+    plug-in e_hat' S^-1 e_hat overstates e' Sigma^-1 e, the corrected estimate averages to it."""
+    P = _study()
+    rng = np.random.default_rng(20)
+    A = rng.normal(size=(p, p))
+    sigma = A @ A.T + p * np.eye(p)
+    e = rng.normal(size=p) * 2.0
+    c = 1 / 6 + 1 / 6
+    truth = float(e @ np.linalg.solve(sigma, e))
+    L = np.linalg.cholesky(sigma)
+    draws = 20000
+    e_hat = e + math.sqrt(c) * rng.normal(size=(draws, p)) @ L.T
+    z = rng.normal(size=(draws, dof, p)) @ L.T
+    S = np.einsum("dki,dkj->dij", z, z) / dof
+    plug = np.einsum("di,di->d", e_hat, np.linalg.solve(S, e_hat[..., None])[..., 0])
+    corrected = np.array([P.unbiased_information(v, dof, p, c) for v in plug])
+    assert plug.mean() > truth * 1.05
+    assert corrected.mean() == pytest.approx(truth, rel=0.03)
+    assert math.isnan(P.unbiased_information(1.0, p + 1, p, c))
+
+
 @pytest.mark.parametrize("argv", [["--packings", "1"], ["--settings", "nope"], ["--config", "nope=1"],
                                   ["--fill-packing", "2000:2"], ["--workers", "0"],
                                   ["--liggghts-settings", "nope"]])
@@ -111,9 +134,16 @@ def test_report_numbers_follow_from_the_store(study):
     cost = pd.read_csv(out / "cost.csv").iloc[0]
     assert cost.cpu_source == "cpu_seconds"
     assert cost.cpu_s_per_pile == pytest.approx(float(ds["cpu_seconds"].sum()) / 6) and cost.cpu_s_per_pile > 0
+    assert str(cost.copies_per_program) == "1" == str(ds.attrs["copies_per_program"])  # one pile at a time (CPU)
     noise = pd.read_csv(out / "noise.csv").set_index("observable")
     var = float(noise.loc["bulk_density", "noise_sd"]) ** 2
     assert e.info_per_cpu_hour == pytest.approx(3600 * e.effect**2 / (var * cost.cpu_s_per_pile))
+    dof = int(noise.loc["bulk_density", "dof"])  # 6 piles - 3 settings
+    if dof > 2:
+        corrected = (dof - 2) / dof * e.effect**2 / var - (1 / 2 + 1 / 2)
+        assert e.info_unbiased_per_cpu_hour == pytest.approx(3600 * corrected / cost.cpu_s_per_pile)
+    joint = pd.read_csv(out / "joint.csv")
+    assert set(joint.estimate) == {"plug-in", "bias-corrected"}
     # the fill aspect reached
     fill = pd.read_csv(out / "fill.csv").iloc[0]
     D = json.loads(ds.attrs["config"])["cylinder_diameter"]

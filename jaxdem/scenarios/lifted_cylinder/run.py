@@ -1,16 +1,19 @@
 """One batch of the lifted-cylinder test with jaxdem: build, run the phases, measure, return the Dataset."""
 from __future__ import annotations
 
+import json
 import time
 
 import numpy as np
+import xarray as xr
 
 from ..base import run_protocol
-from .build import build_scenario, fill_of, phase_protocol
+from .build import build_scenario, fill_of, phase_protocol, time_step
 from .config import ReposeConfig, resolve_config
 from .dataset import measure_piles, repose_dataset
+from .parameters import PARAMETERS, validate_parameters
 
-__all__ = ["simulate_repose"]
+__all__ = ["simulate_repose", "simulate_in_groups"]
 
 
 def simulate_repose(
@@ -26,6 +29,7 @@ def simulate_repose(
     return_state: bool = False,
     packing: str = "shared",
     store_positions: bool = True,
+    copies_per_program: int | None = None,
     **config_changes,
 ):
     """Run the lifted-cylinder test for a batch of parameter sets and replicates; return a Dataset.
@@ -40,6 +44,12 @@ def simulate_repose(
     (default: ``dt_fraction`` of the Rayleigh step for the most critical run of this batch; fix it to
     reuse the compiled program across batches).
     ``progress``: True for a tqdm bar of simulated time, a callable for status text, False for quiet.
+    ``copies_per_program``: simulate at most this many copies (run x replicate) together, one group after
+    another in this process (:func:`simulate_in_groups`; None: the whole batch at once, one vmapped
+    program). On a CPU one copy at a time is faster: a vmapped batch steps every copy at the largest
+    trip counts of the batch, rebuilds every copy's list when one copy needs it and runs until the last
+    copy is at rest. The packings, parameters and time step are those of the whole batch, so only the
+    round-off differs (the piles are the same physics, not the same bits).
 
     Three steps: :func:`build_scenario` (packings, walls, parameters, compiled simulation),
     :func:`~jaxdem.scenarios.base.run_protocol` of :func:`phase_protocol` (settle, lift, rest) and the
@@ -61,6 +71,16 @@ def simulate_repose(
     """
     t_wall0, t_cpu0 = time.perf_counter(), time.process_time()
     cfg = resolve_config(preset, **config_changes)
+    if copies_per_program is not None:
+        if int(copies_per_program) < 1:
+            raise ValueError(f"copies_per_program={copies_per_program!r} is out of range: allowed >= 1 or None")
+        n_copies = len(next(iter(validate_parameters(params or {}).values()))) * int(replicates)
+        if int(copies_per_program) < n_copies:
+            if return_state:
+                raise ValueError("return_state needs the whole batch in one program: copies_per_program=None")
+            return simulate_in_groups(params, cfg, int(copies_per_program), replicates=replicates, seed=seed, dt=dt,
+                                      run_ids=run_ids, progress=progress, measure_image=measure_image,
+                                      packing=packing, store_positions=store_positions)
     scn = build_scenario(cfg, params, replicates=replicates, seed=seed, dt=dt, run_ids=run_ids, packing=packing)
     state, ke, ends = run_protocol(scn, phase_protocol(cfg), progress)
     fill = scn.fill if scn.fill is not None else fill_of(scn, state)
@@ -72,3 +92,68 @@ def simulate_repose(
     if return_state:
         return ds, (scn.sim, state, scn.params)
     return ds
+
+
+#: per-run variables of a batch that add up over its groups; the other per-run variables that are not
+#: parameters are the batch's times and heights (simulated_time, the phase ends, final_lift_height): the latest
+_PER_RUN_SUM = ("wall_seconds", "cpu_seconds")
+
+
+def copy_groups(n_runs: int, replicates: int, size: int) -> list[tuple[int, list[int]]]:
+    """Groups of at most ``size`` copies: (replicate r, positions of the runs), replicate by replicate."""
+    return [(r, list(range(i, min(i + size, n_runs)))) for r in range(replicates) for i in range(0, n_runs, size)]
+
+
+def simulate_in_groups(params, cfg: ReposeConfig, size: int, *, replicates: int, seed: int, dt, run_ids, progress,
+                       measure_image: bool, packing: str, store_positions: bool) -> xr.Dataset:
+    """:func:`simulate_repose` of a batch as groups of at most ``size`` copies, one after another, in one Dataset.
+
+    Every group is a batch of its own with one replicate: replicate r of run i keeps its packing seed
+    (``seed + r`` shared, ``seed + 1000 i + r`` per run) and every group uses the whole batch's time step.
+    Per-run variables of a batch: the phase end times and ``simulated_time`` are the latest over the run's
+    groups (a batch runs until its last copy is at rest), ``wall_seconds`` and ``cpu_seconds`` their sums;
+    the discharge curve of a copy that came to rest before another is continued at its last value (at rest,
+    nothing leaves). Attrs: the first group's, with the batch totals and ``copies_per_program``.
+    """
+    p = validate_parameters(params or {})
+    n_runs = len(next(iter(p.values())))
+    ids = np.arange(n_runs) if run_ids is None else np.asarray(run_ids)
+    dt = float(time_step(cfg, p) if dt is None else dt)
+    parts: dict[int, list] = {}
+    for r, idx in copy_groups(n_runs, int(replicates), size):
+        ds = simulate_repose({k: v[idx] for k, v in p.items()}, preset=cfg, replicates=1, seed=seed + r, dt=dt,
+                             run_ids=ids[idx], progress=progress, measure_image=measure_image, packing=packing,
+                             store_positions=store_positions)
+        parts.setdefault(r, []).append(ds.assign_coords(replicate=[r]))
+    by_rep = [xr.concat(g, dim="run", data_vars="minimal", coords="minimal", join="outer", combine_attrs="override")
+              for _, g in sorted(parts.items())]
+    return _join_replicates(by_rep, [d.attrs for g in parts.values() for d in g], size)
+
+
+def _join_replicates(by_rep: list, attrs: list, size: int) -> xr.Dataset:
+    """The replicate Datasets of :func:`simulate_in_groups` as one (see there for the per-run variables)."""
+    batch_vars = [k for k, v in by_rep[0].data_vars.items() if v.dims == ("run",) and k not in PARAMETERS]
+    stacked = {k: xr.concat([d[k] for d in by_rep], dim="replicate", coords="minimal") for k in batch_vars}
+    out = xr.concat([d.drop_vars(batch_vars) for d in by_rep], dim="replicate", data_vars="minimal",
+                    coords="minimal", join="outer", combine_attrs="override")
+    for k, v in stacked.items():
+        out[k] = (v.sum("replicate") if k in _PER_RUN_SUM else v.max("replicate")).assign_attrs(by_rep[0][k].attrs)
+    if "discharge_fraction" in out:
+        out["discharge_fraction"] = _continue_at_rest(out["discharge_fraction"])
+    out.attrs.update({k: sum(a.get(k, 0) for a in attrs) for k in ("batch_wall_seconds", "batch_cpu_seconds",
+                                                                     "sphere_steps") if k in attrs[0]})
+    out.attrs["random_seeds"] = json.dumps(sorted({s for a in attrs for s in json.loads(a["random_seeds"])}))
+    out.attrs["copies_per_program"] = int(size)
+    for k, what in (("wall_seconds", "wall"), ("cpu_seconds", "process CPU")):
+        if k in out:
+            out[k].attrs["long_name"] = f"{what} time of the run's groups of copies (copies_per_program)"
+    return out
+
+
+def _continue_at_rest(curve: xr.DataArray) -> xr.DataArray:
+    """``curve`` (..., lift_height) with the NaN after each copy's last sample set to that sample's value."""
+    a = np.asarray(curve.values, float)
+    idx = np.where(np.isfinite(a), np.arange(a.shape[-1]), 0)
+    idx = np.maximum.accumulate(idx, axis=-1)
+    filled = np.take_along_axis(a, idx, axis=-1)
+    return curve.copy(data=np.where(np.isfinite(a), a, filled))

@@ -401,13 +401,13 @@ def joint_information(g: pd.DataFrame, names, cpu: float) -> tuple[dict, dict, p
     ``3600 e' S^-1 e / cpu`` (S the pooled residual covariance of the piles with every observable finite),
     as plugged in and bias-corrected (:func:`unbiased_information`: with 9 observables and ~35 residual
     degrees of freedom the plug-in value overstates by ~1.4x plus 9 x the effect's own variance); NaN where
-    the residual degrees of freedom do not exceed the number of observables + 1."""
+    the residual degrees of freedom do not exceed the number of observables (the corrected value: + 1)."""
     names = [q for q in names if g[q].notna().any()]
     ok = g[names].notna().all(axis=1)
     h = g[ok]
     dof = len(h) - h["setting"].nunique()
     nan = {f: np.nan for f in FACTORS}
-    if dof <= len(names) + 1 or cpu <= 0:
+    if dof <= len(names) or cpu <= 0:
         return nan, dict(nan), None
     res = residuals(h, names).to_numpy(float)
     S = res.T @ res / dof

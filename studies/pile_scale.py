@@ -427,8 +427,22 @@ def joint_information(g: pd.DataFrame, names, cpu: float) -> tuple[dict, dict, p
     return plug, unb, pd.DataFrame(S, index=names, columns=names)
 
 
-def analyse(jobs) -> dict:
-    """Every table of the report from the stores that exist."""
+def cost_used(j: Job, c: dict, cost_out) -> dict:
+    """The CPU seconds per pile the information of ``j`` is divided by: its own store's (``c``), or, where
+    ``cost_out`` has a store of the same name (``<cost_out>/stores/<name>``: the same size, model and
+    diameter, e.g. run again one pile per program), that store's. Returns the cost table's extra columns."""
+    other = Path(cost_out) / "stores" / j.store.name if cost_out else None
+    if other is None or not other.exists() or other.resolve() == j.store.resolve():
+        return {"cpu_s_per_pile_used": c["cpu_s_per_pile"], "cost_from": "this store"}
+    with xr.open_dataset(other) as ds:
+        k = cost_of(ds.load())
+    return {"cpu_s_per_pile_used": k["cpu_s_per_pile"], "cost_from": str(other),
+            "cost_piles": k["piles"], "cost_copies_per_program": k["copies_per_program"]}
+
+
+def analyse(jobs, cost_out=None) -> dict:
+    """Every table of the report from the stores that exist; the CPU seconds per pile from ``cost_out``'s
+    stores where it has one (:func:`cost_used`)."""
     piles, costs, effects, joint, corr, fills, units, curves, noises, covs = [], [], [], [], {}, [], {}, {}, [], []
     for j in jobs:
         ds = load_store(j)
@@ -438,6 +452,7 @@ def analyse(jobs) -> dict:
         g = pile_table(ds, j)
         piles.append(g)
         c = cost_of(ds)
+        c.update(cost_used(j, c, cost_out))
         costs.append({"n_seeds": j.n_seeds, "model": j.label, "cylinder_diameter_mm": 1e3 * j.cfg.cylinder_diameter,
                       **c})
         D = j.cfg.cylinder_diameter
@@ -451,11 +466,11 @@ def analyse(jobs) -> dict:
                            "noise_sd": math.sqrt(var[q][0]) if var[q][0] >= 0 else np.nan, "dof": var[q][1],
                            "packing_share": packing_share(g, q)})
             for f in FACTORS:
-                r = effect_row(g, f, q, var[q][0], c["cpu_s_per_pile"], var[q][1])
+                r = effect_row(g, f, q, var[q][0], c["cpu_s_per_pile_used"], var[q][1])
                 if r is not None:
                     effects.append({"n_seeds": j.n_seeds, "model": j.label, **r})
         for label, names in (("geometry", GEOMETRY), ("all", tuple(OBSERVABLES))):
-            info, unb, S = joint_information(g, names, c["cpu_s_per_pile"])
+            info, unb, S = joint_information(g, names, c["cpu_s_per_pile_used"])
             joint.append({"n_seeds": j.n_seeds, "model": j.label, "observables": label, "estimate": "plug-in", **info})
             joint.append({"n_seeds": j.n_seeds, "model": j.label, "observables": label, "estimate": "bias-corrected",
                           **unb})
@@ -680,7 +695,9 @@ def write_report(res: dict, jobs, a, files, out: Path) -> Path:
         L += ["", "## Fill aspect reached (aim: fill_height = 1.5 D)", ""] + _md(res["fill"])
     if len(res["cost"]):
         L += ["", "## Cost: process CPU seconds per pile (the first batch of a worker process includes compiling)",
-              ""] + _md(res["cost"])
+              "", "cpu_s_per_pile_used: what the information per CPU-hour is divided by (`cost_from`: this store, or "
+              "the store of the same name under `--cost-out`, e.g. the same scenario one pile per program)", ""]
+        L += _md(res["cost"])
     if len(res["noise"]):
         nz = res["noise"].assign(units=[res["units"].get(q, "") for q in res["noise"].observable])
         L += ["", "## Packing noise and common random numbers", "",
@@ -710,7 +727,7 @@ def write_report(res: dict, jobs, a, files, out: Path) -> Path:
 def report(jobs, a) -> Path:
     out = Path(a.report_dir or a.out)
     out.mkdir(parents=True, exist_ok=True)
-    res = analyse(jobs)
+    res = analyse(jobs, a.cost_out)
     files = []
     if len(res["piles"]):
         res["piles"].to_csv(out / "piles.csv", index=False)
@@ -781,6 +798,9 @@ def parse(argv=None):
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", default=str(ROOT / "studies" / "out" / "pile_scale"), help="stores and outputs")
     ap.add_argument("--report-dir", default=None, help="report folder (default --out)")
+    ap.add_argument("--cost-out", default=None, metavar="DIR",
+                    help="report: CPU seconds per pile from the stores of the same name under DIR/stores where "
+                         "there are (e.g. a rerun of some settings one pile per program)")
     ap.add_argument("--quiet", action="store_true")
     a = ap.parse_args(argv)
     if a.packings < 2:

@@ -186,3 +186,25 @@ def test_liggghts_stores_enter_the_tables_as_their_own_model(tmp_path):
                 & (stats.observable == "repose_angle")].iloc[0]
     assert row["mean"] == pytest.approx(np.nanmean(angles[1]))
     assert "cdt-liggghts" in (tmp_path / "report.md").read_text()
+
+
+def test_cost_out_divides_the_information_by_the_other_stores_cpu(study, tmp_path):
+    """``--cost-out``: the information per CPU-hour uses the CPU seconds per pile of the store of the same name
+    under DIR/stores (here the same store with every process time doubled): the information halves."""
+    P, out, store, ds = study
+    other = tmp_path / "cost" / "stores" / store.name
+    other.parent.mkdir(parents=True)
+    ds.assign(cpu_seconds=2 * ds["cpu_seconds"]).to_netcdf(other)
+    rep = tmp_path / "rep"
+    assert P.main(["--stage", "report", *TINY, "--out", str(out), "--report-dir", str(rep),
+                   "--cost-out", str(tmp_path / "cost")]) == 0
+    cost = pd.read_csv(rep / "cost.csv").iloc[0]
+    assert cost.cost_from == str(other) and cost.cost_piles == 6
+    assert cost.cpu_s_per_pile_used == pytest.approx(2 * cost.cpu_s_per_pile)
+    mine = pd.read_csv(out / "effects.csv").set_index(["factor", "observable"])
+    used = pd.read_csv(rep / "effects.csv").set_index(["factor", "observable"])
+    ok = mine.info_per_cpu_hour.notna()
+    assert ok.any()
+    np.testing.assert_allclose(used.info_per_cpu_hour[ok], mine.info_per_cpu_hour[ok] / 2)
+    # without a store of that name the store's own CPU seconds are used
+    assert pd.read_csv(out / "cost.csv").iloc[0].cost_from == "this store"

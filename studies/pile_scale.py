@@ -47,9 +47,13 @@ information per CPU-hour ``3600 effect^2 / (variance x CPU s per pile)`` per obs
 ``3600 e' S^-1 e / CPU s`` (S the joint covariance: angle, height and base radius are tied by geometry,
 so their information is not added up as if independent), each as plugged in and bias-corrected (the
 plug-in value counts the effect's own sampling noise, and the inverse of an estimated covariance, as
-information: ``unbiased_information``); and common random numbers: the correlation
-between two settings on the same packing, the variance share of the packing, and the ratio of the
-paired to the independent s.e. of an effect.
+information: ``unbiased_information``) with a 90 % interval (``information_interval``, the noncentral F of
+Hotelling's T^2); common random numbers: the correlation between two settings on the same packing, the
+variance share of the packing, and the ratio of the paired to the independent s.e. of an effect; and the
+recommended scale per rolling model (``recommendation``): the size whose least-determined parameter gets
+the most information per CPU-hour from every observable together, the sizes whose intervals overlap it,
+and the observables that carry each parameter there.  ``--cost-out DIR`` divides by the CPU seconds per
+pile of DIR's store of the same name (e.g. the same scenario rerun one pile per program).
 
 Commands (the study is several machine-hours at 2000 seeds: run it in the background, nice'd, a size at a
 time, committing each finished size)::
@@ -105,6 +109,8 @@ LIGGGHTS_COST_POINTS = {250: 21.0, 2000: 413.0}
 LIGGGHTS_SETTINGS = ("friction_pp_low", "friction_pp_high")
 #: plot style per model column
 STYLE = {"edem": "o-", "cdt": "s--", "cdt-liggghts": "^:"}
+#: colour per model column
+COLOR = {"edem": "C0", "cdt": "C1", "cdt-liggghts": "C2"}
 
 
 # ---------------------------------------------------------------------------------------------------
@@ -363,6 +369,32 @@ def unbiased_information(plug_in: float, dof: int, n_obs: int, c: float) -> floa
     return (dof - n_obs - 1) / dof * plug_in - c * n_obs
 
 
+def information_interval(plug_in: float, dof: int, n_obs: int, c: float, level: float = 0.9) -> tuple[float, float]:
+    """Confidence interval (``level``, two-sided) for e' Sigma^-1 e from its plug-in value e_hat' S^-1 e_hat
+    (the model of :func:`unbiased_information`): T^2 = plug_in / c is Hotelling's, so
+    F = (dof - n_obs + 1) / (dof n_obs) T^2 follows the noncentral F(n_obs, dof - n_obs + 1, lambda) with
+    lambda = e' Sigma^-1 e / c; the bounds are c x the lambdas at which the observed F is the upper / lower
+    (1 - level) / 2 quantile (0 where even lambda = 0 puts it below the upper one). NaN where dof < n_obs."""
+    from scipy import optimize, stats
+
+    d2 = dof - n_obs + 1
+    if not np.isfinite(plug_in) or d2 < 1 or c <= 0:
+        return np.nan, np.nan
+    f_obs = d2 / (dof * n_obs) * plug_in / c
+    tail = (1 - level) / 2
+    sf = lambda lam: stats.ncf.sf(f_obs, n_obs, d2, lam) if lam > 0 else stats.f.sf(f_obs, n_obs, d2)
+
+    def bound(target):  # the lambda at which P(F >= f_obs) = target (sf rises with lambda)
+        if sf(0.0) >= target:
+            return 0.0
+        hi = max(1.0, 2 * f_obs * n_obs)
+        while sf(hi) < target:
+            hi *= 2
+        return optimize.brentq(lambda lam: sf(lam) - target, 0.0, hi, xtol=1e-10 * hi, rtol=1e-10)
+
+    return c * bound(tail), c * bound(1 - tail)
+
+
 def effect_row(g: pd.DataFrame, factor: str, q: str, var: float, cpu: float, dof: int = 0) -> dict | None:
     """One parameter's effect on one observable: high - low over the shared packings (``var`` the pooled
     per-pile noise variance with ``dof`` degrees of freedom)."""
@@ -396,22 +428,24 @@ def effect_row(g: pd.DataFrame, factor: str, q: str, var: float, cpu: float, dof
             "info_crn_unbiased_per_cpu_hour": 3600 * unb_crn / cpu if cpu > 0 else np.nan}
 
 
-def joint_information(g: pd.DataFrame, names, cpu: float) -> tuple[dict, dict, pd.DataFrame | None]:
+def joint_information(g: pd.DataFrame, names, cpu: float) -> tuple[dict, dict, dict, dict, pd.DataFrame | None]:
     """Information per CPU-hour of each parameter from the observables ``names`` together:
     ``3600 e' S^-1 e / cpu`` (S the pooled residual covariance of the piles with every observable finite),
-    as plugged in and bias-corrected (:func:`unbiased_information`: with 9 observables and ~35 residual
-    degrees of freedom the plug-in value overstates by ~1.4x plus 9 x the effect's own variance); NaN where
-    the residual degrees of freedom do not exceed the number of observables (the corrected value: + 1)."""
+    as plugged in, bias-corrected (:func:`unbiased_information`: with 9 observables and ~35 residual
+    degrees of freedom the plug-in value overstates by ~1.4x plus 9 x the effect's own variance) and its 90 %
+    interval (:func:`information_interval`; independent packings assumed, so with common random numbers it is
+    wider than it need be); NaN where the residual degrees of freedom do not exceed the number of observables
+    (the corrected value: + 1). Returns (plug-in, corrected, 90 % low, 90 % high, S)."""
     names = [q for q in names if g[q].notna().any()]
     ok = g[names].notna().all(axis=1)
     h = g[ok]
     dof = len(h) - h["setting"].nunique()
     nan = {f: np.nan for f in FACTORS}
     if dof <= len(names) or cpu <= 0:
-        return nan, dict(nan), None
+        return nan, dict(nan), dict(nan), dict(nan), None
     res = residuals(h, names).to_numpy(float)
     S = res.T @ res / dof
-    plug, unb = dict(nan), dict(nan)
+    plug, unb, lo90, hi90 = dict(nan), dict(nan), dict(nan), dict(nan)
     for f in FACTORS:
         hi, lo = h[h.setting == f"{f}_high"], h[h.setting == f"{f}_low"]
         if hi.empty or lo.empty:
@@ -422,9 +456,11 @@ def joint_information(g: pd.DataFrame, names, cpu: float) -> tuple[dict, dict, p
         except np.linalg.LinAlgError:  # an observable that is a copy of another: its information counts once
             w = np.linalg.pinv(S) @ e
         v = float(e @ w)
+        c = 1 / len(hi) + 1 / len(lo)
         plug[f] = 3600 * v / cpu
-        unb[f] = 3600 * unbiased_information(v, dof, len(names), 1 / len(hi) + 1 / len(lo)) / cpu
-    return plug, unb, pd.DataFrame(S, index=names, columns=names)
+        unb[f] = 3600 * unbiased_information(v, dof, len(names), c) / cpu
+        lo90[f], hi90[f] = (3600 * b / cpu for b in information_interval(v, dof, len(names), c))
+    return plug, unb, lo90, hi90, pd.DataFrame(S, index=names, columns=names)
 
 
 def cost_used(j: Job, c: dict, cost_out) -> dict:
@@ -470,10 +506,9 @@ def analyse(jobs, cost_out=None) -> dict:
                 if r is not None:
                     effects.append({"n_seeds": j.n_seeds, "model": j.label, **r})
         for label, names in (("geometry", GEOMETRY), ("all", tuple(OBSERVABLES))):
-            info, unb, S = joint_information(g, names, c["cpu_s_per_pile_used"])
-            joint.append({"n_seeds": j.n_seeds, "model": j.label, "observables": label, "estimate": "plug-in", **info})
-            joint.append({"n_seeds": j.n_seeds, "model": j.label, "observables": label, "estimate": "bias-corrected",
-                          **unb})
+            info, unb, lo90, hi90, S = joint_information(g, names, c["cpu_s_per_pile_used"])
+            for est, vals in (("plug-in", info), ("bias-corrected", unb), ("90 % low", lo90), ("90 % high", hi90)):
+                joint.append({"n_seeds": j.n_seeds, "model": j.label, "observables": label, "estimate": est, **vals})
             if S is not None:
                 covs.append(S.stack().rename("covariance").rename_axis(["observable", "observable_2"]).reset_index()
                             .assign(n_seeds=j.n_seeds, model=j.label, observables=label))
@@ -586,19 +621,30 @@ def _info_and_curve_plots(res, out, plt) -> list[Path]:
     files = []
     jt = res["joint"]
     if len(jt):
-        fig, ax = plt.subplots(figsize=(5, 3.6))
-        for (m, lab), t in jt[jt.estimate == "bias-corrected"].groupby(["model", "observables"]):
-            t = t.sort_values("n_seeds")
-            for f in FACTORS:
-                y = t[f].where(t[f] > 0)  # an effect lost in the noise has a corrected value <= 0
-                if y.notna().any():
-                    ax.plot(t.n_seeds, y, "o-" if lab == "all" else "s:", label=f"{f} {m} ({lab})")
-        ax.set_xscale("log")
-        ax.set_yscale("log")
-        ax.set_xlabel("seeds")
-        ax.set_ylabel("information per CPU-hour (1/h, bias-corrected)")
-        if ax.get_legend_handles_labels()[0]:
-            ax.legend(fontsize=6)
+        fig, axs = plt.subplots(1, len(FACTORS), figsize=(4 * len(FACTORS), 3.4), squeeze=False)
+        w = jt.set_index(["model", "observables", "estimate", "n_seeds"]).sort_index()
+        for ax, f in zip(axs[0], FACTORS):
+            for (m, lab), _ in jt.groupby(["model", "observables"]):
+                t = w.loc[(m, lab, "bias-corrected"), f]
+                if not (t > 0).any():  # an effect lost in the noise has a corrected value <= 0
+                    continue
+                lo = w.loc[(m, lab, "90 % low"), f].reindex(t.index)
+                hi = w.loc[(m, lab, "90 % high"), f].reindex(t.index)
+                y = t.where(t > 0)
+                err = np.vstack([(y - lo.clip(lower=y * 1e-3)).clip(lower=0), (hi - y).clip(lower=0)])
+                fmt = STYLE.get(m, "d-.") if lab == "all" else STYLE.get(m, "d-.")[0] + ":"
+                ax.errorbar(t.index, y, yerr=err, fmt=fmt,
+                            color=COLOR.get(m, "C3"), mfc="none" if lab != "all" else None, capsize=3,
+                            alpha=1.0 if lab == "all" else 0.6, label=f"{m} ({lab})")
+            ax.set_xscale("log")
+            ax.set_yscale("log")
+            ax.set_title(f, fontsize=9)
+            ax.set_xlabel("seeds", fontsize=8)
+            ax.set_ylabel("information per CPU-hour (1/h)", fontsize=8)
+            if ax.get_legend_handles_labels()[0]:
+                ax.legend(fontsize=6)
+        fig.suptitle("bias-corrected, 90 % intervals; all observables together (solid) and the geometry (dotted)",
+                     fontsize=8)
         _save(fig, out / "information_vs_size.png", files)
     if res["curves"]:
         fig, ax = plt.subplots(figsize=(5, 3.6))
@@ -668,7 +714,8 @@ def report_summary(res: dict) -> list[str]:
         L += ["", "## Information per CPU-hour, observables together (e' S^-1 e / CPU s, 1/h)", "",
               "plug-in: e_hat' S^-1 e_hat; bias-corrected: (dof - p - 1) / dof x plug-in - p (1/n_high + 1/n_low) "
               "(p observables, dof residual degrees of freedom; `unbiased_information`), the estimate to compare "
-              "between sizes: the plug-in value counts the effect's own noise as information", ""]
+              "between sizes: the plug-in value counts the effect's own noise as information; 90 % low / high: "
+              "its interval from the noncentral F of Hotelling's T^2 (`information_interval`)", ""]
         L += _md(jt)
         best = []
         for f in FACTORS:
@@ -679,6 +726,84 @@ def report_summary(res: dict) -> list[str]:
                             f"{_fmt(r[f])} /h")
         L += ["", *best] if best else []
     return L
+
+
+def _least(values) -> float:
+    """The smallest of ``values``; NaN if any is NaN."""
+    v = np.asarray(list(values), float)
+    return float(v.min()) if v.size and np.isfinite(v).all() else np.nan
+
+
+def recommendation(res: dict, model: str = "edem") -> tuple[pd.DataFrame, int | None]:
+    """The calibration scale for ``model``: per size, each parameter's bias-corrected information per CPU-hour
+    from every observable together, the least of them (``limiting``: a calibration of all three parameters is
+    as good as its worst-determined one) and the number of parameters that act in the geometric angle alone and
+    in some observable. Returns (that table, the size with the largest ``limiting`` value; None without one)."""
+    jt, ef = res["joint"], res["effects"]
+    if not len(jt):
+        return pd.DataFrame(), None
+    t = jt[(jt.model == model) & (jt.observables == "all")].set_index(["n_seeds", "estimate"])
+    rows = []
+    for n in sorted(set(t.index.get_level_values(0))):
+        vals = {f: float(t.loc[(n, "bias-corrected"), f]) for f in FACTORS}
+        lows = [float(t.loc[(n, "90 % low"), f]) for f in FACTORS] if (n, "90 % low") in t.index else [np.nan]
+        highs = [float(t.loc[(n, "90 % high"), f]) for f in FACTORS] if (n, "90 % high") in t.index else [np.nan]
+        e = ef[(ef.model == model) & (ef.n_seeds == n)] if len(ef) else ef
+        acting = e[e.acts] if len(e) else e
+        rows.append({"n_seeds": int(n), **{f"info_{f}": v for f, v in vals.items()},
+                     # unknown (NaN) while a parameter's information is: too few piles or settings yet
+                     "limiting": _least(vals.values()), "limited_by": min(vals, key=vals.get) if
+                     np.isfinite(_least(vals.values())) else "",
+                     # the least of the three bounds brackets the least parameter's information
+                     "limiting_90_low": _least(lows), "limiting_90_high": _least(highs),
+                     "act_in_angle": int(acting[acting.observable == "repose_angle"].factor.nunique()) if len(e) else 0,
+                     "act_somewhere": int(acting.factor.nunique()) if len(e) else 0})
+    table = pd.DataFrame(rows)
+    ok = table[np.isfinite(table.limiting)] if len(table) else table
+    return table, (int(ok.loc[ok.limiting.idxmax(), "n_seeds"]) if len(ok) else None)
+
+
+def indistinguishable_from(table: pd.DataFrame, n: int) -> list[int]:
+    """The other sizes of a :func:`recommendation` table whose limiting 90 % interval overlaps that of ``n``."""
+    r = table.set_index("n_seeds")
+    lo, hi = r.loc[n, "limiting_90_low"], r.loc[n, "limiting_90_high"]
+    return [int(m) for m, x in r.iterrows() if m != n and np.isfinite(x.limiting)
+            and x.limiting_90_high >= lo and x.limiting_90_low <= hi]
+
+
+def best_observables(res: dict, n: int, model: str = "edem", k: int = 3) -> dict:
+    """Per parameter, the ``k`` observables that act at ``n`` seeds with the most bias-corrected information per
+    CPU-hour each (name -> value, 1/h)."""
+    ef = res["effects"]
+    out = {}
+    for f in FACTORS:
+        e = ef[(ef.model == model) & (ef.n_seeds == n) & (ef.factor == f) & ef.acts] if len(ef) else ef
+        e = e.sort_values("info_unbiased_per_cpu_hour", ascending=False).head(k) if len(e) else e
+        out[f] = {r.observable: float(r.info_unbiased_per_cpu_hour) for _, r in e.iterrows()}
+    return out
+
+
+def report_recommendation(res: dict) -> list[str]:
+    """The recommended scale (:func:`recommendation`) and its observables (:func:`best_observables`), for each
+    rolling model that ran at more than one size."""
+    L = []
+    for model in sorted(set(res["joint"].model)) if len(res["joint"]) else []:
+        table, n = recommendation(res, model)
+        if len(table) < 2:
+            continue
+        L += ["", f"### {model}", "", "info_<factor>: bias-corrected information per CPU-hour from every observable "
+              "together (1/h); limiting: the least of the three; act_in_angle / act_somewhere: parameters with "
+              "|effect| > 2 s.e. in the geometric angle / in some observable", ""] + _md(table)
+        if n is not None:
+            near = indistinguishable_from(table, n)
+            L += ["", f"Recommended on this machine ({model}): **{n} seeds** (the largest limiting information per "
+                  "CPU-hour; " + (f"its 90 % interval overlaps those of {', '.join(map(str, near))} seeds, so at "
+                                  "these packings the sizes are not told apart by it" if near else
+                                  "its 90 % interval overlaps no other size's") +
+                  "). Observables that carry each parameter there (acting, most information first):", ""]
+            for f, obs in best_observables(res, n, model).items():
+                L.append(f"- {f}: " + (", ".join(f"{q} ({_fmt(v)} /h)" for q, v in obs.items()) or "none acts"))
+    return (["", "## Recommended calibration scale (criterion: the least-determined parameter)"] + L) if L else []
 
 
 def write_report(res: dict, jobs, a, files, out: Path) -> Path:
@@ -711,6 +836,7 @@ def write_report(res: dict, jobs, a, files, out: Path) -> Path:
                  .reindex(columns=[q for q in OBSERVABLES if q in set(nz.observable)]).reset_index())
     if len(res["effects"]):
         L += report_summary(res)
+        L += report_recommendation(res)
     L += ["", "## Per observable"] + report_tables(res)
     if res["correlations"]:
         L += ["", "## Correlations between observables (residuals from the setting means: the packing noise)"]

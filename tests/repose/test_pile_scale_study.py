@@ -143,7 +143,7 @@ def test_report_numbers_follow_from_the_store(study):
         corrected = (dof - 2) / dof * e.effect**2 / var - (1 / 2 + 1 / 2)
         assert e.info_unbiased_per_cpu_hour == pytest.approx(3600 * corrected / cost.cpu_s_per_pile)
     joint = pd.read_csv(out / "joint.csv")
-    assert set(joint.estimate) == {"plug-in", "bias-corrected"}
+    assert set(joint.estimate) == {"plug-in", "bias-corrected", "90 % low", "90 % high"}
     # the fill aspect reached
     fill = pd.read_csv(out / "fill.csv").iloc[0]
     D = json.loads(ds.attrs["config"])["cylinder_diameter"]
@@ -208,3 +208,59 @@ def test_cost_out_divides_the_information_by_the_other_stores_cpu(study, tmp_pat
     np.testing.assert_allclose(used.info_per_cpu_hour[ok], mine.info_per_cpu_hour[ok] / 2)
     # without a store of that name the store's own CPU seconds are used
     assert pd.read_csv(out / "cost.csv").iloc[0].cost_from == "this store"
+
+
+@pytest.mark.parametrize("p, dof", [(1, 35), (9, 35), (3, 8)])
+def test_information_interval_covers_at_its_level(p, dof):
+    """Monte Carlo (the model of test_unbiased_information_is_unbiased): the 90 % interval of
+    ``information_interval`` contains e' Sigma^-1 e in ~90 % of the draws, and the unbiased estimate lies inside."""
+    P = _study()
+    rng = np.random.default_rng(7)
+    A = rng.normal(size=(p, p))
+    sigma = A @ A.T + p * np.eye(p)
+    e = rng.normal(size=p) * 1.5
+    c = 1 / 6 + 1 / 6
+    truth = float(e @ np.linalg.solve(sigma, e))
+    L = np.linalg.cholesky(sigma)
+    draws = 1500
+    e_hat = e + math.sqrt(c) * rng.normal(size=(draws, p)) @ L.T
+    z = rng.normal(size=(draws, dof, p)) @ L.T
+    S = np.einsum("dki,dkj->dij", z, z) / dof
+    plug = np.einsum("di,di->d", e_hat, np.linalg.solve(S, e_hat[..., None])[..., 0])
+    bounds = np.array([P.information_interval(v, dof, p, c) for v in plug])
+    assert (bounds[:, 0] <= bounds[:, 1]).all() and (bounds[:, 0] >= 0).all()
+    cover = np.mean((bounds[:, 0] <= truth) & (truth <= bounds[:, 1]))
+    assert 0.87 < cover < 0.93  # binomial s.d. 0.008 at 1500 draws
+    # below each bound in ~5 % of the draws (two-sided)
+    assert 0.03 < np.mean(truth < bounds[:, 0]) < 0.07 and 0.03 < np.mean(truth > bounds[:, 1]) < 0.07
+    assert all(math.isnan(b) for b in P.information_interval(1.0, p - 1, p, c))
+
+
+def test_recommendation_takes_the_size_of_the_least_determined_parameter_at_its_best():
+    """The recommended size maximises the least of the three parameters' information; a size with a NaN has no
+    limiting value; overlapping intervals are named."""
+    P = _study()
+    rows = []
+    for n, vals, lo, hi in ((250, (5, 50, 500), (1, 20, 300), (12, 90, 800)),
+                            (1000, (9, 40, 60), (4, 10, 20), (20, 80, 90)),
+                            (2000, (np.nan, 1, 1), (np.nan, 0, 0), (np.nan, 2, 2))):
+        for est, v in (("bias-corrected", vals), ("90 % low", lo), ("90 % high", hi), ("plug-in", vals)):
+            rows.append({"n_seeds": n, "model": "edem", "observables": "all", "estimate": est,
+                         **dict(zip(P.FACTORS, v))})
+    eff = pd.DataFrame([{"n_seeds": 1000, "model": "edem", "factor": "friction_pw", "observable": "repose_angle",
+                         "acts": True, "info_unbiased_per_cpu_hour": 3.0},
+                        {"n_seeds": 1000, "model": "edem", "factor": "friction_pw", "observable": "bulk_density",
+                         "acts": True, "info_unbiased_per_cpu_hour": 7.0},
+                        {"n_seeds": 1000, "model": "edem", "factor": "friction_pp", "observable": "bulk_density",
+                         "acts": False, "info_unbiased_per_cpu_hour": 70.0}])
+    res = {"joint": pd.DataFrame(rows), "effects": eff}
+    table, n = P.recommendation(res, "edem")
+    assert n == 1000
+    t = table.set_index("n_seeds")
+    assert t.loc[250, "limiting"] == 5 and t.loc[250, "limited_by"] == "friction_pw"
+    assert t.loc[1000, "limiting"] == 9 and t.loc[1000, "limiting_90_low"] == 4
+    assert math.isnan(t.loc[2000, "limiting"]) and t.loc[2000, "limited_by"] == ""
+    assert t.loc[1000, "act_in_angle"] == 1 and t.loc[1000, "act_somewhere"] == 1
+    assert P.indistinguishable_from(table, 1000) == [250]
+    best = P.best_observables(res, 1000, "edem")
+    assert list(best["friction_pw"]) == ["bulk_density", "repose_angle"] and best["friction_pp"] == {}

@@ -52,8 +52,9 @@ Hotelling's T^2); common random numbers: the correlation between two settings on
 variance share of the packing, and the ratio of the paired to the independent s.e. of an effect; and the
 recommended scale per rolling model (``recommendation``): the size whose least-determined parameter gets
 the most information per CPU-hour from every observable together, the sizes whose intervals overlap it,
-and the observables that carry each parameter there.  ``--cost-out DIR`` divides by the CPU seconds per
-pile of DIR's store of the same name (e.g. the same scenario rerun one pile per program).
+and the observables that carry each parameter there.  ``--cost-out DIR`` multiplies the CPU seconds per
+pile by the layout factor from DIR's store of the same name (some settings of the same scenario rerun,
+e.g. one pile per program: its CPU per pile over this store's on those settings).
 
 Commands (the study is several machine-hours at 2000 seeds: run it in the background, nice'd, a size at a
 time, committing each finished size)::
@@ -463,17 +464,26 @@ def joint_information(g: pd.DataFrame, names, cpu: float) -> tuple[dict, dict, d
     return plug, unb, lo90, hi90, pd.DataFrame(S, index=names, columns=names)
 
 
-def cost_used(j: Job, c: dict, cost_out) -> dict:
-    """The CPU seconds per pile the information of ``j`` is divided by: its own store's (``c``), or, where
-    ``cost_out`` has a store of the same name (``<cost_out>/stores/<name>``: the same size, model and
-    diameter, e.g. run again one pile per program), that store's. Returns the cost table's extra columns."""
+def cost_used(j: Job, c: dict, ds: xr.Dataset, cost_out) -> dict:
+    """The CPU seconds per pile the information of ``j`` is divided by: its own store's ``c``, or, where
+    ``cost_out`` has a store of the same name (``<cost_out>/stores/<name>``: the same size, model and diameter,
+    e.g. some of its settings rerun one pile per program), the own value times the layout factor = CPU per
+    pile of that store / of this one over the settings (runs) both have (the same packing seeds: the same
+    piles up to round-off), so a subset of settings corrects the whole store. Returns the cost table's
+    extra columns."""
     other = Path(cost_out) / "stores" / j.store.name if cost_out else None
     if other is None or not other.exists() or other.resolve() == j.store.resolve():
-        return {"cpu_s_per_pile_used": c["cpu_s_per_pile"], "cost_from": "this store"}
-    with xr.open_dataset(other) as ds:
-        k = cost_of(ds.load())
-    return {"cpu_s_per_pile_used": k["cpu_s_per_pile"], "cost_from": str(other),
-            "cost_piles": k["piles"], "cost_copies_per_program": k["copies_per_program"]}
+        return {"cpu_s_per_pile_used": c["cpu_s_per_pile"], "cost_from": "this store", "layout_factor": 1.0}
+    with xr.open_dataset(other) as o:
+        o = o.load()
+    runs = sorted(set(ds["run"].values.tolist()) & set(o["run"].values.tolist()))
+    if not runs or "cpu_seconds" not in o or "cpu_seconds" not in ds:
+        raise ValueError(f"{other}: no setting in common with {j.store} (or no cpu_seconds): cannot use its cost")
+    per_pile = lambda d: float(d["cpu_seconds"].sel(run=runs).sum()) / (len(runs) * d.sizes["replicate"])
+    factor = per_pile(o) / per_pile(ds)
+    return {"cpu_s_per_pile_used": c["cpu_s_per_pile"] * factor, "cost_from": str(other), "layout_factor": factor,
+            "cost_runs": len(runs), "cost_piles": len(runs) * o.sizes["replicate"],
+            "cost_copies_per_program": str(o.attrs.get("copies_per_program", "batch"))}
 
 
 def analyse(jobs, cost_out=None) -> dict:
@@ -488,7 +498,7 @@ def analyse(jobs, cost_out=None) -> dict:
         g = pile_table(ds, j)
         piles.append(g)
         c = cost_of(ds)
-        c.update(cost_used(j, c, cost_out))
+        c.update(cost_used(j, c, ds, cost_out))
         costs.append({"n_seeds": j.n_seeds, "model": j.label, "cylinder_diameter_mm": 1e3 * j.cfg.cylinder_diameter,
                       **c})
         D = j.cfg.cylinder_diameter
@@ -820,8 +830,9 @@ def write_report(res: dict, jobs, a, files, out: Path) -> Path:
         L += ["", "## Fill aspect reached (aim: fill_height = 1.5 D)", ""] + _md(res["fill"])
     if len(res["cost"]):
         L += ["", "## Cost: process CPU seconds per pile (the first batch of a worker process includes compiling)",
-              "", "cpu_s_per_pile_used: what the information per CPU-hour is divided by (`cost_from`: this store, or "
-              "the store of the same name under `--cost-out`, e.g. the same scenario one pile per program)", ""]
+              "", "cpu_s_per_pile_used: what the information per CPU-hour is divided by: this store's, or x "
+              "layout_factor (CPU per pile of the store of the same name under `--cost-out`, e.g. some settings "
+              "rerun one pile per program, over this store's on the same settings and packings)", ""]
         L += _md(res["cost"])
     if len(res["noise"]):
         nz = res["noise"].assign(units=[res["units"].get(q, "") for q in res["noise"].observable])

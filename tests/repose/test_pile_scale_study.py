@@ -189,18 +189,20 @@ def test_liggghts_stores_enter_the_tables_as_their_own_model(tmp_path):
 
 
 def test_cost_out_divides_the_information_by_the_other_stores_cpu(study, tmp_path):
-    """``--cost-out``: the information per CPU-hour uses the CPU seconds per pile of the store of the same name
-    under DIR/stores (here the same store with every process time doubled): the information halves."""
+    """``--cost-out``: the information per CPU-hour is divided by this store's CPU seconds per pile times the
+    layout factor from the store of the same name under DIR/stores (here one of the settings again, with its
+    process times doubled): factor 2, the information halves."""
     P, out, store, ds = study
     other = tmp_path / "cost" / "stores" / store.name
     other.parent.mkdir(parents=True)
-    ds.assign(cpu_seconds=2 * ds["cpu_seconds"]).to_netcdf(other)
+    one = ds.isel(run=[1])
+    one.assign(cpu_seconds=2 * one["cpu_seconds"]).to_netcdf(other)
     rep = tmp_path / "rep"
     assert P.main(["--stage", "report", *TINY, "--out", str(out), "--report-dir", str(rep),
                    "--cost-out", str(tmp_path / "cost")]) == 0
     cost = pd.read_csv(rep / "cost.csv").iloc[0]
-    assert cost.cost_from == str(other) and cost.cost_piles == 6
-    assert cost.cpu_s_per_pile_used == pytest.approx(2 * cost.cpu_s_per_pile)
+    assert cost.cost_from == str(other) and cost.cost_piles == 2 and cost.cost_runs == 1
+    assert cost.layout_factor == pytest.approx(2) and cost.cpu_s_per_pile_used == pytest.approx(2 * cost.cpu_s_per_pile)
     mine = pd.read_csv(out / "effects.csv").set_index(["factor", "observable"])
     used = pd.read_csv(rep / "effects.csv").set_index(["factor", "observable"])
     ok = mine.info_per_cpu_hour.notna()

@@ -62,23 +62,29 @@ def test_design_settings_and_fill_diameter():
     assert jobs[1].store != jobs[2].store
 
 
+def _plug_in_draws(p, dof, draws, seed, scale):
+    """Monte Carlo of the information estimate: a random covariance Sigma (p x p) and effect e (x ``scale``);
+    effects e_hat ~ N(e, c Sigma) (c = 1/6 + 1/6) and pooled covariances S with ``dof`` degrees of freedom.
+    Returns (e' Sigma^-1 e, c, the plug-in values e_hat' S^-1 e_hat of the draws)."""
+    rng = np.random.default_rng(seed)
+    A = rng.normal(size=(p, p))
+    sigma = A @ A.T + p * np.eye(p)
+    e = rng.normal(size=p) * scale
+    c = 1 / 6 + 1 / 6
+    L = np.linalg.cholesky(sigma)
+    e_hat = e + math.sqrt(c) * rng.normal(size=(draws, p)) @ L.T
+    z = rng.normal(size=(draws, dof, p)) @ L.T
+    S = np.einsum("dki,dkj->dij", z, z) / dof
+    plug = np.einsum("di,di->d", e_hat, np.linalg.solve(S, e_hat[..., None])[..., 0])
+    return float(e @ np.linalg.solve(sigma, e)), c, plug
+
+
 @pytest.mark.parametrize("p, dof", [(1, 35), (3, 35), (9, 35), (1, 5)])
 def test_unbiased_information_is_unbiased(p, dof):
     """Monte Carlo: effects e_hat ~ N(e, c Sigma) and pooled covariances S with dof degrees of freedom; the
     plug-in e_hat' S^-1 e_hat overstates e' Sigma^-1 e, the corrected estimate averages to it."""
     P = _study()
-    rng = np.random.default_rng(20)
-    A = rng.normal(size=(p, p))
-    sigma = A @ A.T + p * np.eye(p)
-    e = rng.normal(size=p) * 2.0
-    c = 1 / 6 + 1 / 6
-    truth = float(e @ np.linalg.solve(sigma, e))
-    L = np.linalg.cholesky(sigma)
-    draws = 20000
-    e_hat = e + math.sqrt(c) * rng.normal(size=(draws, p)) @ L.T
-    z = rng.normal(size=(draws, dof, p)) @ L.T
-    S = np.einsum("dki,dkj->dij", z, z) / dof
-    plug = np.einsum("di,di->d", e_hat, np.linalg.solve(S, e_hat[..., None])[..., 0])
+    truth, c, plug = _plug_in_draws(p, dof, draws=20000, seed=20, scale=2.0)
     corrected = np.array([P.unbiased_information(v, dof, p, c) for v in plug])
     assert plug.mean() > truth * 1.05
     assert corrected.mean() == pytest.approx(truth, rel=0.03)
@@ -217,18 +223,7 @@ def test_information_interval_covers_at_its_level(p, dof):
     """Monte Carlo (the model of test_unbiased_information_is_unbiased): the 90 % interval of
     ``information_interval`` contains e' Sigma^-1 e in ~90 % of the draws, and the unbiased estimate lies inside."""
     P = _study()
-    rng = np.random.default_rng(7)
-    A = rng.normal(size=(p, p))
-    sigma = A @ A.T + p * np.eye(p)
-    e = rng.normal(size=p) * 1.5
-    c = 1 / 6 + 1 / 6
-    truth = float(e @ np.linalg.solve(sigma, e))
-    L = np.linalg.cholesky(sigma)
-    draws = 1500
-    e_hat = e + math.sqrt(c) * rng.normal(size=(draws, p)) @ L.T
-    z = rng.normal(size=(draws, dof, p)) @ L.T
-    S = np.einsum("dki,dkj->dij", z, z) / dof
-    plug = np.einsum("di,di->d", e_hat, np.linalg.solve(S, e_hat[..., None])[..., 0])
+    truth, c, plug = _plug_in_draws(p, dof, draws=1500, seed=7, scale=1.5)
     bounds = np.array([P.information_interval(v, dof, p, c) for v in plug])
     assert (bounds[:, 0] <= bounds[:, 1]).all() and (bounds[:, 0] >= 0).all()
     cover = np.mean((bounds[:, 0] <= truth) & (truth <= bounds[:, 1]))

@@ -304,7 +304,8 @@ def cost_of(ds: xr.Dataset) -> dict:
             "wall_s_per_pile": float(ds["wall_seconds"].values.sum() / piles),
             "cpu_hours": float(per_run.sum() / 3600),
             # the layout: piles per compiled program (a store's first batch; absent: the whole batch vmapped)
-            "copies_per_program": str(ds.attrs.get("copies_per_program", f"batch ({ds.sizes['replicate']} x runs)"))}
+            "copies_per_program": "n/a (LIGGGHTS: one process per pile)" if ds.attrs.get("engine") == "liggghts"
+            else str(ds.attrs.get("copies_per_program", f"batch ({ds.sizes['replicate']} x runs)"))}
 
 
 def _sd(v) -> float:

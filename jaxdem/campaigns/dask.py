@@ -202,7 +202,11 @@ def local_cluster(workers: int | None = None, *, dashboard_address=None, env: di
     then wins, as in Dask); ``env`` (extra variables for the workers, e.g. ``XLA_FLAGS`` or
     ``JAX_COMPILATION_CACHE_DIR``) and ``XLA_PYTHON_CLIENT_PREALLOCATE=false`` (several workers on one
     GPU) are set in the worker process before JAX starts.  The workers ignore SIGINT (module doc) and
-    log errors only (``silence_logs=logging.ERROR`` unless given).  Returns ``(cluster, core_sets)``."""
+    log errors only (``silence_logs=logging.ERROR`` unless given).  The scheduler has no worker
+    time-to-live (``distributed.scheduler.worker-ttl`` None): Dask's 5 minutes without a heartbeat restarted a
+    worker in the middle of a 40-minute 2000-seed batch; a dead worker is still noticed at once (its nanny
+    reports it; ``tests/repose/test_repose_distributed.py`` kills one mid-task). Returns ``(cluster,
+    core_sets)``."""
     import dask
     from distributed import LocalCluster
 
@@ -220,7 +224,11 @@ def local_cluster(workers: int | None = None, *, dashboard_address=None, env: di
     worker_env = {"XLA_PYTHON_CLIENT_PREALLOCATE": "false", **(env or {})}
     # the nanny reads its pre-spawn environment when it is made (inside this block); the worker
     # processes are spawned with SIGINT ignored (a Ctrl-C is this process's to handle)
-    with dask.config.set({"distributed.nanny.pre-spawn-environ": pre}), _sigint_ignored():
+    # no heartbeat time-to-live: a worker busy with one long batch whose heartbeats stop for minutes (a
+    # machine suspended or a VM paused, an event loop starved) would be restarted by the scheduler and
+    # its batch begun again; a worker that really dies is still seen at once (its nanny and connection)
+    cfg = {"distributed.nanny.pre-spawn-environ": pre, "distributed.scheduler.worker-ttl": None}
+    with dask.config.set(cfg), _sigint_ignored():
         cluster = LocalCluster(n_workers=int(workers), threads_per_worker=1, processes=True,
                                dashboard_address=dashboard_address, env=worker_env, **kwargs)
     return cluster, sets

@@ -352,3 +352,18 @@ def test_cli_bad_workers_or_scheduler_exit_2(argv, msg, capsys, tmp_path):
     err = capsys.readouterr().err
     assert msg in err and len(err.strip().splitlines()) <= 2
     assert not (tmp_path / "r.nc").exists()
+
+
+def test_local_cluster_has_no_worker_ttl():
+    """An embedded cluster never restarts a worker for missed heartbeats (a long batch on a machine that was
+    suspended for minutes would start again); dead workers are noticed by their nanny
+    (test_worker_killed_mid_task_is_run_again)."""
+    from distributed import Client
+
+    from jaxdem.campaigns.dask import local_cluster
+
+    cluster, _ = local_cluster(1)
+    with cluster, Client(cluster) as client:
+        ttl, callbacks = client.run_on_scheduler(
+            lambda dask_scheduler: (dask_scheduler.worker_ttl, list(dask_scheduler.periodic_callbacks)))
+    assert ttl is None and "worker-ttl" not in callbacks

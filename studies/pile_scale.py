@@ -52,9 +52,10 @@ Hotelling's T^2); common random numbers: the correlation between two settings on
 variance share of the packing, and the ratio of the paired to the independent s.e. of an effect; and the
 recommended scale per rolling model (``recommendation``): the size whose least-determined parameter gets
 the most information per CPU-hour from every observable together, the sizes whose intervals overlap it,
-and the observables that carry each parameter there.  ``--cost-out DIR`` multiplies the CPU seconds per
-pile by the layout factor from DIR's store of the same name (some settings of the same scenario rerun,
-e.g. one pile per program: its CPU per pile over this store's on those settings).
+and the observables that carry each parameter there.  The CPU seconds per pile are the median over a
+store's settings (each worker's first batch also compiles); ``--cost-out DIR`` multiplies them by the
+layout factor from DIR's store of the same name (some settings of the same scenario rerun, e.g. one pile
+per program: its median per pile over this store's).
 
 Commands (the study is several machine-hours at 2000 seeds: run it in the background, nice'd, a size at a
 time, committing each finished size)::
@@ -293,13 +294,15 @@ def units_of(ds: xr.Dataset) -> dict:
 
 def cost_of(ds: xr.Dataset) -> dict:
     """CPU (and wall) seconds per pile of a store: ``cpu_seconds`` summed / piles (``wall_seconds`` for stores
-    without it), the largest and smallest batch's per-pile value (the first batch of a process compiles) and
-    the layout (``copies_per_program``: a vmapped batch costs more per pile on a CPU than one pile at a time)."""
+    without it), the median over its settings (runs) of the per-pile value (what the information is divided
+    by: the first batch of every worker process also compiles, +37 % per pile at 250 seeds, which a long
+    campaign pays once), the largest and smallest, and the layout (``copies_per_program``)."""
     piles = ds.sizes["run"] * ds.sizes["replicate"]
     src = "cpu_seconds" if "cpu_seconds" in ds else "wall_seconds"
     per_run = ds[src].values.astype(float)
     per_pile = per_run / ds.sizes["replicate"]
     return {"piles": int(piles), "cpu_source": src, "cpu_s_per_pile": float(per_run.sum() / piles),
+            "cpu_s_per_pile_median": float(np.median(per_pile)),
             "cpu_s_per_pile_min": float(per_pile.min()), "cpu_s_per_pile_max": float(per_pile.max()),
             "wall_s_per_pile": float(ds["wall_seconds"].values.sum() / piles),
             "cpu_hours": float(per_run.sum() / 3600),
@@ -465,26 +468,22 @@ def joint_information(g: pd.DataFrame, names, cpu: float) -> tuple[dict, dict, d
     return plug, unb, lo90, hi90, pd.DataFrame(S, index=names, columns=names)
 
 
-def cost_used(j: Job, c: dict, ds: xr.Dataset, cost_out) -> dict:
-    """The CPU seconds per pile the information of ``j`` is divided by: its own store's ``c``, or, where
-    ``cost_out`` has a store of the same name (``<cost_out>/stores/<name>``: the same size, model and diameter,
-    e.g. some of its settings rerun one pile per program), the own value times the layout factor = CPU per
-    pile of that store / of this one over the settings (runs) both have (the same packing seeds: the same
-    piles up to round-off), so a subset of settings corrects the whole store. Returns the cost table's
-    extra columns."""
+def cost_used(j: Job, c: dict, cost_out) -> dict:
+    """The CPU seconds per pile the information of ``j`` is divided by: its store's median per pile
+    (``c``, :func:`cost_of`), times a layout factor where ``cost_out`` has a store of the same name
+    (``<cost_out>/stores/<name>``: the same size, model and diameter, some settings rerun in another layout,
+    e.g. one pile per program): that store's median per pile over this store's. The two medians, not the
+    same runs, are compared: a store's first runs are those its workers compiled in (the rerun settings are
+    taken as typical). Returns the cost table's extra columns."""
+    own = c["cpu_s_per_pile_median"]
     other = Path(cost_out) / "stores" / j.store.name if cost_out else None
     if other is None or not other.exists() or other.resolve() == j.store.resolve():
-        return {"cpu_s_per_pile_used": c["cpu_s_per_pile"], "cost_from": "this store", "layout_factor": 1.0}
+        return {"cpu_s_per_pile_used": own, "cost_from": "this store (median)", "layout_factor": 1.0}
     with xr.open_dataset(other) as o:
-        o = o.load()
-    runs = sorted(set(ds["run"].values.tolist()) & set(o["run"].values.tolist()))
-    if not runs or "cpu_seconds" not in o or "cpu_seconds" not in ds:
-        raise ValueError(f"{other}: no setting in common with {j.store} (or no cpu_seconds): cannot use its cost")
-    per_pile = lambda d: float(d["cpu_seconds"].sel(run=runs).sum()) / (len(runs) * d.sizes["replicate"])
-    factor = per_pile(o) / per_pile(ds)
-    return {"cpu_s_per_pile_used": c["cpu_s_per_pile"] * factor, "cost_from": str(other), "layout_factor": factor,
-            "cost_runs": len(runs), "cost_piles": len(runs) * o.sizes["replicate"],
-            "cost_copies_per_program": str(o.attrs.get("copies_per_program", "batch"))}
+        k = cost_of(o.load())
+    factor = k["cpu_s_per_pile_median"] / own
+    return {"cpu_s_per_pile_used": own * factor, "cost_from": str(other), "layout_factor": factor,
+            "cost_piles": k["piles"], "cost_copies_per_program": k["copies_per_program"]}
 
 
 def analyse(jobs, cost_out=None) -> dict:
@@ -499,7 +498,7 @@ def analyse(jobs, cost_out=None) -> dict:
         g = pile_table(ds, j)
         piles.append(g)
         c = cost_of(ds)
-        c.update(cost_used(j, c, ds, cost_out))
+        c.update(cost_used(j, c, cost_out))
         costs.append({"n_seeds": j.n_seeds, "model": j.label, "cylinder_diameter_mm": 1e3 * j.cfg.cylinder_diameter,
                       **c})
         D = j.cfg.cylinder_diameter
@@ -831,9 +830,10 @@ def write_report(res: dict, jobs, a, files, out: Path) -> Path:
         L += ["", "## Fill aspect reached (aim: fill_height = 1.5 D)", ""] + _md(res["fill"])
     if len(res["cost"]):
         L += ["", "## Cost: process CPU seconds per pile (the first batch of a worker process includes compiling)",
-              "", "cpu_s_per_pile_used: what the information per CPU-hour is divided by: this store's, or x "
-              "layout_factor (CPU per pile of the store of the same name under `--cost-out`, e.g. some settings "
-              "rerun one pile per program, over this store's on the same settings and packings)", ""]
+              "", "cpu_s_per_pile_used: what the information per CPU-hour is divided by: this store's median over "
+              "its settings (robust to the compiling in each worker's first batch), or that x layout_factor (the "
+              "median of the store of the same name under `--cost-out`, e.g. some settings rerun one pile per "
+              "program, over this store's)", ""]
         L += _md(res["cost"])
     if len(res["noise"]):
         nz = res["noise"].assign(units=[res["units"].get(q, "") for q in res["noise"].observable])

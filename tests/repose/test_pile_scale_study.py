@@ -140,14 +140,17 @@ def test_report_numbers_follow_from_the_store(study):
     cost = pd.read_csv(out / "cost.csv").iloc[0]
     assert cost.cpu_source == "cpu_seconds"
     assert cost.cpu_s_per_pile == pytest.approx(float(ds["cpu_seconds"].sum()) / 6) and cost.cpu_s_per_pile > 0
+    # the information is divided by the median over the settings (each worker's first batch also compiles)
+    median = float(np.median(ds["cpu_seconds"].values / 2))
+    assert cost.cpu_s_per_pile_median == pytest.approx(median) and cost.cpu_s_per_pile_used == pytest.approx(median)
     assert str(cost.copies_per_program) == "1" == str(ds.attrs["copies_per_program"])  # one pile at a time (CPU)
     noise = pd.read_csv(out / "noise.csv").set_index("observable")
     var = float(noise.loc["bulk_density", "noise_sd"]) ** 2
-    assert e.info_per_cpu_hour == pytest.approx(3600 * e.effect**2 / (var * cost.cpu_s_per_pile))
+    assert e.info_per_cpu_hour == pytest.approx(3600 * e.effect**2 / (var * median))
     dof = int(noise.loc["bulk_density", "dof"])  # 6 piles - 3 settings
     if dof > 2:
         corrected = (dof - 2) / dof * e.effect**2 / var - (1 / 2 + 1 / 2)
-        assert e.info_unbiased_per_cpu_hour == pytest.approx(3600 * corrected / cost.cpu_s_per_pile)
+        assert e.info_unbiased_per_cpu_hour == pytest.approx(3600 * corrected / median)
     joint = pd.read_csv(out / "joint.csv")
     assert set(joint.estimate) == {"plug-in", "bias-corrected", "90 % low", "90 % high"}
     # the fill aspect reached
@@ -195,27 +198,29 @@ def test_liggghts_stores_enter_the_tables_as_their_own_model(tmp_path):
 
 
 def test_cost_out_divides_the_information_by_the_other_stores_cpu(study, tmp_path):
-    """``--cost-out``: the information per CPU-hour is divided by this store's CPU seconds per pile times the
-    layout factor from the store of the same name under DIR/stores (here one of the settings again, with its
-    process times doubled): factor 2, the information halves."""
+    """``--cost-out``: the information per CPU-hour is divided by this store's median CPU seconds per pile
+    times the layout factor from the store of the same name under DIR/stores (its median over this one's;
+    here one setting again, its process time 2 x this store's median): factor 2, the information halves."""
     P, out, store, ds = study
     other = tmp_path / "cost" / "stores" / store.name
     other.parent.mkdir(parents=True)
+    median = float(np.median(ds["cpu_seconds"].values))
     one = ds.isel(run=[1])
-    one.assign(cpu_seconds=2 * one["cpu_seconds"]).to_netcdf(other)
+    one.assign(cpu_seconds=one["cpu_seconds"] * 0 + 2 * median).to_netcdf(other)
     rep = tmp_path / "rep"
     assert P.main(["--stage", "report", *TINY, "--out", str(out), "--report-dir", str(rep),
                    "--cost-out", str(tmp_path / "cost")]) == 0
     cost = pd.read_csv(rep / "cost.csv").iloc[0]
-    assert cost.cost_from == str(other) and cost.cost_piles == 2 and cost.cost_runs == 1
-    assert cost.layout_factor == pytest.approx(2) and cost.cpu_s_per_pile_used == pytest.approx(2 * cost.cpu_s_per_pile)
+    assert cost.cost_from == str(other) and cost.cost_piles == 2
+    assert cost.layout_factor == pytest.approx(2)
+    assert cost.cpu_s_per_pile_used == pytest.approx(2 * cost.cpu_s_per_pile_median)
     mine = pd.read_csv(out / "effects.csv").set_index(["factor", "observable"])
     used = pd.read_csv(rep / "effects.csv").set_index(["factor", "observable"])
     ok = mine.info_per_cpu_hour.notna()
     assert ok.any()
     np.testing.assert_allclose(used.info_per_cpu_hour[ok], mine.info_per_cpu_hour[ok] / 2)
     # without a store of that name the store's own CPU seconds are used
-    assert pd.read_csv(out / "cost.csv").iloc[0].cost_from == "this store"
+    assert pd.read_csv(out / "cost.csv").iloc[0].cost_from == "this store (median)"
 
 
 @pytest.mark.parametrize("p, dof", [(1, 35), (9, 35), (3, 8)])

@@ -767,10 +767,26 @@ def recommendation(res: dict, model: str = "edem") -> tuple[pd.DataFrame, int | 
                      # the least of the three bounds brackets the least parameter's information
                      "limiting_90_low": _least(lows), "limiting_90_high": _least(highs),
                      "act_in_angle": int(acting[acting.observable == "repose_angle"].factor.nunique()) if len(e) else 0,
-                     "act_somewhere": int(acting.factor.nunique()) if len(e) else 0})
+                     "act_somewhere": int(acting.factor.nunique()) if len(e) else 0,
+                     # per pile, whatever a pile costs (a GPU's cost per pile is not this CPU's)
+                     "limiting_per_pile": _least(vals.values()) * _cpu_used(res, n, model) / 3600})
     table = pd.DataFrame(rows)
     ok = table[np.isfinite(table.limiting)] if len(table) else table
     return table, (int(ok.loc[ok.limiting.idxmax(), "n_seeds"]) if len(ok) else None)
+
+
+def _cpu_used(res: dict, n: int, model: str) -> float:
+    """The CPU seconds per pile the information of (n, model) was divided by (NaN if unknown)."""
+    c = res.get("cost", pd.DataFrame())
+    r = c[(c.n_seeds == n) & (c.model == model)] if len(c) else c
+    return float(r.cpu_s_per_pile_used.iloc[0]) if len(r) else np.nan
+
+
+def surest_size(table: pd.DataFrame) -> int | None:
+    """The size of a :func:`recommendation` table with the largest lower 90 % bound of the limiting information
+    per CPU-hour (the conservative choice; None without one)."""
+    ok = table[np.isfinite(table.limiting_90_low)] if len(table) else table
+    return int(ok.loc[ok.limiting_90_low.idxmax(), "n_seeds"]) if len(ok) else None
 
 
 def indistinguishable_from(table: pd.DataFrame, n: int) -> list[int]:
@@ -802,17 +818,27 @@ def report_recommendation(res: dict) -> list[str]:
         if len(table) < 2:
             continue
         L += ["", f"### {model}", "", "info_<factor>: bias-corrected information per CPU-hour from every observable "
-              "together (1/h); limiting: the least of the three; act_in_angle / act_somewhere: parameters with "
-              "|effect| > 2 s.e. in the geometric angle / in some observable", ""] + _md(table)
+              "together (1/h); limiting: the least of the three (90 % bounds: the least bounds); act_in_angle / "
+              "act_somewhere: parameters with |effect| > 2 s.e. in the geometric angle / in some observable; "
+              "limiting_per_pile: limiting x CPU s per pile / 3600", ""] + _md(table)
         if n is not None:
-            near = indistinguishable_from(table, n)
-            L += ["", f"Recommended on this machine ({model}): **{n} seeds** (the largest limiting information per "
-                  "CPU-hour; " + (f"its 90 % interval overlaps those of {', '.join(map(str, near))} seeds, so at "
-                                  "these packings the sizes are not told apart by it" if near else
-                                  "its 90 % interval overlaps no other size's") +
-                  "). Observables that carry each parameter there (acting, most information first):", ""]
-            for f, obs in best_observables(res, n, model).items():
-                L.append(f"- {f}: " + (", ".join(f"{q} ({_fmt(v)} /h)" for q, v in obs.items()) or "none acts"))
+            near, sure = indistinguishable_from(table, n), surest_size(table)
+            all_act = table[table.act_in_angle == len(FACTORS)].n_seeds
+            L += ["", f"- Largest limiting information per CPU-hour ({model}): **{n} seeds**; " +
+                  (f"its 90 % interval overlaps those of {', '.join(map(str, near))} seeds, so at these packings the "
+                   "point estimates do not tell the sizes apart." if near else "its 90 % interval overlaps no other "
+                   "size's."),
+                  f"- Largest lower 90 % bound of it (the conservative choice): **{sure} seeds**.",
+                  "- Smallest size at which every parameter acts in the geometric angle alone: " +
+                  (f"**{int(all_act.min())} seeds**." if len(all_act) else "none."),
+                  "- limiting_per_pile (information per pile, whatever a pile costs, e.g. on a GPU): largest at "
+                  f"**{int(table.loc[table.limiting_per_pile.idxmax(), 'n_seeds'])} seeds**."
+                  if table.limiting_per_pile.notna().any() else "- limiting_per_pile: unknown."]
+            for size in dict.fromkeys(x for x in (n, sure) if x is not None):
+                L += ["", f"Observables that carry each parameter at {size} seeds (acting, most information first):",
+                      ""]
+                for f, obs in best_observables(res, size, model).items():
+                    L.append(f"- {f}: " + (", ".join(f"{q} ({_fmt(v)} /h)" for q, v in obs.items()) or "none acts"))
     return (["", "## Recommended calibration scale (criterion: the least-determined parameter)"] + L) if L else []
 
 

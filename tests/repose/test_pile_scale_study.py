@@ -255,9 +255,15 @@ def test_recommendation_takes_the_size_of_the_least_determined_parameter_at_its_
                          "acts": True, "info_unbiased_per_cpu_hour": 7.0},
                         {"n_seeds": 1000, "model": "edem", "factor": "friction_pp", "observable": "bulk_density",
                          "acts": False, "info_unbiased_per_cpu_hour": 70.0}])
-    res = {"joint": pd.DataFrame(rows), "effects": eff}
+    cost = pd.DataFrame([{"n_seeds": n, "model": "edem", "cpu_s_per_pile_used": c}
+                         for n, c in ((250, 36.0), (1000, 360.0), (2000, 720.0))])
+    res = {"joint": pd.DataFrame(rows), "effects": eff, "cost": cost}
     table, n = P.recommendation(res, "edem")
     assert n == 1000
+    assert P.surest_size(table) == 1000  # lower bounds 1 / 4 / NaN
+    assert table.set_index("n_seeds").loc[1000, "limiting_per_pile"] == pytest.approx(9 * 360 / 3600)
+    text = "\n".join(P.report_recommendation(res))
+    assert "**1000 seeds**" in text and "overlaps those of 250 seeds" in text
     t = table.set_index("n_seeds")
     assert t.loc[250, "limiting"] == 5 and t.loc[250, "limited_by"] == "friction_pw"
     assert t.loc[1000, "limiting"] == 9 and t.loc[1000, "limiting_90_low"] == 4

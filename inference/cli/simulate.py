@@ -48,7 +48,7 @@ from inference.cli._common import (check_writable_file, parse_assignments, parse
 #: a seed modulus below this (Pa) is almost surely given in MPa (the unit printed in the paper's tables)
 MODULUS_HINT_BELOW = 1e5
 
-PRESET_CHOICES = ("tiny", "reduced", "medium", "paper", "paper_100mm")
+PRESET_CHOICES = ("tiny", "reduced", "calibration", "medium", "paper", "paper_100mm")
 
 
 def register(subparsers):

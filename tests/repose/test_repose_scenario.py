@@ -55,6 +55,13 @@ def test_presets_geometry():
         D = PRESETS[name].cylinder_diameter
         assert 1.3 < n * 2.295e-9 / SETTLED_PACKING / (np.pi * D**2 / 4) / D < 1.7, name
     assert PRESETS["paper_100mm"].cylinder_diameter == 0.1
+    # the calibration scale (issue #20): the pile-scale study's 1000-seed scenario, the rest as reduced
+    cal, red = PRESETS["calibration"], PRESETS["reduced"]
+    assert cal.n_seeds == 1000 and cal.cylinder_diameter == 0.0189
+    assert cal.replace(name="reduced", n_seeds=250, cylinder_diameter=red.cylinder_diameter) == red
+    from inference.cli.simulate import PRESET_CHOICES
+
+    assert set(PRESET_CHOICES) == set(PRESETS)  # demcal simulate --preset offers every preset
     assert abs(fill_diameter(2000, packing=0.55) - 0.0192) < 5e-4
     assert abs(fill_diameter(2000) - 0.0247) < 5e-4
     with pytest.raises(ValueError, match="unknown preset"):

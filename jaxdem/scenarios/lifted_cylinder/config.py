@@ -161,6 +161,13 @@ PRESETS = {
         name="reduced", n_seeds=250, cylinder_diameter=round(fill_diameter(250), 4), dt_fraction=0.4,
         stiffness_scale=0.1, settle_time=0.3, rest_time=0.6, rest_speed=3e-3, chunk_steps=1000,
     ),
+    # the calibration scale of this 2-core CPU (issue #20, studies/results/pile_scale/report.md): 1000 seeds
+    # fill the cylinder to 1.48 D at the packing 0.29 they settle to; every friction parameter acts in the
+    # angle and the least-determined one (friction_pw) gets the most sure information per CPU-hour
+    "calibration": ReposeConfig(
+        name="calibration", n_seeds=1000, cylinder_diameter=round(fill_diameter(1000, packing=0.29), 4),
+        dt_fraction=0.4, stiffness_scale=0.1, settle_time=0.3, rest_time=0.6, rest_speed=3e-3, chunk_steps=1000,
+    ),
     # the paper's 2000 seeds at the reduced stiffness and time step (between reduced and paper)
     "medium": ReposeConfig(
         name="medium", n_seeds=2000, cylinder_diameter=round(fill_diameter(2000), 4), dt_fraction=0.4,

@@ -815,7 +815,7 @@ def report_recommendation(res: dict) -> list[str]:
     L = []
     for model in sorted(set(res["joint"].model)) if len(res["joint"]) else []:
         table, n = recommendation(res, model)
-        if len(table) < 2:
+        if len(table) < 2 or np.isfinite(table.limiting).sum() < 2:  # nothing to compare yet
             continue
         L += ["", f"### {model}", "", "info_<factor>: bias-corrected information per CPU-hour from every observable "
               "together (1/h); limiting: the least of the three (90 % bounds: the least bounds); act_in_angle / "

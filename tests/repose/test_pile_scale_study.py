@@ -264,6 +264,9 @@ def test_recommendation_takes_the_size_of_the_least_determined_parameter_at_its_
     assert table.set_index("n_seeds").loc[1000, "limiting_per_pile"] == pytest.approx(9 * 360 / 3600)
     text = "\n".join(P.report_recommendation(res))
     assert "**1000 seeds**" in text and "overlaps those of 250 seeds" in text
+    # one size with a limiting value (the other still NaN) is nothing to recommend from
+    partial = {**res, "joint": res["joint"][res["joint"].n_seeds != 1000]}
+    assert P.report_recommendation(partial) == []
     t = table.set_index("n_seeds")
     assert t.loc[250, "limiting"] == 5 and t.loc[250, "limited_by"] == "friction_pw"
     assert t.loc[1000, "limiting"] == 9 and t.loc[1000, "limiting_90_low"] == 4

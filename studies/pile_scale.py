@@ -481,8 +481,8 @@ def cost_used(j: Job, c: dict, cost_out) -> dict:
         return {"cpu_s_per_pile_used": own, "cost_from": "this store (median)", "layout_factor": 1.0}
     with xr.open_dataset(other) as o:
         k = cost_of(o.load())
-    factor = k["cpu_s_per_pile_median"] / own
-    return {"cpu_s_per_pile_used": own * factor, "cost_from": str(other), "layout_factor": factor,
+    return {"cpu_s_per_pile_used": k["cpu_s_per_pile_median"], "cost_from": str(other),
+            "layout_factor": k["cpu_s_per_pile_median"] / own,
             "cost_piles": k["piles"], "cost_copies_per_program": k["copies_per_program"]}
 
 

@@ -148,6 +148,13 @@ class ReposeConfig:
         return dataclasses.asdict(self)
 
 
+#: the reduced-stiffness protocol (stiffness 0.1, dt 0.4 of Rayleigh, settle 0.3 s, rest 0.6 s) at 250 seeds;
+#: ``calibration`` and ``medium`` are this protocol at more seeds in a wider cylinder
+_REDUCED = ReposeConfig(
+    name="reduced", n_seeds=250, cylinder_diameter=round(fill_diameter(250), 4), dt_fraction=0.4,
+    stiffness_scale=0.1, settle_time=0.3, rest_time=0.6, rest_speed=3e-3, chunk_steps=1000,
+)
+
 PRESETS = {
     "paper": ReposeConfig(
         name="paper", n_seeds=2000, cylinder_diameter=0.025, dt_fraction=0.2, settle_time=0.6, rest_time=3.0,
@@ -157,22 +164,14 @@ PRESETS = {
         name="paper_100mm", n_seeds=2000, cylinder_diameter=0.100, dt_fraction=0.2, settle_time=0.6,
         rest_time=3.0, chunk_steps=5000,
     ),
-    "reduced": ReposeConfig(
-        name="reduced", n_seeds=250, cylinder_diameter=round(fill_diameter(250), 4), dt_fraction=0.4,
-        stiffness_scale=0.1, settle_time=0.3, rest_time=0.6, rest_speed=3e-3, chunk_steps=1000,
-    ),
+    "reduced": _REDUCED,
     # the calibration scale of this 2-core CPU (issue #20, studies/results/pile_scale/report.md): 1000 seeds
     # fill the cylinder to 1.48 D at the packing 0.29 they settle to; every friction parameter acts in the
     # angle and the least-determined one (friction_pw) gets the most sure information per CPU-hour
-    "calibration": ReposeConfig(
-        name="calibration", n_seeds=1000, cylinder_diameter=round(fill_diameter(1000, packing=0.29), 4),
-        dt_fraction=0.4, stiffness_scale=0.1, settle_time=0.3, rest_time=0.6, rest_speed=3e-3, chunk_steps=1000,
-    ),
+    "calibration": _REDUCED.replace(name="calibration", n_seeds=1000,
+                                    cylinder_diameter=round(fill_diameter(1000, packing=0.29), 4)),
     # the paper's 2000 seeds at the reduced stiffness and time step (between reduced and paper)
-    "medium": ReposeConfig(
-        name="medium", n_seeds=2000, cylinder_diameter=round(fill_diameter(2000), 4), dt_fraction=0.4,
-        stiffness_scale=0.1, settle_time=0.3, rest_time=0.6, rest_speed=3e-3, chunk_steps=1000,
-    ),
+    "medium": _REDUCED.replace(name="medium", n_seeds=2000, cylinder_diameter=round(fill_diameter(2000), 4)),
     "tiny": ReposeConfig(
         name="tiny", n_seeds=24, cylinder_diameter=0.0044,  # machinery only; kept fixed dt_fraction=0.2,
         stiffness_scale=0.01, settle_time=0.04, rest_time=0.06, rest_speed=1e-2, chunk_steps=500,

@@ -35,8 +35,12 @@ local clusters) or give each worker its own ``CUDA_VISIBLE_DEVICES``.
 
 Ctrl-C.  The worker processes of an embedded local cluster ignore SIGINT (a Ctrl-C in a terminal goes
 to the whole process group): this process alone handles it, stops the campaign (every finished batch
-is stored) and closes the cluster, with Dask's shutdown warnings silenced; the workers of an existing
-cluster are not touched (their tasks of this campaign are cancelled).
+is stored) and closes the cluster, with Dask's shutdown warnings silenced, in this process and (first)
+in its worker processes, whose heartbeats would otherwise log the closed scheduler as an error; the workers
+of an existing cluster are not touched (their tasks of this campaign are cancelled).
+
+An embedded cluster's dashboard goes to Dask's port 8787, or (silently: another cluster such as a study in
+the background holds it) to a free port; ``client.dashboard_link`` says where.
 """
 from __future__ import annotations
 
@@ -49,6 +53,7 @@ import sys
 import threading
 import time
 import uuid
+import warnings
 
 from distributed.diagnostics.plugin import WorkerPlugin
 
@@ -165,11 +170,34 @@ def _sigint_ignored():
         signal.signal(signal.SIGINT, old if old is not None else signal.SIG_DFL)
 
 
+#: the loggers :func:`_quiet_dask` and :func:`_silence_worker_logs` silence
+DASK_LOGGERS = ("distributed", "tornado", "asyncio")
+
+
+def _silence_worker_logs() -> None:
+    """Dask's loggers silenced for good in the process this runs in (a worker being shut down after a
+    Ctrl-C: ``Client.run``)."""
+    for name in DASK_LOGGERS:
+        logging.getLogger(name).setLevel(logging.CRITICAL + 1)
+
+
+def _silence_workers(client, timeout: float = 5.0) -> None:
+    """:func:`_silence_worker_logs` in every worker of ``client`` (an embedded cluster being closed after a
+    Ctrl-C), waiting at most ``timeout`` s; any failure is ignored (the cluster is closed anyway)."""
+    def call():
+        with contextlib.suppress(Exception):
+            client.run(_silence_worker_logs, on_error="ignore")
+
+    t = threading.Thread(target=call, daemon=True)
+    t.start()
+    t.join(timeout)
+
+
 @contextlib.contextmanager
 def _quiet_dask():
     """Dask's loggers silenced for the block (the shutdown after a Ctrl-C: workers killed mid-task,
     connections cancelled; nothing there is news to the user)."""
-    loggers = [logging.getLogger(n) for n in ("distributed", "tornado", "asyncio")]
+    loggers = [logging.getLogger(n) for n in DASK_LOGGERS]
     levels = [lg.level for lg in loggers]
     for lg in loggers:
         lg.setLevel(logging.CRITICAL + 1)
@@ -228,7 +256,9 @@ def local_cluster(workers: int | None = None, *, dashboard_address=None, env: di
     # machine suspended or a VM paused, an event loop starved) would be restarted by the scheduler and
     # its batch begun again; a worker that really dies is still seen at once (its nanny and connection)
     cfg = {"distributed.nanny.pre-spawn-environ": pre, "distributed.scheduler.worker-ttl": None}
-    with dask.config.set(cfg), _sigint_ignored():
+    with dask.config.set(cfg), _sigint_ignored(), warnings.catch_warnings():
+        # port 8787 taken (another cluster): Dask moves the dashboard to a free port and warns; not news
+        warnings.filterwarnings("ignore", message=r"Port \d+ is already in use", category=UserWarning)
         cluster = LocalCluster(n_workers=int(workers), threads_per_worker=1, processes=True,
                                dashboard_address=dashboard_address, env=worker_env, **kwargs)
     return cluster, sets
@@ -256,12 +286,14 @@ def resolve_client(client, workers: int | None = None):
 
     owned = []
     core_sets = None
+    own_workers = None  # the client of our own embedded cluster
     try:
         if isinstance(client, str) and client == "local":
             cluster, core_sets = local_cluster(workers)
             owned.append(cluster)
             c = Client(cluster)
             owned.insert(0, c)
+            own_workers = c
         elif isinstance(client, Client):
             c = client
         elif isinstance(client, str):
@@ -285,6 +317,8 @@ def resolve_client(client, workers: int | None = None):
             if interrupted and owned:  # closed quietly, a second Ctrl-C does not break the close
                 quiet.enter_context(_sigint_ignored())
                 quiet.enter_context(_quiet_dask())
+                if own_workers is not None:  # our own workers: silenced before their scheduler goes
+                    _silence_workers(own_workers)
             for obj in owned:
                 with contextlib.suppress(Exception):
                     obj.close()

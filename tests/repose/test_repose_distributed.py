@@ -367,3 +367,27 @@ def test_local_cluster_has_no_worker_ttl():
         ttl, callbacks = client.run_on_scheduler(
             lambda dask_scheduler: (dask_scheduler.worker_ttl, list(dask_scheduler.periodic_callbacks)))
     assert ttl is None and "worker-ttl" not in callbacks
+
+
+def test_interrupted_close_silences_the_workers_first_and_a_busy_port_is_quiet():
+    """Closing an embedded cluster after a Ctrl-C first silences Dask's loggers in its worker processes
+    (a heartbeat to the closed scheduler would log an error with a traceback on a loaded machine), and a
+    second embedded cluster, whose dashboard port 8787 the first holds, starts without a warning."""
+    import logging
+    import warnings
+
+    from distributed import Client
+
+    from jaxdem.campaigns.dask import _silence_workers, local_cluster
+
+    level = lambda: logging.getLogger("distributed").getEffectiveLevel()  # noqa: E731
+    first, _ = local_cluster(1, dashboard_address=":8787")
+    with first:
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            second, _ = local_cluster(1)
+        with second, Client(second) as client:
+            before = set(client.run(level).values())
+            _silence_workers(client)
+            after = set(client.run(level).values())
+    assert max(before) < logging.CRITICAL and after == {logging.CRITICAL + 1}

@@ -35,9 +35,10 @@ local clusters) or give each worker its own ``CUDA_VISIBLE_DEVICES``.
 
 Ctrl-C.  The worker processes of an embedded local cluster ignore SIGINT (a Ctrl-C in a terminal goes
 to the whole process group): this process alone handles it, stops the campaign (every finished batch
-is stored) and closes the cluster, with Dask's shutdown warnings silenced, in this process and (first)
-in its worker processes, whose heartbeats would otherwise log the closed scheduler as an error; the workers
-of an existing cluster are not touched (their tasks of this campaign are cancelled).
+is stored) and closes the cluster, with Dask's shutdown warnings silenced; the workers of an existing
+cluster are not touched (their tasks of this campaign are cancelled).  At every close of an embedded
+cluster (a Ctrl-C or not) its worker processes are silenced first: a heartbeat of a worker still busy
+with a task to the closed scheduler would log an error with a traceback.
 
 An embedded cluster's dashboard goes to Dask's port 8787, or (silently: another cluster such as a study in
 the background holds it) to a free port; ``client.dashboard_link`` says where.
@@ -175,15 +176,15 @@ DASK_LOGGERS = ("distributed", "tornado", "asyncio")
 
 
 def _silence_worker_logs() -> None:
-    """Dask's loggers silenced for good in the process this runs in (a worker being shut down after a
-    Ctrl-C: ``Client.run``)."""
+    """Dask's loggers silenced for good in the process this runs in (a worker about to be shut down:
+    ``Client.run``)."""
     for name in DASK_LOGGERS:
         logging.getLogger(name).setLevel(logging.CRITICAL + 1)
 
 
 def _silence_workers(client, timeout: float = 5.0) -> None:
-    """:func:`_silence_worker_logs` in every worker of ``client`` (an embedded cluster being closed after a
-    Ctrl-C), waiting at most ``timeout`` s; any failure is ignored (the cluster is closed anyway)."""
+    """:func:`_silence_worker_logs` in every worker of ``client`` (an embedded cluster being closed),
+    waiting at most ``timeout`` s; any failure is ignored (the cluster is closed anyway)."""
     def call():
         with contextlib.suppress(Exception):
             client.run(_silence_worker_logs, on_error="ignore")
@@ -317,8 +318,8 @@ def resolve_client(client, workers: int | None = None):
             if interrupted and owned:  # closed quietly, a second Ctrl-C does not break the close
                 quiet.enter_context(_sigint_ignored())
                 quiet.enter_context(_quiet_dask())
-                if own_workers is not None:  # our own workers: silenced before their scheduler goes
-                    _silence_workers(own_workers)
+            if own_workers is not None:  # our own workers, silenced before their scheduler goes (a heartbeat
+                _silence_workers(own_workers)  # to it would log a traceback, at any close)
             for obj in owned:
                 with contextlib.suppress(Exception):
                     obj.close()

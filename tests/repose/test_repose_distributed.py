@@ -369,9 +369,9 @@ def test_local_cluster_has_no_worker_ttl():
     assert ttl is None and "worker-ttl" not in callbacks
 
 
-def test_interrupted_close_silences_the_workers_first_and_a_busy_port_is_quiet():
-    """Closing an embedded cluster after a Ctrl-C first silences Dask's loggers in its worker processes
-    (a heartbeat to the closed scheduler would log an error with a traceback on a loaded machine), and a
+def test_close_silences_the_workers_first_and_a_busy_port_is_quiet():
+    """Closing an embedded cluster first silences Dask's loggers in its worker processes (a heartbeat of a
+    busy worker to the closed scheduler logged an error with a traceback, seen at the end of a study), and a
     second embedded cluster, whose dashboard port 8787 the first holds, starts without a warning."""
     import logging
     import warnings

@@ -102,11 +102,11 @@ GEOMETRY = ("repose_angle", "pile_height", "pile_base_radius")
 #: settled packing fraction measured at n seeds in the 1.5 D cylinder of ``fill_diameter(n)`` (phi = 0.26 x
 #: 1.5 / fill_height_D of studies/results/repose_vs_scale/report.md: 1.584, 1.489, 1.428, 1.278 D)
 MEASURED_PACKING = {100: 0.246, 250: 0.262, 500: 0.273, 2000: 0.305}
-#: core-seconds per pile measured for the issue (reduced stiffness, 2-core CPU): 45 at 250, 554 at 2000 seeds
-COST_POINTS = {250: 45.0, 2000: 554.0}
-#: LIGGGHTS 3.8 core-seconds per pile (estimates: reduced twin benchmark 10.4 s per angle on 2 jobs; at 2000
-#: seeds a 620 s pile while three processes shared the 2 cores)
-LIGGGHTS_COST_POINTS = {250: 21.0, 2000: 413.0}
+#: core-seconds per pile that plan a run (reduced stiffness, `edem`, one pile per program, this 2-core CPU):
+#: the medians this study measured (studies/results/pile_scale/report.md, 2026-12-18; 1000 seeds: 132)
+COST_POINTS = {250: 42.8, 2000: 369.0}
+#: LIGGGHTS 3.8 core-seconds per pile (one 1-rank process per pile, `cdt`): the medians this study measured
+LIGGGHTS_COST_POINTS = {250: 18.6, 2000: 255.0}
 #: the settings LIGGGHTS runs by default (issue #20 item 3: friction_pp low / high)
 LIGGGHTS_SETTINGS = ("friction_pp_low", "friction_pp_high")
 #: plot style per model column
@@ -612,10 +612,9 @@ def plots(res: dict, out: Path) -> list[Path]:
                     se = t.se_paired.where(t.se_paired.notna(), t.se_independent)
                     ax.errorbar(t.n_seeds, t.effect, yerr=2 * se, fmt=STYLE.get(m, "d-."), capsize=3,
                                 label=f"{f} {m}")
-            ax.set_xscale("log")
+            _size_axis(ax, nz.n_seeds)
             ax.set_title(OBSERVABLES[q], fontsize=9)
             ax.set_ylabel(f"{'s.d.' if kind == 'sd' else 'effect (high - low)'} ({units.get(q, '')})", fontsize=8)
-            ax.set_xlabel("seeds", fontsize=8)
             if kind == "effect":
                 ax.axhline(0, color="0.6", lw=0.8)
         for ax in axs.ravel()[len(qs):]:
@@ -625,6 +624,17 @@ def plots(res: dict, out: Path) -> list[Path]:
         _save(fig, out / f"{kind}_vs_size.png", files)
     files += _info_and_curve_plots(res, out, plt)
     return files
+
+
+def _size_axis(ax, sizes) -> None:
+    """A log seed-count axis ticked at the study's ``sizes`` only (plain numbers, no minor labels)."""
+    from matplotlib.ticker import NullFormatter
+
+    ax.set_xscale("log")
+    ax.set_xticks(sorted(set(int(n) for n in sizes)))
+    ax.set_xticklabels([str(int(n)) for n in sorted(set(int(n) for n in sizes))])
+    ax.xaxis.set_minor_formatter(NullFormatter())
+    ax.set_xlabel("seeds", fontsize=8)
 
 
 def _info_and_curve_plots(res, out, plt) -> list[Path]:
@@ -646,10 +656,9 @@ def _info_and_curve_plots(res, out, plt) -> list[Path]:
                 ax.errorbar(t.index, y, yerr=err, fmt=fmt,
                             color=COLOR.get(m, "C3"), mfc="none" if lab != "all" else None, capsize=3,
                             alpha=1.0 if lab == "all" else 0.6, label=f"{m} ({lab})")
-            ax.set_xscale("log")
+            _size_axis(ax, jt.n_seeds)
             ax.set_yscale("log")
             ax.set_title(f, fontsize=9)
-            ax.set_xlabel("seeds", fontsize=8)
             ax.set_ylabel("information per CPU-hour (1/h)", fontsize=8)
             if ax.get_legend_handles_labels()[0]:
                 ax.legend(fontsize=6)

@@ -857,7 +857,11 @@ def write_report(res: dict, jobs, a, files, out: Path) -> Path:
          f"{' '.join(a.argv)}` from the stores under `{Path(a.out) / 'stores'}`.", "",
          f"Settings: the paper optimum and the PB low / high of {', '.join(FACTORS)} one at a time (the others at "
          f"the optimum, the six remaining parameters at the PB centre); {a.packings} packings each "
-         f"(`--packing {a.packing}`); base preset `{a.preset_base}`.", "", "## Stores", ""]
+         f"(`--packing {a.packing}`); base preset `{a.preset_base}`. LIGGGHTS 3.8 (model `cdt-liggghts`) runs "
+         f"{' and '.join(a.liggghts_settings)} only, so its other cells read nan (not run); its piles are "
+         "measured from their final positions by the same measurement, but LIGGGHTS writes no positions "
+         "during the lift, so it has no discharge curve (outside fraction, discharge heights: nan).",
+         "", "## Stores", ""]
     have = {(int(r.n_seeds), r.model) for _, r in res["cost"].iterrows()} if len(res["cost"]) else set()
     for j in jobs:
         L.append(f"- n={j.n_seeds} {j.label}: `{j.store}`" + ("" if (j.n_seeds, j.label) in have else " (not run yet)"))

@@ -630,9 +630,10 @@ def _size_axis(ax, sizes) -> None:
     """A log seed-count axis ticked at the study's ``sizes`` only (plain numbers, no minor labels)."""
     from matplotlib.ticker import NullFormatter
 
+    ticks = sorted({int(n) for n in sizes})
     ax.set_xscale("log")
-    ax.set_xticks(sorted(set(int(n) for n in sizes)))
-    ax.set_xticklabels([str(int(n)) for n in sorted(set(int(n) for n in sizes))])
+    ax.set_xticks(ticks)
+    ax.set_xticklabels([str(n) for n in ticks])
     ax.xaxis.set_minor_formatter(NullFormatter())
     ax.set_xlabel("seeds", fontsize=8)
 

@@ -42,22 +42,36 @@ def sphere_positions(template_offsets, positions, quaternions, scales):
 
 def _lowest_free(world, com, ok, ri, bound, placed_c, placed_r, rmax):
     """Index of the lowest candidate (by COM height) among ``ok`` whose spheres ``world`` (K, k, 3) of
-    radii ``ri`` overlap no placed sphere, or None.  Candidates are tested lowest first, each against the
-    placed spheres within reach of its centre ``com`` (bounding radius ``bound`` + 2 ``rmax``) only: the
-    same choice as testing all candidates and taking the lowest free one, with far fewer distances."""
+    radii ``ri`` overlap no placed sphere (centres ``placed_c`` (n, 3), radii ``placed_r`` (n,)), or None.
+
+    All candidates at once: a k-d tree of the placed spheres in the height band the candidates reach
+    (their centres ``com`` +- bounding radius ``bound`` + 2 ``rmax``) gives the (candidate sphere, placed
+    sphere) pairs closer than the largest r_i + r_j, and those overlap when |x_i - x_j|^2 < (r_i + r_j)^2.
+    The same arithmetic and the same choice as testing the candidates one by one, lowest first, against
+    every placed sphere (an overlapping pair is always in the tree's answer)."""
+    from scipy.spatial import cKDTree
+
     order = np.nonzero(ok)[0]
     order = order[np.argsort(com[order, 2], kind="stable")]
-    reach2 = (bound + 2 * rmax) ** 2
-    for j in order:
-        d = placed_c - com[j]
-        near = (d[:, 0] ** 2 + d[:, 1] ** 2 + d[:, 2] ** 2) < reach2
-        if not near.any():
-            return int(j)
-        pc, pr = placed_c[near], placed_r[near]
-        d2 = np.sum((world[j][:, None, :] - pc[None]) ** 2, axis=-1)
-        if (d2 >= (ri[:, None] + pr[None, :]) ** 2).all():
-            return int(j)
-    return None
+    if order.size == 0:
+        return None
+    reach = bound + 2 * rmax
+    zc = com[order, 2]
+    band = np.nonzero((placed_c[:, 2] > zc.min() - reach) & (placed_c[:, 2] < zc.max() + reach))[0]
+    if band.size == 0:
+        return int(order[0])
+    pcb, prb = placed_c[band], placed_r[band]
+    k = world.shape[1]
+    pts = world[order].reshape(-1, 3)  # (K k, 3): candidate spheres, lowest candidate first
+    tree = lambda x: cKDTree(x, balanced_tree=False, compact_nodes=False)  # noqa: E731 (built once, cheaply)
+    hits = tree(pts).sparse_distance_matrix(tree(pcb), (ri.max() + prb.max()) * (1 + 1e-6), output_type="ndarray")
+    sph, mm = hits["i"].astype(np.intp), hits["j"].astype(np.intp)
+    d2 = np.sum((pts[sph] - pcb[mm]) ** 2, axis=-1)
+    overlap = ~(d2 >= (ri[sph % k] + prb[mm]) ** 2)
+    blocked = np.zeros(order.size, dtype=bool)
+    blocked[sph[overlap] // k] = True
+    free = np.nonzero(~blocked)[0]
+    return int(order[free[0]]) if free.size else None
 
 
 def generate_packing(
@@ -98,8 +112,10 @@ def generate_packing(
         raise ValueError(
             f"cylinder_radius={cylinder_radius!r} m is too small for a seed of bounding radius {bound:.3g} m"
         )
-    placed_c = np.zeros((0, 3))
-    placed_r = np.zeros(0)
+    k = len(rad)
+    placed_c = np.zeros((n_seeds * k, 3))  # the spheres of the seeds placed so far: the first n_placed rows
+    placed_r = np.zeros(n_seeds * k)
+    n_placed = 0
     pos = np.zeros((n_seeds, 3))
     quat = np.zeros((n_seeds, 4))
     level = 0.0
@@ -120,11 +136,11 @@ def generate_packing(
             world = c[:, None, :] + sub
             ok = (world[..., 2] - ri[None] >= 0).all(1)
             ok &= (np.hypot(world[..., 0], world[..., 1]) + ri[None] <= cylinder_radius).all(1)
-            j = _lowest_free(world, c, ok, ri, b_i, placed_c, placed_r, rmax)
+            j = _lowest_free(world, c, ok, ri, b_i, placed_c[:n_placed], placed_r[:n_placed], rmax)
             if j is not None:
                 pos[i], quat[i] = c[j], q[j]
-                placed_c = np.vstack([placed_c, world[j]])
-                placed_r = np.concatenate([placed_r, ri])
+                placed_c[n_placed:n_placed + k], placed_r[n_placed:n_placed + k] = world[j], ri
+                n_placed += k
                 break
             tries += 1
             if tries % 3 == 0:

@@ -90,6 +90,43 @@ def test_packing_has_no_overlaps_and_stays_inside(cone_factory):
     np.testing.assert_array_equal(pk.positions, pk2.positions)  # seeded
 
 
+def _lowest_free_one_by_one(world, com, ok, ri, bound, placed_c, placed_r, rmax):
+    """The reference: candidates one by one, lowest first, each against every placed sphere within reach."""
+    order = np.nonzero(ok)[0]
+    order = order[np.argsort(com[order, 2], kind="stable")]
+    for j in order:
+        d = placed_c - com[j]
+        near = (d[:, 0] ** 2 + d[:, 1] ** 2 + d[:, 2] ** 2) < (bound + 2 * rmax) ** 2
+        d2 = np.sum((world[j][:, None, :] - placed_c[near][None]) ** 2, axis=-1)
+        if (d2 >= (ri[:, None] + placed_r[near][None, :]) ** 2).all():
+            return int(j)
+    return None
+
+
+def test_lowest_free_candidate_is_the_one_by_one_choice():
+    """The packing's all-candidates-at-once search (k-d tree) picks the candidate the one-by-one search
+    picks, on dense random beds where most candidates overlap (and on an empty bed and no candidates)."""
+    from jaxdem.scenarios.packing import _lowest_free
+
+    rng = np.random.default_rng(5)
+    k, r, bound, rmax = 9, 0.3e-3, 1.6e-3, 0.62e-3
+    ri = np.full(k, r * 1.02)
+    picks = []
+    for trial in range(40):
+        n = int(rng.integers(0, 3000))
+        placed_c = rng.uniform(-6e-3, 6e-3, (n, 3))
+        placed_r = rng.uniform(0.25e-3, 0.6e-3, n)
+        com = rng.uniform(-6e-3, 6e-3, (64, 3))
+        world = com[:, None, :] + rng.uniform(-1.3e-3, 1.3e-3, (64, k, 3))
+        ok = rng.uniform(size=64) < 0.9
+        args = (world, com, ok, ri, bound, placed_c, placed_r, rmax)
+        picks.append(_lowest_free(*args))
+        assert picks[-1] == _lowest_free_one_by_one(*args), trial
+    assert None in picks and any(p is not None for p in picks)  # both outcomes were exercised
+    no_candidate = (world, com, np.zeros(64, bool), ri, bound, placed_c, placed_r, rmax)
+    assert _lowest_free(*no_candidate) is None
+
+
 def test_find_unstable():
     pos = np.zeros((3, 4, 3)) + 1e-3
     assert find_unstable(pos, np.ones(3), ke_max=10) == (None, None)

@@ -63,7 +63,7 @@ def _lowest_free(world, com, ok, ri, bound, placed_c, placed_r, rmax):
     pcb, prb = placed_c[band], placed_r[band]
     k = world.shape[1]
     pts = world[order].reshape(-1, 3)  # (K k, 3): candidate spheres, lowest candidate first
-    tree = lambda x: cKDTree(x, balanced_tree=False, compact_nodes=False)  # noqa: E731 (built once, cheaply)
+    tree = lambda x: cKDTree(x, balanced_tree=False, compact_nodes=False)  # noqa: E731 (queried once: cheap build)
     hits = tree(pts).sparse_distance_matrix(tree(pcb), (ri.max() + prb.max()) * (1 + 1e-6), output_type="ndarray")
     sph, mm = hits["i"].astype(np.intp), hits["j"].astype(np.intp)
     d2 = np.sum((pts[sph] - pcb[mm]) ** 2, axis=-1)

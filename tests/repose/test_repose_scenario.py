@@ -117,7 +117,10 @@ def test_lowest_free_candidate_is_the_one_by_one_choice():
         placed_c = rng.uniform(-6e-3, 6e-3, (n, 3))
         placed_r = rng.uniform(0.25e-3, 0.6e-3, n)
         com = rng.uniform(-6e-3, 6e-3, (64, 3))
-        world = com[:, None, :] + rng.uniform(-1.3e-3, 1.3e-3, (64, k, 3))
+        # the candidates' spheres lie within their bounding radius: |offset| <= bound - r_i
+        u = rng.normal(size=(64, k, 3))
+        off = u / np.linalg.norm(u, axis=-1, keepdims=True) * rng.uniform(0, bound - ri[0], (64, k, 1))
+        world = com[:, None, :] + off
         ok = rng.uniform(size=64) < 0.9
         args = (world, com, ok, ri, bound, placed_c, placed_r, rmax)
         picks.append(_lowest_free(*args))

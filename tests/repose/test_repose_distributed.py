@@ -369,6 +369,9 @@ def test_local_cluster_has_no_worker_ttl():
     assert ttl is None and "worker-ttl" not in callbacks
 
 
+# Dask's start_http_server leaves the socket of the busy port to the garbage collector (a ResourceWarning
+# raised outside the test, reported by pytest as unraisable): Dask's leak, not ours
+@pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")
 def test_close_silences_the_workers_first_and_a_busy_port_is_quiet():
     """Closing an embedded cluster first silences Dask's loggers in its worker processes (a heartbeat of a
     busy worker to the closed scheduler logged an error with a traceback, seen at the end of a study), and a

@@ -15,7 +15,6 @@ import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 import profile_step as ps  # noqa: E402
-from jaxdem.physics import contact  # noqa: E402
 from jaxdem.physics import forces as F  # noqa: E402
 from jaxdem.scenarios.lifted_cylinder import get_preset  # noqa: E402
 from jaxdem.scenarios.lifted_cylinder.build import build_scenario  # noqa: E402
@@ -38,6 +37,7 @@ bodies = sim.bodies(B)
 print("near pairs", int(np.asarray(state.nbr.n_c).max()), "verlet", int(np.asarray(state.nbr.n_pairs).max()),
       "wall", np.asarray(state.nbr.wall_n).max(-1).tolist(), flush=True)
 orig_pc = F.pair_contacts
+orig_pcr = F.pair_contacts_from_rows
 orig_seg = jax.ops.segment_sum
 
 def pc_nokernel(cfg, table, i, j, valid, ht, hr, params, dt):
@@ -48,14 +48,7 @@ def pc_nokernel(cfg, table, i, j, valid, ht, hr, params, dt):
 def pc_nogather(cfg, table, i, j, valid, ht, hr, params, dt):
     ti = jax.lax.dynamic_slice_in_dim(table, jnp.minimum(i[0], table.shape[0] - i.shape[0]), i.shape[0])
     tj = jax.lax.dynamic_slice_in_dim(table, jnp.minimum(j[0], table.shape[0] - i.shape[0]), i.shape[0])
-    ei, ej = contact.table_end(ti), contact.table_end(tj)
-    c = contact.pair_contact(ei, ej, valid)
-    models = contact.models_of(cfg)
-    p = contact.interaction(params.particle, params.particle, params.pp, models)
-    out = contact.contact_forces(cfg, models, c, p, ht, hr, dt)
-    bi, bj = ei.body.astype(jnp.int32), ej.body.astype(jnp.int32)
-    rows = jnp.concatenate([jnp.concatenate([out.f_i, out.t_i], 1), jnp.concatenate([-out.f_i, out.t_j], 1)], 0)
-    return rows, jnp.concatenate([bi, bj]), out.hist_t, out.hist_r
+    return orig_pcr(cfg, ti, tj, valid, ht, hr, params, dt)
 
 def seg_none(rows, seg, n):
     return jnp.zeros((n, rows.shape[1]), rows.dtype) + rows.sum(0)

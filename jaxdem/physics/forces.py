@@ -17,8 +17,8 @@ from . import contact
 from .integrate import angular_velocity, sphere_positions
 from .walls import wall_geometry, wall_geometry_rows
 
-__all__ = ["sphere_positions", "pair_contacts", "wall_contacts", "compute_forces", "energies", "contact_blocks",
-           "contact_block_size"]
+__all__ = ["sphere_positions", "pair_contacts", "pair_contacts_from_rows", "wall_contacts", "compute_forces",
+           "energies", "contact_blocks", "contact_block_size"]
 
 
 def _sphere_table(state, xs, bodies, params):
@@ -39,7 +39,13 @@ def pair_contacts(cfg, table, i, j, valid, hist_t, hist_r, params, dt):
     Returns rows (2K, 6) = force (N) | torque (N m) on the body of each pair end, their body indices
     (2K,), and the new histories (K, 3) (zero where the spheres do not touch).
     """
-    ei, ej = contact.table_end(table[i]), contact.table_end(table[j])
+    return pair_contacts_from_rows(cfg, table[i], table[j], valid, hist_t, hist_r, params, dt)
+
+
+def pair_contacts_from_rows(cfg, rows_i, rows_j, valid, hist_t, hist_r, params, dt):
+    """:func:`pair_contacts` of the pair ends' table rows ``rows_i``, ``rows_j`` (K, 15), already gathered
+    (``benchmarks/force_kernel_parts.py`` feeds contiguous rows to time the kernel without its gathers)."""
+    ei, ej = contact.table_end(rows_i), contact.table_end(rows_j)
     c = contact.pair_contact(ei, ej, valid)
     models = contact.models_of(cfg)
     p = contact.interaction(params.particle, params.particle, params.pp, models)

@@ -30,7 +30,9 @@ jaxdem runs ``jaxdem.scenarios.lifted_cylinder.simulate_repose(..., rolling_mode
 (one process, as fast as it uses the machine).  Both codes' final piles are measured with THIS
 project's measurement (``jaxdem.measure.pile.pile_angles``: ``repose_angle`` and ``image_repose_angle``, the
 preset's n_slices, slice_width, n_views, plate radius).  Every finished pile is stored under ``--out``
-(LIGGGHTS dump + JSON sidecar, jaxdem netCDF); a rerun resumes.
+(LIGGGHTS dump + JSON sidecar, jaxdem netCDF); a rerun resumes.  ``--rerun jaxdem`` (or ``liggghts``,
+``both``) times that code again on the same scenario: its stored piles are moved aside first, the other
+code's are reused (compare the two only when they ran at the same time of day: this VM's speed drifts).
 
 Timing (whole machine): LIGGGHTS runs ``--jobs`` (default: the number of cores) independent 1-rank
 runs at once, and (``--liggghts-mode both``) ``--mpi-piles`` piles again with ``mpirun -np <cores>``;
@@ -41,6 +43,7 @@ Usage:
     python benchmarks/lifted_cylinder_liggghts.py --json                  # the benchmark (long)
     python benchmarks/lifted_cylinder_liggghts.py --preset tiny --replicates 1 --settings default
     python benchmarks/lifted_cylinder_liggghts.py --report-only --json    # re-measure the stored piles
+    python benchmarks/lifted_cylinder_liggghts.py --rerun jaxdem --json   # jaxdem timed again, LIGGGHTS reused
 """
 from __future__ import annotations
 
@@ -312,6 +315,26 @@ def _pool(exe, scn, jobs_list, folder, jobs, ranks, tag):
     return rec
 
 
+RERUN_CHOICES = ("jaxdem", "liggghts", "both")
+
+
+def move_aside(folders, stamp=None) -> list:
+    """Rename every existing folder of ``folders`` to ``<folder>.before-<stamp>`` (default: the UTC time,
+    e.g. 20261218T1602); the stored piles stay on disk and a new run starts from an empty folder.
+    Returns the new paths."""
+    stamp = stamp or time.strftime("%Y%m%dT%H%M%S", time.gmtime())
+    moved = []
+    for f in map(Path, folders):
+        if f.exists():
+            dest = f.with_name(f"{f.name}.before-{stamp}")
+            if dest.exists():
+                raise SystemExit(f"--rerun: {dest} exists already; move it or wait a second")
+            os.replace(f, dest)
+            log(f"[rerun] {f} -> {dest}")
+            moved.append(dest)
+    return moved
+
+
 def _pools(folder: Path) -> list:
     p = folder / "pools.jsonl"
     return [json.loads(ln) for ln in p.read_text().splitlines() if ln.strip()] if p.exists() else []
@@ -362,6 +385,9 @@ def main(argv=None):
     ap.add_argument("--no-image", action="store_true", help="skip the image/silhouette angles (faster report)")
     ap.add_argument("--out", type=Path, default=DEFAULT_OUT, help=f"output folder (default {DEFAULT_OUT})")
     ap.add_argument("--report-only", action="store_true", help="run nothing: measure and report the stored piles")
+    ap.add_argument("--rerun", choices=RERUN_CHOICES, default=None,
+                    help="time this code again: its stored piles in --out are first moved aside (to "
+                         "<folder>.before-<UTC time>, never deleted); default: every stored pile is reused")
     ap.add_argument("--json", action="store_true", help="print one JSON line (last line of stdout)")
     a = ap.parse_args(argv)
 
@@ -379,6 +405,9 @@ def main(argv=None):
     out = a.out / tag
     lig_dir, mpi_dir, jax_dir = out / "liggghts", out / "liggghts_mpi", out / "jaxdem"
     out.mkdir(parents=True, exist_ok=True)
+    if a.rerun and a.jaxdem_subset is None and not a.report_only:  # the main process only, not its workers
+        folders = {"jaxdem": [jax_dir], "liggghts": [lig_dir, mpi_dir]}
+        move_aside([f for code in ("jaxdem", "liggghts") if a.rerun in (code, "both") for f in folders[code]])
     (out / "scenario.json").write_text(json.dumps(scn, indent=1))
     log(f"[scenario] {cfg.name}: {cfg.n_seeds} seeds, D = {cfg.cylinder_diameter * 1e3:.1f} mm, "
         f"dt = {scn['dt']:.4g} s, "

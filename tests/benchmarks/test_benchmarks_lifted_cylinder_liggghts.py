@@ -217,3 +217,17 @@ def test_log_parser():
     assert info["phases"]["rest"]["ke"] == pytest.approx(3.1e-16)
     assert info["steps"] == 3501 and info["loop_time_s"] == pytest.approx(35.09)
     assert (info["procs"], info["atoms"]) == (1, 2250)
+
+
+def test_rerun_moves_the_stored_piles_aside_and_never_deletes_them(tmp_path):
+    jax_dir, lig_dir = tmp_path / "jaxdem", tmp_path / "liggghts"
+    jax_dir.mkdir()
+    (jax_dir / "s0_r0.nc").write_text("a pile")
+    moved = LC.move_aside([jax_dir, lig_dir], stamp="T1")  # lig_dir does not exist: nothing to move
+    assert moved == [tmp_path / "jaxdem.before-T1"] and not jax_dir.exists()
+    assert (tmp_path / "jaxdem.before-T1" / "s0_r0.nc").read_text() == "a pile"
+    jax_dir.mkdir()
+    with pytest.raises(SystemExit, match="exists already"):
+        LC.move_aside([jax_dir], stamp="T1")
+    assert jax_dir.exists() and (tmp_path / "jaxdem.before-T1" / "s0_r0.nc").exists()
+    assert set(LC.RERUN_CHOICES) == {"jaxdem", "liggghts", "both"}

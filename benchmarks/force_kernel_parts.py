@@ -60,6 +60,11 @@ variants = {
     "no_scatter (sum)": (orig_pc, seg_none),
     "full again": (orig_pc, orig_seg),
 }
+n_spheres = int(np.shape(bodies.sphere_radius)[-1])
+block = F.contact_block_size(sim.config, int(state.nbr.i.shape[-1]))
+if n_spheres < block:  # contiguous rows of a block cannot come from a smaller table
+    print(f"no_gather skipped: a block of {block} rows is longer than the table of {n_spheres} spheres", flush=True)
+    del variants["no_gather (contiguous rows)"]
 res = {}
 for name, (pc, seg) in variants.items():
     F.pair_contacts = pc

@@ -320,7 +320,7 @@ RERUN_CHOICES = ("jaxdem", "liggghts", "both")
 
 def move_aside(folders, stamp=None) -> list:
     """Rename every existing folder of ``folders`` to ``<folder>.before-<stamp>`` (default: the UTC time,
-    e.g. 20261218T1602); the stored piles stay on disk and a new run starts from an empty folder.
+    e.g. 20261218T160200); the stored piles stay on disk and a new run starts from an empty folder.
     Returns the new paths."""
     stamp = stamp or time.strftime("%Y%m%dT%H%M%S", time.gmtime())
     moved = []

@@ -253,10 +253,11 @@ def _ascent_stage(runner: DemRunner, box: dict, eff: pd.DataFrame, chosen: list,
 
     directions = [1 if eff.loc[n, "effect"] >= 0 else -1 for n in chosen]
     pts = steepest_ascent_path([box[n] for n in chosen], N_ASCENT_STEPS, directions=directions)["natural"].values
+    plan = design_frame(pts, chosen, centre, 0)  # the whole path sets the store's one time step
     done = 0
     while done < len(pts):
         done = min(len(pts), done + per_batch)
-        ds_a = runner.run("ascent", "ascent", design_frame(pts[:done], chosen, centre, 0), replicates)
+        ds_a = runner.run("ascent", "ascent", design_frame(pts[:done], chosen, centre, 0), replicates, plan=plan)
         ya, _ = _response(ds_a)
         if np.nanmax(ya) >= observed:
             break

@@ -327,9 +327,12 @@ class DemRunner:
             have = set(ds["run"].values.tolist())
         return [i for i in ids if i not in have]
 
-    def run(self, stage: str, kind: str, design: pd.DataFrame, replicates: int) -> xr.Dataset:
+    def run(self, stage: str, kind: str, design: pd.DataFrame, replicates: int,
+            plan: pd.DataFrame | None = None) -> xr.Dataset:
         """Simulate (or load) ``design`` with ``replicates`` packings per run into ``<root>/<stage>.nc``;
-        returns the runs of the design with :data:`DENSITY` added."""
+        returns the runs of the design with :data:`DENSITY` added.  ``plan``: every run the stage will ever
+        put in this store (a stage grown a few runs at a time: the steepest ascent), so that its time step
+        is that of the whole plan and every call resumes the same store (default: ``design``)."""
         from jaxdem.campaigns.run import run_campaign
 
         self.root.mkdir(parents=True, exist_ok=True)
@@ -348,7 +351,7 @@ class DemRunner:
                           replicates=int(replicates), seed=self._seed(kind),
                           batch_size=self.campaign_batch(replicates), quiet=self.quiet,
                           options=dict(packing=self.packing, measure_image=self.measure_image),
-                          **self.campaign_kwargs, **self.config)
+                          time_step_design=plan, **self.campaign_kwargs, **self.config)
         ds = stage_observables(ds.load())
         ds.attrs.update(stage=stage, stage_kind=kind, truth_index=int(self.truth_index))
         return ds

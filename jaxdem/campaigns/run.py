@@ -25,6 +25,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Iterable
 
+import numpy as np
 import xarray as xr
 
 from ..scenarios import get_scenario
@@ -327,10 +328,21 @@ def _run_on_dask(run: "_Run", client, workers, simulate: Callable, resubmit: int
             _advance(bar, f"{n_workers} workers, runs stored {stored}, failed batches {status['batches_failed']}")
 
 
+def _time_step_values(spec, values: dict, time_step_design, defaults: dict | None) -> dict:
+    """The parameter sets that set a campaign's time step: the design's, and ``time_step_design``'s if given."""
+    if time_step_design is None:
+        return values
+    plan = load_design(time_step_design, allowed=list(spec.parameters),
+                       defaults={**spec.defaults, **(defaults or {})})
+    more = {k: plan[k].values for k in spec.parameters}
+    spec.validate(more)
+    return {k: np.concatenate([np.asarray(values[k], float), np.asarray(more[k], float)]) for k in spec.parameters}
+
+
 def run_campaign(scenario, design, store, *, engine: str = "jaxdem", preset=None, replicates: int = 1, seed: int = 0,
                  batch_size: int = 8, defaults: dict | None = None, quiet: bool = False, options: dict | None = None,
                  client=None, workers: int | None = None, engine_options: dict | None = None,
-                 **config_changes) -> xr.Dataset:
+                 time_step_design=None, **config_changes) -> xr.Dataset:
     """Run a design of a scenario on an engine in batches into a resumable netCDF store (:func:`run_batches`).
 
     Parameters
@@ -363,6 +375,11 @@ def run_campaign(scenario, design, store, *, engine: str = "jaxdem", preset=None
         ``liggghts``, ``liggghts_timeout``, ``jobs``, ``pile_dir``; default from the engine's
         ``store_options(store)``).  An engine other than jaxdem is recorded in the store's identity
         (``engine``; a store without it was written by jaxdem).
+    time_step_design : optional
+        A design (any form of ``design``) whose parameter sets also set the time step: the store's one time
+        step is the most critical of ``design`` and these.  A study that grows one store a few runs at a time
+        (the steepest ascent) passes its whole planned path here, so every call asks for the same time step
+        and the store resumes (else a later, stiffer run would change it: ``StoreMismatch``).
 
     Returns
     -------
@@ -379,7 +396,8 @@ def run_campaign(scenario, design, store, *, engine: str = "jaxdem", preset=None
     values = {k: ds_design[k].values for k in spec.parameters}
     spec.validate(values)
     # one time step for the whole design (its most critical parameter set): the same program for every batch
-    dt = spec.time_step(cfg, values) if spec.time_step is not None else None
+    dt = spec.time_step(cfg, _time_step_values(spec, values, time_step_design, defaults)) \
+        if spec.time_step is not None else None
     settings = spec.campaign_settings(cfg, replicates=replicates, seed=seed, dt=dt, options=options)
     config = settings.config if eng.name == "jaxdem" else {**settings.config, "engine": eng.name}
 

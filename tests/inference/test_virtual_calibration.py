@@ -158,7 +158,8 @@ def test_quick_chain_writes_every_stage(quick_run):
     for p in (t / "dem").glob("*.nc"):
         with xr.open_dataset(p) as d:
             piles[p.stem] = d.sizes["run"] * d.sizes["replicate"]
-    classical = sum(piles[k] for k in ("pb", "ascent", "bbd", "verify"))
+    classical = sum(v for k, v in piles.items()
+                    if k in ("pb", "ascent", "bbd", "verify") or k.startswith("bbd_retry"))  # retries included
     bayes = sum(v for k, v in piles.items() if k.startswith(("bayes_", "ppc_")))  # retries included
     assert int(s.dem_runs[m["classical"]]) == classical
     assert int(s.dem_runs[m["bayes_angle"]]) == bayes

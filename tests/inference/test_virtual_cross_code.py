@@ -227,7 +227,7 @@ def test_classical_retries_unmeasurable_bbd_runs(tmp_path):
     calls = []
 
     class Fake(L.DemRunner):
-        def run(self, stage, kind, design, replicates):
+        def run(self, stage, kind, design, replicates, plan=None):
             calls.append((stage, kind, self.packing, design["run"].tolist()))
             v = np.full((len(design), replicates), 30.0)
             return xr.Dataset({L.ANGLE: (("run", "replicate"), v),

@@ -8,6 +8,8 @@ cylinder is.  A real scenario would live in ``jaxdem/scenarios/<name>.py`` with 
 """
 from __future__ import annotations
 
+import dataclasses
+import json
 import math
 from dataclasses import dataclass
 
@@ -122,3 +124,30 @@ def test_cli_looks_the_scenario_up_in_the_registry(capsys):
     assert main(["simulate", "--scenario", "nope", "--quiet"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "--scenario 'nope' is not known; known: lifted_cylinder" in err[0], err
+
+
+def _drop_time_step(cfg, params) -> float:
+    """A toy critical step: heavier spheres get a longer step, so the lightest set is the most critical."""
+    return float(2e-6 * np.sqrt(np.min(params["density"]) / 1000.0))
+
+
+def test_time_step_design_keeps_one_time_step_while_a_store_grows(monkeypatch, tmp_path):
+    """A store grown a few runs at a time (the steepest ascent) resumes when the whole plan sets its time step;
+    without the plan, a later run that changes the critical step makes the store refuse to resume."""
+    from jaxdem.campaigns.store import StoreMismatch
+
+    monkeypatch.setitem(REGISTRY, "drop", dataclasses.replace(DROP, time_step=_drop_time_step))
+    plan = {"restitution_pw": [0.5, 0.5, 0.5], "density": [1100.0, 1000.0, 800.0]}
+    first = {k: v[:1] for k, v in plan.items()}
+    store = tmp_path / "grown.nc"
+    a = run_campaign("drop", first, store, batch_size=1, quiet=True, time_step_design=plan)
+    b = run_campaign("drop", plan, store, batch_size=1, quiet=True, time_step_design=plan)
+    assert b.sizes["run"] == 3
+    np.testing.assert_array_equal(b["kinetic_energy"].values[:1], a["kinetic_energy"].values)
+    dt = json.loads(b.attrs["campaign_config"])["dt"]
+    assert dt == pytest.approx(_drop_time_step(None, {"density": np.array(plan["density"])}))
+    # the old behaviour: the first call's dt comes from its own runs only, and the grown design asks for another
+    other = tmp_path / "no_plan.nc"
+    run_campaign("drop", first, other, batch_size=1, quiet=True)
+    with pytest.raises(StoreMismatch, match="dt"):
+        run_campaign("drop", plan, other, batch_size=1, quiet=True)

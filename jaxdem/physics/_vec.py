@@ -14,6 +14,18 @@ def dot3(a, b):
     return a[..., 0] * b[..., 0] + a[..., 1] * b[..., 1] + a[..., 2] * b[..., 2]
 
 
+def cross3(a, b, xp=jnp):
+    """a x b over the trailing length-3 axis: (..., 3), (..., 3) -> (..., 3), as stacked components.
+
+    ``jnp.cross`` lowers to slices and concatenations that XLA's CPU backend kept in a fusion of
+    their own in the contact kernel (83 of ~196 us per block of 256 pairs in a trace of ``medium``);
+    the stacked components fuse with the surrounding arithmetic (``compute_forces`` -12 %, measured
+    with ``benchmarks/force_kernel_parts.py``)."""
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    return xp.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
+
+
 def norm3(a):
     """|a| over the trailing length-3 axis: (..., 3) -> (...)."""
     return jnp.sqrt(dot3(a, a))

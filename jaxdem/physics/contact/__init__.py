@@ -21,7 +21,7 @@ from typing import NamedTuple
 
 import jax.numpy as jnp
 
-from .._vec import dot3
+from .._vec import cross3, dot3
 from ..materials import damping_beta, effective_shear_modulus, effective_youngs_modulus
 from . import normal, rolling, tangential
 from .normal import NORMAL_REGISTRY, NormalForce
@@ -150,7 +150,7 @@ def table_end(rows) -> End:
 
 def _point_velocity(e: End, arm):
     """Velocity (m/s) of body ``e`` at the point ``arm`` from its COM."""
-    return e.v + jnp.cross(e.w, arm)
+    return e.v + cross3(e.w, arm)
 
 
 def _kinematics(n, delta, touch, v_rel, r_eff, m_eff, arm_i, arm_j, w_i, w_j) -> Contact:
@@ -200,6 +200,6 @@ def contact_forces(cfg, models: Models, c: Contact, p: Interaction, hist_t, hist
     tr_i, tr_j, hr = models.rolling.torque(c, p, nf, hist_r, dt, cfg.rolling_omega_reg)
     m1 = c.touch[..., None]
     f_i = jnp.where(m1, -nf.total[..., None] * c.n + ft, 0.0)
-    t_i = jnp.where(m1, jnp.cross(c.arm_i, f_i) + tr_i, 0.0)
-    t_j = None if c.arm_j is None else jnp.where(m1, jnp.cross(c.arm_j, -f_i) + tr_j, 0.0)
+    t_i = jnp.where(m1, cross3(c.arm_i, f_i) + tr_i, 0.0)
+    t_j = None if c.arm_j is None else jnp.where(m1, cross3(c.arm_j, -f_i) + tr_j, 0.0)
     return ContactForces(f_i, t_i, t_j, jnp.where(m1, ht, 0.0), jnp.where(m1, hr, 0.0))

@@ -4,7 +4,10 @@ Full mode (default): the whole scenario (packing, compile, settle, lift, rest, m
 of parameter sets, run as ``P x B`` = P processes at once, each simulating a batch of B runs (so
 ``1x8`` is one process with a batch of 8 using the machine as XLA likes, ``2x4`` two processes of 4,
 each pinned to its share of the cores with a single-threaded XLA; ``2x4/1``: the same, each process
-simulating its 4 runs one pile at a time, ``copies_per_program=1``).  Per-angle wall time = wall time
+simulating its 4 runs one pile at a time, ``copies_per_program=1``; ``2x4/all``: its 4 runs as one vmapped
+program, ``copies_per_program=None``; ``2x4`` without a suffix: the library's default, ``"auto"``, which is
+one pile at a time on a CPU since 2026-12-18 night and the whole batch on an accelerator; before that, a
+plain ``PxB`` was the vmapped batch, so older results labelled ``2x2`` are today's ``2x2/all``).  Per-angle wall time = wall time
 until the last process finished / angles.  Every mode is repeated ``--repeats`` times in this one
 invocation, alternating, and the median is reported.  The runs are the same in every mode: friction_pp
 from 0.30 to 0.60 over the batch, the rest at the defaults, one packing per run (``per_run``), so the
@@ -41,7 +44,7 @@ def _single_thread_env(cores):
     return env
 
 
-def child(preset: str, runs: list[int], batch_total: int, out: str, copies: int | None = None):
+def child(preset: str, runs: list[int], batch_total: int, out: str, copies: str | None = None):
     """One process: simulate the runs ``runs`` (of a batch of ``batch_total``; ``copies`` piles per program)
     and write timings."""
     cores = os.environ.get("JAXDEM_BENCH_CORES")
@@ -56,18 +59,27 @@ def child(preset: str, runs: list[int], batch_total: int, out: str, copies: int 
     mu = np.linspace(0.3, 0.6, batch_total)[runs]
     t1 = time.perf_counter()
     ds = simulate_repose({"friction_pp": mu}, preset=preset, run_ids=np.asarray(runs), packing="per_run",
-                         progress=False, copies_per_program=copies)
+                         progress=False, copies_per_program=_copies_argument(copies))
     t2 = time.perf_counter()
     res = {"runs": runs, "import_s": t1 - t0, "simulate_repose_s": t2 - t1,
            "sphere_steps": int(ds.attrs["sphere_steps"]),
            "simulated_time_s": float(ds["simulated_time"].max()), "dt": float(ds.attrs["dt"]),
            "repose_angle": ds["repose_angle"].values.ravel().tolist(),
            "repose_angle_image": ds["repose_angle_image"].values.ravel().tolist(),
-           "at_rest": ds["at_rest"].values.ravel().tolist()}
+           "at_rest": ds["at_rest"].values.ravel().tolist(),
+           "copies_per_program": int(ds.attrs.get("copies_per_program", len(runs)))}
     Path(out).write_text(json.dumps(res))
 
 
-def run_mode(preset: str, n_proc: int, batch_total: int, cache: str, copies: int | None = None) -> dict:
+def _copies_argument(copies: str | None):
+    """``simulate_repose``'s ``copies_per_program`` for a mode's suffix: none -> the default ``"auto"``,
+    ``all`` -> None (the whole batch in one program), K -> K."""
+    if copies is None:
+        return "auto"
+    return None if copies == "all" else int(copies)
+
+
+def run_mode(preset: str, n_proc: int, batch_total: int, cache: str, copies: str | None = None) -> dict:
     """All ``batch_total`` runs split over ``n_proc`` concurrent processes (``copies`` piles per program);
     wall time to the last one."""
     runs = np.array_split(np.arange(batch_total), n_proc)
@@ -94,7 +106,8 @@ def run_mode(preset: str, n_proc: int, batch_total: int, cache: str, copies: int
             "process_seconds": [round(p["import_s"] + p["simulate_repose_s"], 1) for p in parts],
             "simulated_time_s": [p["simulated_time_s"] for p in parts], "repose_angle": angles,
             "repose_angle_image": [a for part in parts for a in part["repose_angle_image"]],
-            "at_rest": [a for part in parts for a in part["at_rest"]]}
+            "at_rest": [a for part in parts for a in part["at_rest"]],
+            "copies_per_program": [p["copies_per_program"] for p in parts]}
 
 
 def window_benchmark(preset: str, batch: int, window: float, total_time: float | None):
@@ -157,7 +170,7 @@ def main(argv=None):
     ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--runs", default="", help=argparse.SUPPRESS)
     ap.add_argument("--child-out", default="", help=argparse.SUPPRESS)
-    ap.add_argument("--copies", type=int, default=None, help=argparse.SUPPRESS)
+    ap.add_argument("--copies", default=None, help=argparse.SUPPRESS)
     a = ap.parse_args(argv)
     if a.child:
         return child(a.preset, [int(r) for r in a.runs.split(",")], a.batch, a.child_out, a.copies)
@@ -174,10 +187,10 @@ def main(argv=None):
         try:
             pb, _, k = m.lower().partition("/")
             p, b = (int(v) for v in pb.split("x"))
-            k = int(k) if k else None
+            k = (k if k == "all" else str(int(k))) if k else None
         except ValueError:
-            raise SystemExit(f"mode {m!r} is not PxB or PxB/K (e.g. 2x4, 2x4/1)") from None
-        if p * b != a.batch or p < 1 or (k is not None and k < 1):
+            raise SystemExit(f"mode {m!r} is not PxB, PxB/K or PxB/all (e.g. 2x4, 2x4/1, 2x4/all)") from None
+        if p * b != a.batch or p < 1 or (k not in (None, "all") and int(k) < 1):
             raise SystemExit(f"mode {m!r}: P x B must equal --batch={a.batch} and K >= 1")
         modes.append((p, k))
     if a.compile_cache == "warm":

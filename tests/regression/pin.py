@@ -40,7 +40,8 @@ def compute() -> dict:
     from jaxdem.scenarios.lifted_cylinder import simulate_repose
 
     ds = simulate_repose({k: np.array(v) for k, v in PARAMS.items()}, preset="tiny", replicates=2, seed=0,
-                         progress=False, packing="per_run", store_positions=True)
+                         progress=False, packing="per_run", store_positions=True,
+                         copies_per_program=None)  # the vmapped batch, as pinned before "auto" was the default
     out = {k: np.asarray(ds[k].values, dtype=float) for k in ANGLES}
     out["final_sphere_position"] = np.asarray(ds["final_sphere_position"].values)
     return out

@@ -62,6 +62,23 @@ def test_bad_copies_per_program():
         simulate_repose({}, preset="tiny", replicates=2, copies_per_program=0, progress=False)
     with pytest.raises(ValueError, match="return_state"):
         simulate_repose({}, preset="tiny", replicates=2, copies_per_program=1, return_state=True, progress=False)
+    with pytest.raises(ValueError, match="'auto'"):
+        simulate_repose({}, preset="tiny", replicates=2, copies_per_program="fast", progress=False)
+
+
+def test_auto_copies_per_program_is_one_pile_at_a_time_on_a_cpu(monkeypatch):
+    """The default ``"auto"``: one copy per program where JAX runs on the CPU, the whole batch on an accelerator
+    or with ``return_state``; explicit values as given."""
+    import jax
+
+    from jaxdem.scenarios.lifted_cylinder.run import resolve_copies_per_program
+
+    assert resolve_copies_per_program(3) == 3 and resolve_copies_per_program(None) is None
+    monkeypatch.setattr(jax, "default_backend", lambda: "cpu")
+    assert resolve_copies_per_program("auto") == 1
+    assert resolve_copies_per_program("auto", return_state=True) is None
+    monkeypatch.setattr(jax, "default_backend", lambda: "gpu")
+    assert resolve_copies_per_program("auto") is None
 
 
 @pytest.mark.parametrize("argv, msg", [(["--copies-per-program", "0"], "allowed >= 1"),

@@ -83,7 +83,10 @@ def test_base_radius_of_a_cone(cone_factory):
 def tiny_run():
     cfg = get_preset("tiny")
     params = {"friction_pp": np.array([0.3, 0.6])}
-    ds = simulate_repose(params, preset=cfg, replicates=1, seed=4, progress=False, packing="per_run")
+    # one vmapped batch (its lift runs until the rim clears the batch's highest fill: the checks below say so);
+    # groups of copies are tests/repose/test_repose_groups.py's
+    ds = simulate_repose(params, preset=cfg, replicates=1, seed=4, progress=False, packing="per_run",
+                         copies_per_program=None)
     return cfg, params, ds
 
 

@@ -29,7 +29,7 @@ def simulate_repose(
     return_state: bool = False,
     packing: str = "shared",
     store_positions: bool = True,
-    copies_per_program: int | None = None,
+    copies_per_program: int | str | None = "auto",
     **config_changes,
 ):
     """Run the lifted-cylinder test for a batch of parameter sets and replicates; return a Dataset.
@@ -46,10 +46,11 @@ def simulate_repose(
     ``progress``: True for a tqdm bar of simulated time, a callable for status text, False for quiet.
     ``copies_per_program``: simulate at most this many copies (run x replicate) together, one group after
     another in this process (:func:`simulate_in_groups`; None: the whole batch at once, one vmapped
-    program). On a CPU one copy at a time is faster: a vmapped batch steps every copy at the largest
-    trip counts of the batch, rebuilds every copy's list when one copy needs it and runs until the last
-    copy is at rest. The packings, parameters and time step are those of the whole batch, so only the
-    round-off differs (the piles are the same physics, not the same bits).
+    program; ``"auto"``, the default: :func:`resolve_copies_per_program`, one copy at a time on a CPU and
+    the whole batch on an accelerator). On a CPU one copy at a time is faster: a vmapped batch steps every
+    copy at the largest trip counts of the batch, rebuilds every copy's list when one copy needs it and runs
+    until the last copy is at rest. The packings, parameters and time step are those of the whole batch, so
+    only the round-off differs (the piles are the same physics, not the same bits).
 
     Three steps: :func:`build_scenario` (packings, walls, parameters, compiled simulation),
     :func:`~jaxdem.scenarios.base.run_protocol` of :func:`phase_protocol` (settle, lift, rest) and the
@@ -71,9 +72,11 @@ def simulate_repose(
     """
     t_wall0, t_cpu0 = time.perf_counter(), time.process_time()
     cfg = resolve_config(preset, **config_changes)
+    copies_per_program = resolve_copies_per_program(copies_per_program, return_state)
     if copies_per_program is not None:
         if int(copies_per_program) < 1:
-            raise ValueError(f"copies_per_program={copies_per_program!r} is out of range: allowed >= 1 or None")
+            raise ValueError(f"copies_per_program={copies_per_program!r} is out of range: allowed >= 1, None or "
+                             "'auto'")
         n_copies = len(next(iter(validate_parameters(params or {}).values()))) * int(replicates)
         if int(copies_per_program) < n_copies:
             if return_state:
@@ -92,6 +95,21 @@ def simulate_repose(
     if return_state:
         return ds, (scn.sim, state, scn.params)
     return ds
+
+
+def resolve_copies_per_program(copies_per_program, return_state: bool = False):
+    """The copies per program that ``copies_per_program`` of :func:`simulate_repose` means: an int >= 1 or None
+    as given; ``"auto"``: 1 where JAX runs on the CPU (a vmapped batch costs ~1.2-1.4x per pile there at
+    1000-2000 seeds and pays nothing at 250, docs/jaxdem.md), None (the whole batch, one vmapped program) on an
+    accelerator or with ``return_state`` (which needs the batch in one program). Anything else: ValueError."""
+    if isinstance(copies_per_program, str):
+        if copies_per_program != "auto":
+            raise ValueError(f"copies_per_program={copies_per_program!r} is out of range: allowed >= 1, None or "
+                             "'auto'")
+        import jax
+
+        return None if return_state or jax.default_backend() != "cpu" else 1
+    return copies_per_program
 
 
 #: per-run variables of a batch that add up over its groups; the other per-run variables that are not
@@ -123,7 +141,7 @@ def simulate_in_groups(params, cfg: ReposeConfig, size: int, *, replicates: int,
     for r, idx in copy_groups(n_runs, int(replicates), size):
         ds = simulate_repose({k: v[idx] for k, v in p.items()}, preset=cfg, replicates=1, seed=seed + r, dt=dt,
                              run_ids=ids[idx], progress=progress, measure_image=measure_image, packing=packing,
-                             store_positions=store_positions)
+                             store_positions=store_positions, copies_per_program=None)
         parts.setdefault(r, []).append(ds.assign_coords(replicate=[r]))
     by_rep = [xr.concat(g, dim="run", data_vars="minimal", coords="minimal", join="outer", combine_attrs="override")
               for _, g in sorted(parts.items())]

@@ -5,9 +5,10 @@ of parameter sets, run as ``P x B`` = P processes at once, each simulating a bat
 ``1x8`` is one process with a batch of 8 using the machine as XLA likes, ``2x4`` two processes of 4,
 each pinned to its share of the cores with a single-threaded XLA; ``2x4/1``: the same, each process
 simulating its 4 runs one pile at a time, ``copies_per_program=1``; ``2x4/all``: its 4 runs as one vmapped
-program, ``copies_per_program=None``; ``2x4`` without a suffix: the library's default, ``"auto"``, which is
-one pile at a time on a CPU since 2026-12-18 night and the whole batch on an accelerator; before that, a
-plain ``PxB`` was the vmapped batch, so older results labelled ``2x2`` are today's ``2x2/all``).  Per-angle wall time = wall time
+program, ``copies_per_program=None``; ``2x4`` without a suffix: the library's default, ``"auto"``, which
+since 2026-12-18 night is one pile at a time on a CPU for piles of >= 1000 seeds (``medium``, ``paper``) and
+the whole batch otherwise; before that, a plain ``PxB`` was always the vmapped batch, so older ``medium``
+results labelled ``2x2`` are today's ``2x2/all``).  Per-angle wall time = wall time
 until the last process finished / angles.  Every mode is repeated ``--repeats`` times in this one
 invocation, alternating, and the median is reported.  The runs are the same in every mode: friction_pp
 from 0.30 to 0.60 over the batch, the rest at the defaults, one packing per run (``per_run``), so the

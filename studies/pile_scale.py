@@ -241,8 +241,7 @@ def run_stores(jobs, a) -> None:
             j.store.parent.mkdir(parents=True, exist_ok=True)
             design = design_frame(settings(j.settings))
             eng = {} if j.engine == "jaxdem" else {"engine": j.engine}
-            layout = {"copies_per_program": a.copies_per_program} if j.engine == "jaxdem" and a.copies_per_program \
-                else {}
+            layout = {"copies_per_program": a.copies_per_program or None} if j.engine == "jaxdem" else {}
             t0, c0 = time.perf_counter(), time.process_time()
             print(f"[{_dt.datetime.now():%H:%M:%S}] n={j.n_seeds} {j.label}: {len(design)} settings x {a.packings} "
                   f"packings -> {j.store}", flush=True)

@@ -74,8 +74,8 @@ def register(subparsers):
     p.add_argument("--batch-size", type=int, default=8, metavar="K", help="runs simulated together (default 8)")
     p.add_argument("--copies-per-program", type=int, default=None, metavar="K",
                    help="jaxdem: simulate at most K piles (run x replicate) together, one group after another "
-                        "(default: 1 where JAX runs on the CPU, the fastest there; the whole batch in one vmapped "
-                        "program on an accelerator)")
+                        "(default: 1 on a CPU for piles of >= 1000 seeds, the fastest there; else the whole batch "
+                        "in one vmapped program)")
     p.add_argument("--no-image", action="store_true", help="skip the image-based angle (rendered silhouettes)")
     p.add_argument("--out", default=None, metavar="FILE.nc", help="netCDF store (resumable campaign)")
     p.add_argument("--json", action="store_true", help="print one JSON object")

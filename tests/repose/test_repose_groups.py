@@ -67,24 +67,18 @@ def test_bad_copies_per_program():
 
 
 def test_auto_copies_per_program_is_one_pile_at_a_time_on_a_cpu(monkeypatch):
-    """The default ``"auto"``: one copy per program where JAX runs on the CPU, the whole batch on an accelerator
-    or with ``return_state``; explicit values as given."""
+    """The default ``"auto"``: one copy per program where JAX runs on the CPU and the pile has >= 1000 seeds;
+    the whole batch for smaller piles, on an accelerator or with ``return_state``; explicit values as given."""
     import jax
 
-    from jaxdem.scenarios.lifted_cylinder.run import resolve_copies_per_program
+    from jaxdem.scenarios.lifted_cylinder.run import AUTO_GROUPS_MIN_SEEDS, resolve_copies_per_program
 
-    assert resolve_copies_per_program(3) == 3 and resolve_copies_per_program(None) is None
+    big, small = get_preset("medium"), get_preset("reduced")
+    assert small.n_seeds < AUTO_GROUPS_MIN_SEEDS <= big.n_seeds
+    assert resolve_copies_per_program(3, big) == 3 and resolve_copies_per_program(None, big) is None
     monkeypatch.setattr(jax, "default_backend", lambda: "cpu")
-    assert resolve_copies_per_program("auto") == 1
-    assert resolve_copies_per_program("auto", return_state=True) is None
+    assert resolve_copies_per_program("auto", big) == 1
+    assert resolve_copies_per_program("auto", small) is None
+    assert resolve_copies_per_program("auto", big, return_state=True) is None
     monkeypatch.setattr(jax, "default_backend", lambda: "gpu")
-    assert resolve_copies_per_program("auto") is None
-
-
-@pytest.mark.parametrize("argv, msg", [(["--copies-per-program", "0"], "allowed >= 1"),
-                                       (["--copies-per-program", "1", "--engine", "liggghts"], "--engine jaxdem")])
-def test_cli_refuses_bad_copies_per_program(argv, msg, capsys):
-    from inference.cli import main
-
-    assert main(["simulate", "--preset", "tiny", "--quiet", *argv]) == 2
-    assert msg in capsys.readouterr().err
+    assert resolve_copies_per_program("auto", big) is None

@@ -46,8 +46,8 @@ def simulate_repose(
     ``progress``: True for a tqdm bar of simulated time, a callable for status text, False for quiet.
     ``copies_per_program``: simulate at most this many copies (run x replicate) together, one group after
     another in this process (:func:`simulate_in_groups`; None: the whole batch at once, one vmapped
-    program; ``"auto"``, the default: :func:`resolve_copies_per_program`, one copy at a time on a CPU and
-    the whole batch on an accelerator). On a CPU one copy at a time is faster: a vmapped batch steps every
+    program; ``"auto"``, the default: :func:`resolve_copies_per_program`, one copy at a time on a CPU for piles
+    of 1000 seeds or more, else the whole batch). On a CPU one copy at a time is faster at 1000-2000 seeds: a vmapped batch steps every
     copy at the largest trip counts of the batch, rebuilds every copy's list when one copy needs it and runs
     until the last copy is at rest. The packings, parameters and time step are those of the whole batch, so
     only the round-off differs (the piles are the same physics, not the same bits).
@@ -72,7 +72,7 @@ def simulate_repose(
     """
     t_wall0, t_cpu0 = time.perf_counter(), time.process_time()
     cfg = resolve_config(preset, **config_changes)
-    copies_per_program = resolve_copies_per_program(copies_per_program, return_state)
+    copies_per_program = resolve_copies_per_program(copies_per_program, cfg, return_state)
     if copies_per_program is not None:
         if int(copies_per_program) < 1:
             raise ValueError(f"copies_per_program={copies_per_program!r} is out of range: allowed >= 1, None or "
@@ -97,18 +97,25 @@ def simulate_repose(
     return ds
 
 
-def resolve_copies_per_program(copies_per_program, return_state: bool = False):
-    """The copies per program that ``copies_per_program`` of :func:`simulate_repose` means: an int >= 1 or None
-    as given; ``"auto"``: 1 where JAX runs on the CPU (a vmapped batch costs ~1.2-1.4x per pile there at
-    1000-2000 seeds and pays nothing at 250, docs/jaxdem.md), None (the whole batch, one vmapped program) on an
-    accelerator or with ``return_state`` (which needs the batch in one program). Anything else: ValueError."""
+#: the smallest pile (seeds) that ``copies_per_program="auto"`` simulates one copy at a time on a CPU: measured
+#: one pile per program against the vmapped batch, idle machine, two pinned processes: 1.23x faster at 2000 seeds,
+#: 1.38x at 1000, but 1.17x SLOWER at 250 (docs/jaxdem.md, "One pile per program on a CPU")
+AUTO_GROUPS_MIN_SEEDS = 1000
+
+
+def resolve_copies_per_program(copies_per_program, cfg: ReposeConfig, return_state: bool = False):
+    """The copies per program that ``copies_per_program`` of :func:`simulate_repose` means for ``cfg``: an int
+    >= 1 or None as given; ``"auto"``: 1 where JAX runs on the CPU and the pile has at least
+    :data:`AUTO_GROUPS_MIN_SEEDS` seeds, else None (the whole batch, one vmapped program: on an accelerator,
+    for smaller piles, and with ``return_state``, which needs the batch in one program). Else ValueError."""
     if isinstance(copies_per_program, str):
         if copies_per_program != "auto":
             raise ValueError(f"copies_per_program={copies_per_program!r} is out of range: allowed >= 1, None or "
                              "'auto'")
         import jax
 
-        return None if return_state or jax.default_backend() != "cpu" else 1
+        cpu_layout = jax.default_backend() == "cpu" and cfg.n_seeds >= AUTO_GROUPS_MIN_SEEDS
+        return 1 if cpu_layout and not return_state else None
     return copies_per_program
 
 

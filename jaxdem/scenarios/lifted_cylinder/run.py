@@ -49,8 +49,9 @@ def simulate_repose(
     program; ``"auto"``, the default: :func:`resolve_copies_per_program`, one copy at a time on a CPU for piles
     of 1000 seeds or more, else the whole batch). On a CPU one copy at a time is faster at 1000-2000 seeds:
     a vmapped batch steps every copy at the largest trip counts of the batch, rebuilds every copy's list when
-    one copy needs it and runs until the last copy is at rest (at 250 seeds the batch is the faster). The packings, parameters and time step are those of the whole batch, so
-    only the round-off differs (the piles are the same physics, not the same bits).
+    one copy needs it and runs until the last copy is at rest (at 250 seeds the batch is the faster). The
+    packings, parameters and time step are those of the whole batch, so only the round-off differs (the piles
+    are the same physics, not the same bits).
 
     Three steps: :func:`build_scenario` (packings, walls, parameters, compiled simulation),
     :func:`~jaxdem.scenarios.base.run_protocol` of :func:`phase_protocol` (settle, lift, rest) and the

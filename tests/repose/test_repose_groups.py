@@ -82,3 +82,12 @@ def test_auto_copies_per_program_is_one_pile_at_a_time_on_a_cpu(monkeypatch):
     assert resolve_copies_per_program("auto", big, return_state=True) is None
     monkeypatch.setattr(jax, "default_backend", lambda: "gpu")
     assert resolve_copies_per_program("auto", big) is None
+
+
+@pytest.mark.parametrize("argv, msg", [(["--copies-per-program", "0"], "allowed >= 1"),
+                                       (["--copies-per-program", "1", "--engine", "liggghts"], "--engine jaxdem")])
+def test_cli_refuses_bad_copies_per_program(argv, msg, capsys):
+    from inference.cli import main
+
+    assert main(["simulate", "--preset", "tiny", "--quiet", *argv]) == 2
+    assert msg in capsys.readouterr().err

@@ -99,8 +99,9 @@ def simulate_repose(
 
 
 #: the smallest pile (seeds) that ``copies_per_program="auto"`` simulates one copy at a time on a CPU: measured
-#: one pile per program against the vmapped batch, idle machine, two pinned processes: 1.23x faster at 2000 seeds,
-#: 1.38x at 1000, but 1.17x SLOWER at 250 (docs/jaxdem.md, "One pile per program on a CPU")
+#: one pile per program against the vmapped batch, idle machine, two pinned processes: 1.05x faster at 2000 seeds
+#: (1.23x with the code of 2026-12-18 midday), 1.38x at 1000, but 1.17x SLOWER at 250 (docs/jaxdem.md, "One pile
+#: per program on a CPU")
 AUTO_GROUPS_MIN_SEEDS = 1000
 
 

@@ -257,7 +257,7 @@ def _ascent_stage(runner: DemRunner, box: dict, eff: pd.DataFrame, chosen: list,
     done = 0
     while done < len(pts):
         done = min(len(pts), done + per_batch)
-        ds_a = runner.run("ascent", "ascent", design_frame(pts[:done], chosen, centre, 0), replicates, plan=plan)
+        ds_a = runner.run("ascent", "ascent", plan.iloc[:done], replicates, plan=plan)
         ya, _ = _response(ds_a)
         if np.nanmax(ya) >= observed:
             break

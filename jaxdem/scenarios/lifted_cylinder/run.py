@@ -75,9 +75,6 @@ def simulate_repose(
     cfg = resolve_config(preset, **config_changes)
     copies_per_program = resolve_copies_per_program(copies_per_program, cfg, return_state)
     if copies_per_program is not None:
-        if int(copies_per_program) < 1:
-            raise ValueError(f"copies_per_program={copies_per_program!r} is out of range: allowed >= 1, None or "
-                             "'auto'")
         n_copies = len(next(iter(validate_parameters(params or {}).values()))) * int(replicates)
         if int(copies_per_program) < n_copies:
             if return_state:
@@ -110,14 +107,13 @@ def resolve_copies_per_program(copies_per_program, cfg: ReposeConfig, return_sta
     >= 1 or None as given; ``"auto"``: 1 where JAX runs on the CPU and the pile has at least
     :data:`AUTO_GROUPS_MIN_SEEDS` seeds, else None (the whole batch, one vmapped program: on an accelerator,
     for smaller piles, and with ``return_state``, which needs the batch in one program). Else ValueError."""
-    if isinstance(copies_per_program, str):
-        if copies_per_program != "auto":
-            raise ValueError(f"copies_per_program={copies_per_program!r} is out of range: allowed >= 1, None or "
-                             "'auto'")
+    if copies_per_program == "auto":
         import jax
 
         cpu_layout = jax.default_backend() == "cpu" and cfg.n_seeds >= AUTO_GROUPS_MIN_SEEDS
         return 1 if cpu_layout and not return_state else None
+    if copies_per_program is not None and (isinstance(copies_per_program, str) or int(copies_per_program) < 1):
+        raise ValueError(f"copies_per_program={copies_per_program!r} is out of range: allowed >= 1, None or 'auto'")
     return copies_per_program
 
 

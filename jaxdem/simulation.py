@@ -13,6 +13,7 @@ compiled programs. The physics it runs is :mod:`jaxdem.physics` (the step: :mod:
 from __future__ import annotations
 
 import dataclasses
+import os
 from typing import Callable
 
 import jax
@@ -25,6 +26,7 @@ from .physics.contact import NORMAL_REGISTRY, ROLLING_REGISTRY, TANGENTIAL_REGIS
 from .physics.forces import energies
 from .physics.integrate import angular_velocity, quat_to_matrix, sphere_positions
 from .physics.materials import ContactPair, Material, rayleigh_time_step
+from .physics.native import FORCE_KERNEL_ENV, FORCE_KERNELS, resolve_force_kernel
 from .physics.neighbors import (BODY_SKIN_MARGIN, NeighborList, body_radii, count_pairs_numpy, grid_for_box,
                                 max_cell_numpy, uniform_clumps)
 from .physics.state import Bodies, State
@@ -77,6 +79,9 @@ class Config:
     the bodies' bounding spheres, then the sphere pairs inside the body pairs; every body the same
     number of contiguous spheres; the same list, cheaper for clumps): with 'bodies' the grid,
     cell_size and max_per_cell are those of the bodies and body_pair_capacity bounds the body pairs.
+    force_kernel: the sphere-sphere contact kernel, :data:`~jaxdem.physics.native.FORCE_KERNELS`: 'xla' (the JAX
+    pipeline, every backend), 'native' (the same pipeline as one C++ loop on the CPU, built on first use,
+    :mod:`jaxdem.physics.native`) or 'auto' (native where it can run; ``Simulation.create`` resolves it).
     """
 
     dt: float
@@ -98,6 +103,7 @@ class Config:
     tangential_model: str = "mindlin"
     broad_phase: str = "spheres"
     body_pair_capacity: int = 0
+    force_kernel: str = "xla"
 
     def __post_init__(self):
         for aspect, registry in (("normal", NORMAL_REGISTRY), ("tangential", TANGENTIAL_REGISTRY),
@@ -115,6 +121,8 @@ class Config:
             raise ValueError(f"contact_skin={self.contact_skin!r} is out of range: allowed [0, skin={self.skin!r}] m")
         if self.contact_block < 1:
             raise ValueError(f"contact_block={self.contact_block!r} is out of range: allowed >= 1")
+        if self.force_kernel not in FORCE_KERNELS:
+            raise ValueError(f"force_kernel={self.force_kernel!r} is not one of {FORCE_KERNELS}")
         if self.broad_phase not in BROAD_PHASES:
             raise ValueError(f"broad_phase={self.broad_phase!r} is not one of {BROAD_PHASES}")
         if self.max_per_cell < 0 or self.pair_capacity < 0 or self.wall_capacity < 0 or self.body_pair_capacity < 0:
@@ -406,7 +414,7 @@ class Simulation:
     def create(cls, bodies: Bodies, *, dt: float, domain, skin: float | None = None,
                rolling_model: str = "edem", dtype: str = "float32", pair_capacity: int | None = None,
                max_per_cell: int | None = None, contact_skin: float | None = None, broad_phase: str = "auto",
-               **kw) -> "Simulation":
+               force_kernel: str | None = None, **kw) -> "Simulation":
         """Simulation for ``bodies`` in the box ``domain = (lower (3,), upper (3,))`` (m; the cell grid
         covers it; spheres outside still interact, at higher cell occupancy).
 
@@ -415,8 +423,10 @@ class Simulation:
         :class:`Config`) to :data:`CONTACT_SKIN_FRACTION` x the largest sphere radius (0 turns it
         off; at most ``skin``). The capacities default to 'auto': sized
         by ``init_state`` from the initial positions (1.5 x the pairs found + 16, the fullest cell
-        x 1.5 + 4) and regrown by ``run`` when exceeded. Other keywords (``normal_model``,
-        ``tangential_model``, ``limit_normal_force``, ...) go to :class:`Config`.
+        x 1.5 + 4) and regrown by ``run`` when exceeded. force_kernel (see :class:`Config`) defaults to the
+        environment's ``JAXDEM_FORCE_KERNEL`` or else 'auto' (the native CPU kernel where it runs), and is
+        resolved here to 'xla' or 'native' (``sim.config.force_kernel`` says which ran). Other keywords
+        (``normal_model``, ``tangential_model``, ``limit_normal_force``, ...) go to :class:`Config`.
         """
         r = np.asarray(bodies.sphere_radius, float)
         rmax = float(r.max())
@@ -435,6 +445,9 @@ class Simulation:
                      max_per_cell=int(max_per_cell), pair_capacity=int(pair_capacity),
                      rolling_model=rolling_model, dtype=dtype, contact_skin=contact_skin, broad_phase=broad_phase,
                      **kw)
+        if force_kernel is None:
+            force_kernel = os.environ.get(FORCE_KERNEL_ENV, "auto")
+        cfg = dataclasses.replace(cfg, force_kernel=resolve_force_kernel(force_kernel, cfg))
         return cls(cfg, bodies)
 
     @property

@@ -37,6 +37,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import re
 import sys
 import time
@@ -76,6 +77,10 @@ def register(subparsers):
                    help="jaxdem: simulate at most K piles (run x replicate) together, one group after another "
                         "(default: 1 on a CPU for piles of >= 1000 seeds, the fastest there; else the whole batch "
                         "in one vmapped program)")
+    p.add_argument("--force-kernel", default=None, choices=["auto", "native", "xla"],
+                   help="jaxdem: the sphere-sphere contact kernel: native (C++ on the CPU, built on first use), xla "
+                        "(the JAX pipeline) or auto (native where it runs; the default, or $JAXDEM_FORCE_KERNEL); "
+                        "it sets $JAXDEM_FORCE_KERNEL for this process and the local workers it starts")
     p.add_argument("--no-image", action="store_true", help="skip the image-based angle (rendered silhouettes)")
     p.add_argument("--out", default=None, metavar="FILE.nc", help="netCDF store (resumable campaign)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
@@ -296,7 +301,24 @@ def _checked_inputs(args, PARAMETERS, validate_parameters):
             raise CLIError(f"--copies-per-program {args.copies_per_program} is out of range: allowed >= 1")
         if args.engine != "jaxdem":
             raise CLIError(f"--copies-per-program needs --engine jaxdem (got {args.engine!r})")
+    if args.force_kernel is not None:
+        _set_force_kernel(args)
     return sets, configs, design_df, carried
+
+
+def _set_force_kernel(args):
+    """``--force-kernel``: checked (the native kernel must build here), then set in the environment, which
+    ``Simulation.create`` reads (here and in the local workers started afterwards)."""
+    from jaxdem.physics import native
+
+    if args.engine != "jaxdem":
+        raise CLIError(f"--force-kernel needs --engine jaxdem (got {args.engine!r})")
+    if args.force_kernel == "native":
+        try:
+            native.load()
+        except native.NativeUnavailable as e:
+            raise CLIError(f"--force-kernel native cannot run here: {str(e).splitlines()[0]}") from None
+    os.environ[native.FORCE_KERNEL_ENV] = args.force_kernel
 
 
 def _simulate(args, scenario, sets, configs, design_df, client):
@@ -368,6 +390,7 @@ def _summary(ds, args, PARAMETERS, wall, carried, stored_as) -> dict:
         "parameters": {name: [float(v) for v in ds[name].values] for name in PARAMETERS},
         "rolling_model": ds.attrs.get("rolling_model", "edem"),
         "engine": ds.attrs.get("engine", "jaxdem"),
+        **({"force_kernel": ds.attrs["force_kernel"]} if "force_kernel" in ds.attrs else {}),
         "limit_normal_force": bool(int(ds.attrs.get("limit_normal_force", 0))),
         "carried": carried,
         "carried_variables": stored_as,

@@ -104,14 +104,36 @@ def _wall_forces(cfg, state, table, params, dt, N, ft_b, n_blocks, blk):
     return jax.lax.fori_loop(0, n_blocks, wall_block, (ft_b, wall_hist_t, wall_hist_r))
 
 
+def _native_pairs(cfg, table, i, j, n, hist_t, hist_r, params, dt, N):
+    """The first ``n`` pairs (i, j) by the native CPU kernel (:mod:`jaxdem.physics.native`): (ft_b (N, 6),
+    hist_t, hist_r)."""
+    from . import native
+    p = contact.interaction(params.particle, params.particle, params.pp, contact.models_of(cfg))
+    return native.pair_forces(cfg, table, i, j, n, hist_t, hist_r, p, dt, N)
+
+
+def _native(cfg) -> bool:
+    """Whether the pair contacts run on the native kernel (``cfg.force_kernel``; 'auto' resolved here if
+    ``Simulation.create`` did not)."""
+    if cfg.force_kernel == "auto":
+        from .native import resolve_force_kernel
+        return resolve_force_kernel("auto", cfg) == "native"
+    return cfg.force_kernel == "native"
+
+
 def _dense_contacts(cfg, state, table, params, dt, N, blocks=None):
     """All listed slots at once (``cfg.contact_skin == 0``): every pair and wall slot costs a kernel
     evaluation, used or not."""
     nbr = state.nbr
     P = nbr.i.shape[0]
-    valid = jnp.arange(P) < jnp.minimum(nbr.n_pairs, P)
-    rows, seg, hist_t, hist_r = pair_contacts(cfg, table, nbr.i, nbr.j, valid, state.hist_t, state.hist_r, params, dt)
-    ft_b = jax.ops.segment_sum(rows, seg, N)
+    if _native(cfg):
+        ft_b, hist_t, hist_r = _native_pairs(cfg, table, nbr.i, nbr.j, jnp.minimum(nbr.n_pairs, P), state.hist_t,
+                                             state.hist_r, params, dt, N)
+    else:
+        valid = jnp.arange(P) < jnp.minimum(nbr.n_pairs, P)
+        rows, seg, hist_t, hist_r = pair_contacts(cfg, table, nbr.i, nbr.j, valid, state.hist_t, state.hist_r,
+                                                  params, dt)
+        ft_b = jax.ops.segment_sum(rows, seg, N)
     K = nbr.wall_idx.shape[-1]
     ft_b, wall_hist_t, wall_hist_r = _wall_forces(cfg, state, table, params, dt, N, ft_b, 1, max(K, 1))
     return ft_b, hist_t, hist_r, wall_hist_t, wall_hist_r
@@ -152,8 +174,12 @@ def _blocked_contacts(cfg, state, table, params, dt, N, blocks=None):
         return (ft_b + jax.ops.segment_sum(rows, seg, N), jax.lax.dynamic_update_slice_in_dim(ht, ht_new, o, 0),
                 jax.lax.dynamic_update_slice_in_dim(hr, hr_new, o, 0))
 
-    ft0 = jnp.zeros((N, 6), table.dtype)
-    ft_b, hist_t, hist_r = jax.lax.fori_loop(0, n_blocks, pair_block, (ft0, state.hist_t, state.hist_r))
+    if _native(cfg):  # one call over the near pairs instead of the blocked loop
+        ft_b, hist_t, hist_r = _native_pairs(cfg, table, nbr.ci, nbr.cj, n_c, state.hist_t, state.hist_r, params,
+                                             dt, N)
+    else:
+        ft0 = jnp.zeros((N, 6), table.dtype)
+        ft_b, hist_t, hist_r = jax.lax.fori_loop(0, n_blocks, pair_block, (ft0, state.hist_t, state.hist_r))
     ft_b, wall_hist_t, wall_hist_r = _wall_forces(cfg, state, table, params, dt, N, ft_b, n_wblocks,
                                                   contact_block_size(cfg, nbr.wall_idx.shape[-1]))
     return ft_b, hist_t, hist_r, wall_hist_t, wall_hist_r

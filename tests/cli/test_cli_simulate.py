@@ -19,6 +19,7 @@ def _one_line_error(capsys, argv, msg):
     (["--config", "rolling_model=epsd3"], "rolling_model='epsd3' is out of range: allowed one of ('edem', 'cdt'"),
     (["--config", "limit_normal_force=maybe"], "true or false"),
     (["--carry", "repose_angle"], "--carry needs --design"),
+    (["--force-kernel", "xla", "--engine", "liggghts"], "--force-kernel needs --engine jaxdem"),
 ])
 def test_bad_config_and_carry(capsys, argv, msg):
     _one_line_error(capsys, ["simulate", "--preset", "tiny", "--quiet", *argv], msg)
@@ -56,17 +57,20 @@ def test_unstable_run_is_one_line_with_the_unit_hint(monkeypatch, capsys):
     assert simulate._modulus_hint([29.8e6]) == ""
 
 
-def test_tiny_cdt_json_has_model_parameters_and_carried(capsys, tmp_path):
+def test_tiny_cdt_json_has_model_parameters_and_carried(capsys, tmp_path, monkeypatch):
+    monkeypatch.setenv("JAXDEM_FORCE_KERNEL", "auto")  # restored after the test (--force-kernel sets it)
     d = tmp_path / "d.csv"
     d.write_text("# a design with an EDEM angle\nrun,friction_pp,repose_angle\n3,0.45,25.3\n")
     store = tmp_path / "runs.nc"
     assert main(["simulate", "--preset", "tiny", "--config", "rolling_model=cdt", "--config", "limit_normal_force=true",
                  "--design", str(d), "--carry", "repose_angle", "--no-image", "--quiet", "--json",
-                 "--out", str(store)]) == 0
+                 "--out", str(store), "--force-kernel", "xla"]) == 0
     out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert out["rolling_model"] == "cdt" and out["limit_normal_force"] is True
+    assert out["force_kernel"] == "xla"
     assert out["run"] == [3] and out["parameters"]["friction_pp"] == [0.45]
     assert out["parameters"]["youngs_modulus"] == [29.8e6] and out["carried"] == {"repose_angle": [25.3]}
     with xr.open_dataset(store) as ds:
         assert ds.attrs["rolling_model"] == "cdt" and ds.attrs["limit_normal_force"] == 1
+        assert ds.attrs["force_kernel"] == "xla"
         assert json.loads(ds.attrs["config"])["rolling_model"] == "cdt"

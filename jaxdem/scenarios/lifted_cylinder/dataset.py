@@ -236,6 +236,7 @@ def repose_dataset(scn: LiftedCylinderBatch, state, ke, ends, fill, res, wall, s
         "preset": cfg.name,
         "config": json.dumps(cfg.as_dict(), sort_keys=True),
         "rolling_model": cfg.rolling_model,
+        "force_kernel": scn.sim.config.force_kernel,
         "limit_normal_force": int(bool(cfg.limit_normal_force)),
         "contact_model": f"Hertz-Mindlin no-slip, rolling friction {cfg.rolling_model!r}"
                          + (", normal force clipped at 0" if cfg.limit_normal_force else ""),

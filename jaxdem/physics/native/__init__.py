@@ -1,0 +1,200 @@
+"""The native CPU kernel of the sphere-sphere contacts (``Config.force_kernel = "native"``).
+
+XLA's CPU code for the vectorised contact pipeline costs ~0.3 us per near pair (``docs/jaxdem.md``); the same
+pipeline as one scalar C++ loop (``pair_forces.cc``: hertz normal, ``mindlin`` or ``none`` tangential, every
+built-in rolling model), called as an XLA FFI custom call, replaces the blocked loop of
+:func:`jaxdem.physics.forces.compute_forces` over the near pairs. The wall contacts, the lists and the
+integration stay in JAX; on an accelerator the JAX kernel is the only one.
+
+The library is compiled on first use with the machine's C++ compiler (``$CXX`` or ``c++``) against the FFI
+headers that jaxlib ships, into ``$JAXDEM_NATIVE_CACHE`` (default ``~/.cache/jaxdem/native``), named by a hash of
+the source, the headers, the flags and the compiler, and written atomically (concurrent processes may build
+it at once). The flags keep IEEE arithmetic of the table's dtype: no fast-math, no multiply-add contraction
+(``-ffp-contract=off``) and no ``-march``, so the same binary gives the same bits on any x86-64 CPU.
+
+Only the models registered under their built-in names by :mod:`jaxdem.physics.contact` are native
+(:data:`NATIVE_TANGENTIAL`, :data:`NATIVE_ROLLING`, :data:`NATIVE_NORMAL`); :func:`native_models` says None
+for any other choice (a model registered from outside, or a built-in name replaced), and ``"auto"`` then
+keeps the JAX kernel.
+"""
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import os
+import shutil
+import subprocess
+import tempfile
+import threading
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .. import contact
+
+__all__ = ["SOURCE", "FLAGS", "NativeUnavailable", "library_path", "load", "available", "native_models",
+           "pair_forces", "FORCE_KERNELS", "FORCE_KERNEL_ENV", "resolve_force_kernel"]
+
+SOURCE = Path(__file__).with_name("pair_forces.cc")
+#: compiler flags: optimised, IEEE arithmetic (no fast-math, no FMA contraction, no -march)
+FLAGS = ("-O2", "-std=c++17", "-shared", "-fPIC", "-fno-math-errno", "-ffp-contract=off")
+#: ``Config.force_kernel`` values: the JAX kernel, the native one, or native where it can run (CPU, built-in models)
+FORCE_KERNELS = ("xla", "native", "auto")
+#: the environment variable that sets ``Simulation.create``'s default force kernel (default 'auto')
+FORCE_KERNEL_ENV = "JAXDEM_FORCE_KERNEL"
+_TARGETS = {"float32": "jaxdem_pair_forces_f32", "float64": "jaxdem_pair_forces_f64"}
+_SYMBOLS = {"float32": "JaxdemPairForcesF32", "float64": "JaxdemPairForcesF64"}
+#: native codes of the built-in models (the registry entry must be the one registered under that name)
+NATIVE_NORMAL = {"hertz": 0}
+NATIVE_TANGENTIAL = {"mindlin": 0, "none": 1}
+NATIVE_ROLLING = {"none": 0, "edem": 1, "cdt": 2, "epsd": 3, "epsd2": 4}
+_BUILTIN = {
+    "normal": {"hertz": contact.normal.hertz},
+    "tangential": {"mindlin": contact.tangential.mindlin, "none": contact.tangential.none},
+    "rolling": {name: getattr(contact.rolling, name) for name in NATIVE_ROLLING},
+}
+_lock = threading.Lock()
+_loaded: dict = {}
+
+
+class NativeUnavailable(RuntimeError):
+    """The native kernel cannot be built or loaded here (no compiler, no FFI headers, no CPU backend)."""
+
+
+def _compiler() -> str:
+    cxx = os.environ.get("CXX") or shutil.which("c++") or shutil.which("g++")
+    if not cxx:
+        raise NativeUnavailable("no C++ compiler (set CXX or install g++) for the native contact kernel")
+    return cxx
+
+
+def _include_dir() -> Path:
+    try:
+        inc = Path(jax.ffi.include_dir())
+    except AttributeError as e:  # jax < 0.4.38
+        raise NativeUnavailable(f"this jax ({jax.__version__}) has no jax.ffi.include_dir") from e
+    if not (inc / "xla" / "ffi" / "api" / "ffi.h").exists():
+        raise NativeUnavailable(f"the XLA FFI headers are missing under {inc}")
+    return inc
+
+
+def _cache_dir() -> Path:
+    env = os.environ.get("JAXDEM_NATIVE_CACHE")
+    if env:
+        return Path(env)
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return Path(base) / "jaxdem" / "native"
+
+
+def library_path() -> Path:
+    """Where the library for this source, these headers, flags and compiler lives (built or not)."""
+    cxx, inc = _compiler(), _include_dir()
+    h = hashlib.sha256(SOURCE.read_bytes())
+    for f in sorted((inc / "xla" / "ffi" / "api").glob("*.h")):
+        h.update(f.read_bytes())
+    h.update(" ".join(FLAGS).encode())
+    try:
+        h.update(subprocess.run([cxx, "--version"], capture_output=True, text=True, check=True).stdout.encode())
+    except (OSError, subprocess.CalledProcessError) as e:
+        raise NativeUnavailable(f"the C++ compiler {cxx!r} does not run: {e}") from e
+    return _cache_dir() / f"pair_forces-{h.hexdigest()[:16]}.so"
+
+
+def _build(path: Path) -> None:
+    """Compile SOURCE into ``path`` (written under a temporary name, then renamed: atomic)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(suffix=".so.tmp", dir=path.parent)
+    os.close(fd)
+    cmd = [_compiler(), *FLAGS, f"-I{_include_dir()}", str(SOURCE), "-o", tmp]
+    r = subprocess.run(cmd, capture_output=True, text=True)
+    if r.returncode:
+        os.unlink(tmp)
+        raise NativeUnavailable("building the native contact kernel failed:\n" + " ".join(cmd) + "\n"
+                                + r.stderr[-2000:])
+    os.replace(tmp, path)
+
+
+def load() -> Path:
+    """Build (once per machine) and register (once per process) the native kernel; returns the library path.
+    Raises :class:`NativeUnavailable` where it cannot."""
+    with _lock:
+        if "path" in _loaded:
+            return _loaded["path"]
+        path = library_path()
+        if not path.exists():
+            _build(path)
+        lib = ctypes.cdll.LoadLibrary(str(path))
+        for dtype, target in _TARGETS.items():
+            jax.ffi.register_ffi_target(target, jax.ffi.pycapsule(getattr(lib, _SYMBOLS[dtype])), platform="cpu")
+        _loaded["path"], _loaded["lib"] = path, lib
+        return path
+
+
+def available() -> bool:
+    """True where the native kernel builds and loads (and JAX runs on the CPU)."""
+    if jax.default_backend() != "cpu":
+        return False
+    try:
+        load()
+    except NativeUnavailable:
+        return False
+    return True
+
+
+def native_models(cfg):
+    """(tangential code, rolling code) of ``cfg``'s models, or None where one of them has no native form."""
+    chosen = {"normal": (cfg.normal_model, contact.NORMAL_REGISTRY, NATIVE_NORMAL),
+              "tangential": (cfg.tangential_model, contact.TANGENTIAL_REGISTRY, NATIVE_TANGENTIAL),
+              "rolling": (cfg.rolling_model, contact.ROLLING_REGISTRY, NATIVE_ROLLING)}
+    for aspect, (name, registry, codes) in chosen.items():
+        entry = registry.get(name)
+        if name not in codes or entry is None or entry.parameters or entry[0] is not _BUILTIN[aspect][name]:
+            return None
+    return NATIVE_TANGENTIAL[cfg.tangential_model], NATIVE_ROLLING[cfg.rolling_model]
+
+
+def resolve_force_kernel(cfg_kernel: str, cfg) -> str:
+    """The kernel a ``Config`` runs: ``"xla"`` or ``"native"``. ``"auto"`` is native where the JAX backend is the
+    CPU, the models are native (:func:`native_models`) and the library builds; ``"native"`` where that is not so
+    raises ValueError / :class:`NativeUnavailable` with the reason."""
+    if cfg_kernel not in FORCE_KERNELS:
+        raise ValueError(f"force_kernel={cfg_kernel!r} is not one of {FORCE_KERNELS}")
+    if cfg_kernel == "xla":
+        return "xla"
+    models_ok = native_models(cfg) is not None
+    if cfg_kernel == "auto":
+        return "native" if models_ok and available() else "xla"
+    if not models_ok:
+        raise ValueError(f"force_kernel='native' has no native form of the models normal={cfg.normal_model!r}, "
+                         f"tangential={cfg.tangential_model!r}, rolling={cfg.rolling_model!r} (native: "
+                         f"{tuple(NATIVE_NORMAL)}, {tuple(NATIVE_TANGENTIAL)}, {tuple(NATIVE_ROLLING)}); use 'xla'")
+    if jax.default_backend() != "cpu":
+        raise NativeUnavailable(f"force_kernel='native' runs on the CPU only (JAX backend: {jax.default_backend()})")
+    load()
+    return "native"
+
+
+def pair_forces(cfg, table, ci, cj, n_c, hist_t, hist_r, p: contact.Interaction, dt, n_bodies: int):
+    """The native kernel on the first ``n_c`` pairs (ci, cj) (P,) of one copy (no batch axis; under ``vmap`` it
+    runs copy after copy).
+
+    ``table`` (S, 15) the packed sphere table; hist_t, hist_r (P, 3); ``p`` the seed-seed :class:`Interaction`;
+    dt (s). Returns (ft (n_bodies, 6) force | torque per body, hist_t, hist_r (P, 3), zero where not touching).
+    """
+    load()
+    codes = native_models(cfg)
+    if codes is None:
+        raise ValueError("the configured contact models have no native form (jaxdem.physics.native.native_models)")
+    dtype = table.dtype
+    target = _TARGETS[jnp.dtype(dtype).name]
+    params = jnp.stack([jnp.asarray(v, dtype) for v in (p.youngs_modulus, p.shear_modulus, p.beta, p.friction,
+                                                         p.rolling_friction, dt, cfg.rolling_omega_reg)])
+    P = ci.shape[0]
+    out = (jax.ShapeDtypeStruct((n_bodies, 6), dtype), jax.ShapeDtypeStruct((P, 3), dtype),
+           jax.ShapeDtypeStruct((P, 3), dtype))
+    call = jax.ffi.ffi_call(target, out, vmap_method="sequential", input_output_aliases={4: 1, 5: 2})
+    return call(table, ci.astype(jnp.int32), cj.astype(jnp.int32), jnp.asarray(n_c, jnp.int32), hist_t, hist_r,
+                params, tangential=np.int32(codes[0]), rolling=np.int32(codes[1]),
+                limit_normal_force=np.int32(bool(cfg.limit_normal_force)))

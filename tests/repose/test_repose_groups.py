@@ -52,6 +52,10 @@ def test_each_group_is_the_pile_it_makes_alone(grouped):
     np.testing.assert_array_equal(alone["final_sphere_position"].values[0, 0],
                                   ds["final_sphere_position"].sel(run=7, replicate=1).values)
     assert float(alone["repose_angle"][0, 0]) == float(ds["repose_angle"].sel(run=7, replicate=1))
+    # the rest criterion of a group is the pile's own: at rest (or not) and its final energy as alone
+    assert bool(alone["at_rest"][0, 0]) == bool(ds["at_rest"].sel(run=7, replicate=1))
+    assert float(alone["final_kinetic_energy"][0, 0]) == float(ds["final_kinetic_energy"].sel(run=7, replicate=1))
+    assert alone.attrs["force_kernel"] == ds.attrs["force_kernel"]
     assert float(ds["simulated_time"].sel(run=7)) >= float(alone["simulated_time"][0])
     assert float(ds["cpu_seconds"].sel(run=7)) > 0
     assert ds.attrs["batch_cpu_seconds"] == pytest.approx(float(ds["cpu_seconds"].sum()))

@@ -13,7 +13,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from . import contact
+from . import contact, native
 from .integrate import angular_velocity, sphere_positions
 from .walls import wall_geometry, wall_geometry_rows
 
@@ -107,7 +107,6 @@ def _wall_forces(cfg, state, table, params, dt, N, ft_b, n_blocks, blk):
 def _native_pairs(cfg, table, i, j, n, hist_t, hist_r, params, dt, N):
     """The first ``n`` pairs (i, j) by the native CPU kernel (:mod:`jaxdem.physics.native`): (ft_b (N, 6),
     hist_t, hist_r)."""
-    from . import native
     p = contact.interaction(params.particle, params.particle, params.pp, contact.models_of(cfg))
     return native.pair_forces(cfg, table, i, j, n, hist_t, hist_r, p, dt, N)
 
@@ -116,8 +115,7 @@ def _native(cfg) -> bool:
     """Whether the pair contacts run on the native kernel (``cfg.force_kernel``; 'auto' resolved here if
     ``Simulation.create`` did not)."""
     if cfg.force_kernel == "auto":
-        from .native import resolve_force_kernel
-        return resolve_force_kernel("auto", cfg) == "native"
+        return native.resolve_force_kernel("auto", cfg) == "native"
     return cfg.force_kernel == "native"
 
 
@@ -126,11 +124,11 @@ def _dense_contacts(cfg, state, table, params, dt, N, blocks=None):
     evaluation, used or not."""
     nbr = state.nbr
     P = nbr.i.shape[0]
+    n = jnp.minimum(nbr.n_pairs, P)
     if _native(cfg):
-        ft_b, hist_t, hist_r = _native_pairs(cfg, table, nbr.i, nbr.j, jnp.minimum(nbr.n_pairs, P), state.hist_t,
-                                             state.hist_r, params, dt, N)
+        ft_b, hist_t, hist_r = _native_pairs(cfg, table, nbr.i, nbr.j, n, state.hist_t, state.hist_r, params, dt, N)
     else:
-        valid = jnp.arange(P) < jnp.minimum(nbr.n_pairs, P)
+        valid = jnp.arange(P) < n
         rows, seg, hist_t, hist_r = pair_contacts(cfg, table, nbr.i, nbr.j, valid, state.hist_t, state.hist_r,
                                                   params, dt)
         ft_b = jax.ops.segment_sum(rows, seg, N)

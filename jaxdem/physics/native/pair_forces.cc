@@ -6,7 +6,8 @@
 // ci, cj (P,) int32 the near pairs; n_c () int32 their number; hist_t, hist_r (P, 3) the histories;
 // p (7,) = E*, G*, beta, friction, rolling_friction, dt, omega_reg.
 // Outputs: ft (N, 6) force | torque summed per body; the new histories (P, 3) (zero where not touching),
-// aliased to hist_t, hist_r: only the first n_c entries are written (the near list keeps the rest zero).
+// aliased to hist_t, hist_r: only the first n_c entries are written (the lists keep the rest zero: the near
+// refresh clears it, the Verlet remap gives padding zero history, a regrown list pads with zeros).
 // Attributes: tangential (0 mindlin, 1 none), rolling (0 none, 1 edem, 2 cdt, 3 epsd, 4 epsd2),
 // limit_normal_force (0/1). Every expression follows the Python models term by term, in the same order;
 // the compiler is asked for no contraction (-ffp-contract=off), so the result is IEEE arithmetic of T.
@@ -196,7 +197,7 @@ ffi::Error PairForcesImpl(ffi::Buffer<DT> table, ffi::Buffer<ffi::S32> ci, ffi::
   T* hro = hr_out->typed_data();
   std::memset(out, 0, sizeof(T) * 6 * N);
   // the histories are aliased to their inputs (input_output_aliases): entries from n_c on are already zero
-  // (the near list keeps them so), so only the first n_c are written
+  // (see the header), so only the first n_c are written
   int64_t n = n_c.typed_data()[0];
   n = n < 0 ? 0 : (n > P ? P : n);
   const T tiny = T(1e-36);

@@ -13,7 +13,8 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from .forces import compute_forces, contact_block_size, contact_blocks
+from . import native
+from .forces import _native, compute_forces, contact_block_size, contact_blocks
 from .integrate import drift, kick, sphere_positions
 from .neighbors import (body_radii, build_pairs, build_pairs_by_body, build_wall_lists, contact_list, pair_keys,
                         remap_history)
@@ -44,8 +45,18 @@ def rebuild(cfg, state, xs, bodies, params):
     return _wall_lists(cfg, state, xs, bodies, params, cfg.skin)
 
 
+def _native_lists(cfg) -> bool:
+    """Whether the list builds run native: with the native pair kernel (the same lists, so the same bits)."""
+    return _native(cfg)
+
+
 def _verlet_pairs(cfg, state, xs, bodies):
-    """The Verlet half list of one copy by ``cfg.broad_phase``: (i, j, n_pairs, max_cell, n_body_pairs)."""
+    """The Verlet half list of one copy by ``cfg.broad_phase``: (i, j, n_pairs, max_cell, n_body_pairs); with the
+    native kernel (CPU) the native search builds the same sorted list (its own grid: max_cell and n_body_pairs 0,
+    nothing but the pair capacity to overflow)."""
+    if _native_lists(cfg):
+        i, j, n = native.verlet_pairs(xs, bodies.sphere_radius, bodies.sphere_body, cfg.skin, cfg.pair_capacity)
+        return i, j, n, jnp.int32(0), jnp.int32(0)
     kw = dict(lower=cfg.grid_lower, cell_size=cfg.cell_size, shape=cfg.grid_shape, max_per_cell=cfg.max_per_cell,
               skin=cfg.skin, capacity=cfg.pair_capacity)
     if cfg.broad_phase == "bodies":
@@ -72,6 +83,11 @@ def _select_near(cfg, state, xs, bodies, params, ht_verlet, hr_verlet):
     (P, 3) gathered into near order, and the wall lists rebuilt with contact_skin."""
     nbr = state.nbr
     P, Pn = nbr.i.shape[0], state.hist_t.shape[0]
+    if _native_lists(cfg):
+        c, ci, cj, n_c, ht, hr = native.near_list(xs, bodies.sphere_radius, nbr.i, nbr.j, nbr.n_pairs, ht_verlet,
+                                                  hr_verlet, cfg.contact_skin, Pn)
+        state = state.replace(nbr=nbr.replace(c=c, ci=ci, cj=cj, n_c=n_c, xc_ref=xs), hist_t=ht, hist_r=hr)
+        return _wall_lists(cfg, state, xs, bodies, params, cfg.contact_skin)
     c, n_c = contact_list(xs, bodies.sphere_radius, nbr.i, nbr.j, nbr.n_pairs, cfg.contact_skin)
     c = jnp.pad(c, (0, Pn - P), constant_values=P)  # near arrays: a whole number of kernel blocks
     valid = jnp.arange(Pn) < n_c

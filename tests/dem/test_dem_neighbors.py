@@ -232,12 +232,13 @@ def test_broad_phase_choice_and_body_capacity_regrowth(reference):
     balls = Bodies.from_templates(sphere(0.5e-3), n=4)
     assert Simulation.create(balls, dt=1e-6, domain=DOMAIN).config.broad_phase == "spheres"
     assert uniform_clumps(np.array([0, 0, 1, 1, 1])) == 0
+    # the JAX build (the native one has its own grid and no body-pair capacity to regrow)
     small = Simulation.create(bodies, dt=5e-6, domain=DOMAIN, dtype="float64", rolling_model="epsd",
-                              body_pair_capacity=2, max_per_cell=1)
+                              body_pair_capacity=2, max_per_cell=1, force_kernel="xla")
     st_small = _run(small, p, init)
     assert small.config.body_pair_capacity > 2 and small.config.max_per_cell > 1
     spheres = Simulation.create(bodies, dt=5e-6, domain=DOMAIN, dtype="float64", rolling_model="epsd",
-                                broad_phase="spheres")
+                                broad_phase="spheres", force_kernel="xla")
     st_sph = _run(spheres, p, init)
     _same(st_small, st)
     _same(st_sph, st)

@@ -3,8 +3,11 @@
 XLA's CPU code for the vectorised contact pipeline costs ~0.3 us per near pair (``docs/jaxdem.md``); the same
 pipeline as one scalar C++ loop (``pair_forces.cc``: hertz normal, ``mindlin`` or ``none`` tangential, every
 built-in rolling model), called as an XLA FFI custom call, replaces the blocked loop of
-:func:`jaxdem.physics.forces.compute_forces` over the near pairs. The wall contacts, the lists and the
-integration stay in JAX; on an accelerator the JAX kernel is the only one.
+:func:`jaxdem.physics.forces.compute_forces` over the near pairs. With it the two list builds of a step run
+native too (``lists.cc``): the Verlet half list (:func:`verlet_pairs`, the same sorted list as
+:func:`jaxdem.physics.neighbors.build_pairs`) and the near-contact compaction (:func:`near_list`, as
+:func:`jaxdem.physics.neighbors.contact_list` and the history gather of a refresh). The wall contacts, the wall
+lists, the history remap and the integration stay in JAX; on an accelerator the JAX path is the only one.
 
 The library is compiled on first use with the machine's C++ compiler (``$CXX`` or ``c++``) against the FFI
 headers that jaxlib ships, into ``$JAXDEM_NATIVE_CACHE`` (default ``~/.cache/jaxdem/native``), named by a hash of
@@ -34,10 +37,12 @@ import numpy as np
 
 from .. import contact
 
-__all__ = ["SOURCE", "FLAGS", "NativeUnavailable", "library_path", "load", "available", "native_models",
+__all__ = ["SOURCE", "SOURCES", "FLAGS", "verlet_pairs", "near_list", "NativeUnavailable", "library_path", "load", "available", "native_models",
            "pair_forces", "FORCE_KERNELS", "FORCE_KERNEL_ENV", "resolve_force_kernel", "env_force_kernel"]
 
 SOURCE = Path(__file__).with_name("pair_forces.cc")
+#: every source compiled into the one library (the contact kernel and the list builds)
+SOURCES = (SOURCE, Path(__file__).with_name("lists.cc"))
 #: compiler flags: optimised, IEEE arithmetic (no fast-math, no FMA contraction, no -march)
 FLAGS = ("-O2", "-std=c++17", "-shared", "-fPIC", "-fno-math-errno", "-ffp-contract=off")
 #: ``Config.force_kernel`` values: the JAX kernel, the native one, or native where it can run (CPU, built-in models)
@@ -45,7 +50,11 @@ FORCE_KERNELS = ("xla", "native", "auto")
 #: the environment variable that sets ``Simulation.create``'s default force kernel (default 'auto')
 FORCE_KERNEL_ENV = "JAXDEM_FORCE_KERNEL"
 _TARGETS = {"float32": "jaxdem_pair_forces_f32", "float64": "jaxdem_pair_forces_f64"}
-_SYMBOLS = {"float32": "JaxdemPairForcesF32", "float64": "JaxdemPairForcesF64"}
+#: FFI target -> library symbol of every handler (pair forces, Verlet pairs, near list; per dtype)
+_HANDLERS = {f"jaxdem_{kind}_{suffix}": f"Jaxdem{Kind}{suffix.upper()}"
+             for kind, Kind in (("pair_forces", "PairForces"), ("verlet_pairs", "VerletPairs"), ("near_list", "NearList"))
+             for suffix in ("f32", "f64")}
+_SUFFIX = {"float32": "f32", "float64": "f64"}
 #: native codes of the built-in models (the registry entry must be the one registered under that name)
 NATIVE_NORMAL = {"hertz": 0}
 NATIVE_TANGENTIAL = {"mindlin": 0, "none": 1}
@@ -91,7 +100,7 @@ def _cache_dir() -> Path:
 def library_path() -> Path:
     """Where the library for this source, these headers, flags and compiler lives (built or not)."""
     cxx, inc = _compiler(), _include_dir()
-    h = hashlib.sha256(SOURCE.read_bytes())
+    h = hashlib.sha256(b"".join(src.read_bytes() for src in SOURCES))
     for f in sorted((inc / "xla" / "ffi" / "api").glob("*.h")):
         h.update(f.read_bytes())
     h.update(" ".join(FLAGS).encode())
@@ -107,7 +116,7 @@ def _build(path: Path) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(suffix=".so.tmp", dir=path.parent)
     os.close(fd)
-    cmd = [_compiler(), *FLAGS, f"-I{_include_dir()}", str(SOURCE), "-o", tmp]
+    cmd = [_compiler(), *FLAGS, f"-I{_include_dir()}", *map(str, SOURCES), "-o", tmp]
     r = subprocess.run(cmd, capture_output=True, text=True)
     if r.returncode:
         os.unlink(tmp)
@@ -126,8 +135,8 @@ def load() -> Path:
         if not path.exists():
             _build(path)
         lib = ctypes.cdll.LoadLibrary(str(path))
-        for dtype, target in _TARGETS.items():
-            jax.ffi.register_ffi_target(target, jax.ffi.pycapsule(getattr(lib, _SYMBOLS[dtype])), platform="cpu")
+        for target, symbol in _HANDLERS.items():
+            jax.ffi.register_ffi_target(target, jax.ffi.pycapsule(getattr(lib, symbol)), platform="cpu")
         _loaded["path"], _loaded["lib"] = path, lib
         return path
 
@@ -208,3 +217,36 @@ def pair_forces(cfg, table, ci, cj, n_c, hist_t, hist_r, p: contact.Interaction,
     return call(table, ci.astype(jnp.int32), cj.astype(jnp.int32), jnp.asarray(n_c, jnp.int32), hist_t, hist_r,
                 params, tangential=np.int32(codes[0]), rolling=np.int32(codes[1]),
                 limit_normal_force=np.int32(bool(cfg.limit_normal_force)))
+
+
+def verlet_pairs(x, radius, body, skin, capacity: int):
+    """The Verlet half list of one copy by the native search (no batch axis; under ``vmap`` copy after copy):
+    (i, j (capacity,) int32 sorted by key i * S + j, padding 0; n_pairs () int32, the true number).
+
+    The pairs i < j of different ``body`` (S,) with |x_j - x_i| < (r_i + skin/2) + (r_j + skin/2) in the dtype
+    of x (S, 3) m: the list :func:`jaxdem.physics.neighbors.build_pairs` builds, found through a cell grid of
+    its own (no cell capacity, so nothing but the pair capacity can overflow)."""
+    load()
+    dtype = x.dtype
+    target = f"jaxdem_verlet_pairs_{_SUFFIX[jnp.dtype(dtype).name]}"
+    out = (jax.ShapeDtypeStruct((capacity,), jnp.int32), jax.ShapeDtypeStruct((capacity,), jnp.int32),
+           jax.ShapeDtypeStruct((), jnp.int32))
+    call = jax.ffi.ffi_call(target, out, vmap_method="sequential")
+    return call(x, radius.astype(dtype), body.astype(jnp.int32), jnp.asarray([skin], dtype))
+
+
+def near_list(x, radius, i, j, n_pairs, hist_t, hist_r, contact_skin, length: int):
+    """The near-contact list of one copy by the native compaction: (c, ci, cj (length,) int32, n_c () int32,
+    hist_t, hist_r (length, 3)): the Verlet slots k < n_pairs of (i, j) (P,) closer than r_i + r_j +
+    ``contact_skin`` in slot order (padding c = P, ci = cj = 0), their spheres, and their Verlet-ordered
+    histories (P, 3) gathered (zero in the padding): :func:`jaxdem.physics.neighbors.contact_list` and the
+    gathers of ``step._select_near``, entry for entry."""
+    load()
+    dtype = x.dtype
+    target = f"jaxdem_near_list_{_SUFFIX[jnp.dtype(dtype).name]}"
+    ints = jax.ShapeDtypeStruct((length,), jnp.int32)
+    out = (ints, ints, ints, jax.ShapeDtypeStruct((), jnp.int32), jax.ShapeDtypeStruct((length, 3), hist_t.dtype),
+           jax.ShapeDtypeStruct((length, 3), hist_r.dtype))
+    call = jax.ffi.ffi_call(target, out, vmap_method="sequential")
+    return call(x, radius.astype(dtype), i.astype(jnp.int32), j.astype(jnp.int32), jnp.asarray(n_pairs, jnp.int32),
+                hist_t, hist_r, jnp.asarray([contact_skin], dtype))

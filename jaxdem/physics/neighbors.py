@@ -275,17 +275,21 @@ def max_cell_numpy(x, lower, cell_size, shape):
     return int(np.bincount(cid).max())
 
 
-def build_wall_lists(walls, wall_offset, x, radius, skin, capacity):
+def build_wall_lists(walls, wall_offset, x, radius, skin, capacity, compact=None):
     """Per-wall candidate lists: the spheres closer to wall w than r + skin (one copy).
 
     Returns idx (W, capacity) int32 (sorted; padding = S), n (W,) int32 true counts (may exceed
     the capacity: overflow), and in_list (W, S) bool. ``capacity`` >= S can never overflow.
+    ``compact`` (cand (W, S), capacity) -> the same three, e.g. the native loop
+    (:func:`jaxdem.physics.native.wall_lists`); default the JAX compaction below.
     """
     from .walls import wall_geometry
 
     S = x.shape[0]
     delta, _, _ = wall_geometry(walls, wall_offset, x, radius)  # (W, S)
     cand = delta > -skin
+    if compact is not None:
+        return compact(cand, capacity)
     n = jnp.sum(cand, axis=1, dtype=jnp.int32)
     pos = jnp.cumsum(cand, axis=1, dtype=jnp.int32) - 1
     pos = jnp.where(cand, pos, capacity)

@@ -105,8 +105,9 @@ def _wall_lists(cfg, state, xs, bodies, params, skin):
     if not state.wall_hist_t.shape[0]:
         return state
     nbr = state.nbr
+    compact = native.wall_lists if _native_lists(cfg) else None
     wall_idx, wall_n, in_list = build_wall_lists(params.walls, state.wall_offset, xs, bodies.sphere_radius, skin,
-                                                 nbr.wall_idx.shape[1])
+                                                 nbr.wall_idx.shape[1], compact)
     overflow = nbr.overflow | jnp.any(wall_n > wall_idx.shape[1])
     # spheres off a wall's list cannot touch it before the next build: clear their history
     wall_hist_t = jnp.where(in_list[..., None], state.wall_hist_t, 0.0)

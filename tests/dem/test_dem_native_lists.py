@@ -113,3 +113,25 @@ def test_seeds_run_the_same_bits_with_native_or_jax_lists(tiny_seeds, monkeypatc
     for name in ("pos", "quat", "vel", "angmom", "hist_t", "hist_r"):
         np.testing.assert_array_equal(np.asarray(getattr(native_run, name)), np.asarray(getattr(jax_run, name)), name)
     np.testing.assert_array_equal(np.asarray(native_run.nbr.i), np.asarray(jax_run.nbr.i))
+
+
+def test_wall_lists_match_the_jax_compaction(tiny_seeds):
+    """The wall lists of the tiny batch (plate and cylinder) with the native compaction and the JAX one, with room
+    for every candidate and with too little (the true counts, the same first entries)."""
+    from jaxdem.physics.integrate import sphere_positions
+    from jaxdem.simulation import broadcast_params
+
+    sim, state, params = tiny_seeds
+    s0 = jax.tree_util.tree_map(lambda a: a[0], state)
+    b0 = _bodies0(sim)
+    prm = jax.tree_util.tree_map(lambda a: a[0], broadcast_params(params, 1, sim.dtype))
+    xs = sphere_positions(s0.pos, s0.quat, b0)
+    S = xs.shape[0]
+    for capacity, skin in ((S, 3e-4), (S, 3e-3), (5, 3e-3)):
+        args = (prm.walls, s0.wall_offset, xs, b0.sphere_radius, skin, capacity)
+        want = neighbors.build_wall_lists(*args)
+        got = neighbors.build_wall_lists(*args, compact=native.wall_lists)
+        assert int(np.min(np.asarray(want[1]))) > 0
+        for a, b in zip(got, want):
+            np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    assert int(np.max(np.asarray(want[1]))) > 5  # the last case overflowed

@@ -5,9 +5,9 @@ pipeline as one scalar C++ loop (``pair_forces.cc``: hertz normal, ``mindlin`` o
 built-in rolling model), called as an XLA FFI custom call, replaces the blocked loop of
 :func:`jaxdem.physics.forces.compute_forces` over the near pairs. With it the two list builds of a step run
 native too (``lists.cc``): the Verlet half list (:func:`verlet_pairs`, the same sorted list as
-:func:`jaxdem.physics.neighbors.build_pairs`) and the near-contact compaction (:func:`near_list`, as
-:func:`jaxdem.physics.neighbors.contact_list` and the history gather of a refresh). The wall contacts, the wall
-lists, the history remap and the integration stay in JAX; on an accelerator the JAX path is the only one.
+:func:`jaxdem.physics.neighbors.build_pairs`), the near-contact compaction (:func:`near_list`, as
+:func:`jaxdem.physics.neighbors.contact_list` and the history gather of a refresh) and the compaction of the wall
+lists (:func:`wall_lists`). The wall contacts and their geometry, the history remap and the integration stay in JAX; on an accelerator the JAX path is the only one.
 
 The library is compiled on first use with the machine's C++ compiler (``$CXX`` or ``c++``) against the FFI
 headers that jaxlib ships, into ``$JAXDEM_NATIVE_CACHE`` (default ``~/.cache/jaxdem/native``), named by a hash of
@@ -37,7 +37,7 @@ import numpy as np
 
 from .. import contact
 
-__all__ = ["SOURCE", "SOURCES", "FLAGS", "verlet_pairs", "near_list", "NativeUnavailable", "library_path", "load", "available", "native_models",
+__all__ = ["SOURCE", "SOURCES", "FLAGS", "verlet_pairs", "near_list", "wall_lists", "NativeUnavailable", "library_path", "load", "available", "native_models",
            "pair_forces", "FORCE_KERNELS", "FORCE_KERNEL_ENV", "resolve_force_kernel", "env_force_kernel"]
 
 SOURCE = Path(__file__).with_name("pair_forces.cc")
@@ -54,6 +54,7 @@ _TARGETS = {"float32": "jaxdem_pair_forces_f32", "float64": "jaxdem_pair_forces_
 _HANDLERS = {f"jaxdem_{kind}_{suffix}": f"Jaxdem{Kind}{suffix.upper()}"
              for kind, Kind in (("pair_forces", "PairForces"), ("verlet_pairs", "VerletPairs"), ("near_list", "NearList"))
              for suffix in ("f32", "f64")}
+_HANDLERS["jaxdem_wall_lists"] = "JaxdemWallLists"
 _SUFFIX = {"float32": "f32", "float64": "f64"}
 #: native codes of the built-in models (the registry entry must be the one registered under that name)
 NATIVE_NORMAL = {"hertz": 0}
@@ -250,3 +251,14 @@ def near_list(x, radius, i, j, n_pairs, hist_t, hist_r, contact_skin, length: in
     call = jax.ffi.ffi_call(target, out, vmap_method="sequential")
     return call(x, radius.astype(dtype), i.astype(jnp.int32), j.astype(jnp.int32), jnp.asarray(n_pairs, jnp.int32),
                 hist_t, hist_r, jnp.asarray([contact_skin], dtype))
+
+
+def wall_lists(cand, capacity: int):
+    """Each wall's candidates ``cand`` (W, S) bool compacted by the native loop: (idx (W, capacity) int32, ascending
+    sphere indices, padding S; n (W,) int32 the true numbers; in_list (W, S) bool, the candidates that found a
+    slot): the compaction of :func:`jaxdem.physics.neighbors.build_wall_lists`, entry for entry."""
+    load()
+    W, S = cand.shape
+    out = (jax.ShapeDtypeStruct((W, capacity), jnp.int32), jax.ShapeDtypeStruct((W,), jnp.int32),
+           jax.ShapeDtypeStruct((W, S), jnp.bool_))
+    return jax.ffi.ffi_call("jaxdem_wall_lists", out, vmap_method="sequential")(cand.astype(jnp.bool_))

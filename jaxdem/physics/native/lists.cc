@@ -14,6 +14,7 @@
 //   neighbors.contact_list and step._select_near: the listed slots k < n_pairs with
 //   |x_j - x_i|^2 < cut^2, cut = (r_i + r_j) + contact_skin, compacted in slot order (padding: c = P,
 //   ci = cj = 0, zero history), their spheres and their histories gathered.
+// WallLists: see its function (the compaction of build_wall_lists).
 // No arithmetic beyond the tests: the same flags as pair_forces.cc (no contraction) keep them IEEE.
 #include <algorithm>
 #include <cmath>
@@ -258,6 +259,36 @@ ffi::Error NearListImpl(ffi::Buffer<DT> x, ffi::Buffer<DT> radius, ffi::Buffer<f
   return ffi::Error::Success();
 }
 
+// WallLists: cand (W, S) bool -> idx (W, K) int32, n (W,) int32, in_list (W, S) bool: neighbors.build_wall_lists'
+// compaction of each wall's candidates (ascending sphere index; padding S), their true numbers (may exceed K) and
+// which of them found a slot.
+ffi::Error WallListsImpl(ffi::Buffer<ffi::PRED> cand, ffi::ResultBuffer<ffi::S32> out_idx,
+                         ffi::ResultBuffer<ffi::S32> out_n, ffi::ResultBuffer<ffi::PRED> out_in) {
+  auto dims = cand.dimensions();
+  auto idims = out_idx->dimensions();
+  if (dims.size() != 2 || idims.size() != 2 || idims[0] != dims[0])
+    return ffi::Error::InvalidArgument("cand must be (W, S) and idx (W, K)");
+  const int64_t W = dims[0], S = dims[1], K = idims[1];
+  const bool* c = cand.typed_data();
+  int32_t* idx = out_idx->typed_data();
+  int32_t* n = out_n->typed_data();
+  bool* in = out_in->typed_data();
+  for (int64_t w = 0; w < W; ++w) {
+    int64_t m = 0;
+    for (int64_t s = 0; s < S; ++s) {
+      const bool k = c[w * S + s];
+      in[w * S + s] = k && m < K;
+      if (k) {
+        if (m < K) idx[w * K + m] = static_cast<int32_t>(s);
+        ++m;
+      }
+    }
+    for (int64_t q = m; q < K; ++q) idx[w * K + q] = static_cast<int32_t>(S);
+    n[w] = static_cast<int32_t>(m);
+  }
+  return ffi::Error::Success();
+}
+
 #define JAXDEM_BIND_VERLET(DT)        \
   ffi::Ffi::Bind()                    \
       .Arg<ffi::Buffer<DT>>()         \
@@ -289,5 +320,11 @@ ffi::Error NearListImpl(ffi::Buffer<DT> x, ffi::Buffer<DT> radius, ffi::Buffer<f
 
 XLA_FFI_DEFINE_HANDLER_SYMBOL(JaxdemVerletPairsF32, VerletPairsImpl<ffi::F32>, JAXDEM_BIND_VERLET(ffi::F32));
 XLA_FFI_DEFINE_HANDLER_SYMBOL(JaxdemVerletPairsF64, VerletPairsImpl<ffi::F64>, JAXDEM_BIND_VERLET(ffi::F64));
+XLA_FFI_DEFINE_HANDLER_SYMBOL(JaxdemWallLists, WallListsImpl,
+                              ffi::Ffi::Bind()
+                                  .Arg<ffi::Buffer<ffi::PRED>>()
+                                  .Ret<ffi::Buffer<ffi::S32>>()
+                                  .Ret<ffi::Buffer<ffi::S32>>()
+                                  .Ret<ffi::Buffer<ffi::PRED>>());
 XLA_FFI_DEFINE_HANDLER_SYMBOL(JaxdemNearListF32, NearListImpl<ffi::F32>, JAXDEM_BIND_NEAR(ffi::F32));
 XLA_FFI_DEFINE_HANDLER_SYMBOL(JaxdemNearListF64, NearListImpl<ffi::F64>, JAXDEM_BIND_NEAR(ffi::F64));

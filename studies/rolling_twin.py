@@ -338,6 +338,12 @@ def jaxdem_rolling(model: str, start, case: dict = ROLLING, torque0=None) -> dic
     state = sim.init_state(prm, x0, velocities=v0, angular_velocities=w0, batch=1)
     if torque0 is not None:
         state = state.replace(torque=state.torque.at[0, 0].set(np.asarray(torque0, float)))
+    return _recorded_run(sim, state, prm, case)
+
+
+def _recorded_run(sim, state, prm, case: dict) -> dict:
+    """jaxdem's run of ``case["steps"]`` steps with body 0's position, angular velocity and torque recorded
+    every ``case["every"]`` steps (the first frame the start): {"x", "omega", "tq"} (T, 1, 3)."""
     rec = {"x": [], "omega": [], "tq": []}
 
     def keep(s):
@@ -446,16 +452,7 @@ def jaxdem_seed(model: str, lig: dict, template, case: dict = SEED, tangential: 
     prm = jaxdem_params(MATERIAL["friction"], gravity=(0.0, 0.0, -G))
     state = sim.init_state(prm, com[None], quaternions=np.array([[q[3], q[0], q[1], q[2]]]), velocities=v[None],
                            angular_velocities=w[None], batch=1)
-    rec = {"x": [], "omega": [], "tq": []}
-
-    def keep(s):
-        rec["x"].append(np.asarray(s.pos[0]))
-        rec["omega"].append(sim.angular_velocity(s, prm)[0])
-        rec["tq"].append(np.asarray(s.torque[0]))
-
-    keep(state)
-    sim.run(state, prm, case["steps"], chunk=case["every"], callback=keep)
-    return {k: np.stack(v) for k, v in rec.items()}
+    return _recorded_run(sim, state, prm, case)
 
 
 def first_contact_frame(lig: dict) -> int:

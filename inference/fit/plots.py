@@ -21,31 +21,25 @@ def _save(fig, path) -> str:
 
 def corner(result, path, references: dict) -> str:
     """Pairwise posterior draws (lower triangle) and marginal histograms (diagonal) over the prior ranges;
-    ``references`` {label: {name: value}} as markers."""
-    import matplotlib.pyplot as plt
+    ``references`` {label: {name: value}} as markers (the grid of :func:`inference.figures.corner_grid`)."""
+    from ..figures import corner_grid, pyplot
 
+    plt = pyplot()
     st, s = result.settings, result.calibration.samples
     k = len(st.names)
-    fig, ax = plt.subplots(k, k, figsize=(2.6 * k + 0.6, 2.6 * k + 0.3), squeeze=False)
-    for i in range(k):
-        for j in range(k):
-            a = ax[i, j]
-            if j > i:
-                a.axis("off")
-                continue
-            if i == j:
-                a.hist(s[:, i], bins=40, range=(st.lower[i], st.upper[i]), color="0.4", density=True)
-                a.set_yticks([])
-            else:
-                a.plot(s[::max(1, len(s) // 3000), j], s[::max(1, len(s) // 3000), i], ".", ms=1, alpha=0.3,
-                       color="0.3")
-                a.set_xlim(st.lower[j], st.upper[j])
-                a.set_ylim(st.lower[i], st.upper[i])
-                a.set_ylabel(st.names[i] if j == 0 else "")
-                for (label, ref), m in zip(references.items(), _MARKERS):
-                    if st.names[i] in ref and st.names[j] in ref:
-                        a.plot(ref[st.names[j]], ref[st.names[i]], m, ms=9, mfc="none", mec="C3", label=label)
-            a.set_xlabel(st.names[j] if i == k - 1 else "")
+    thin = s[::max(1, len(s) // 3000)]
+
+    def diagonal(a, i):
+        a.hist(s[:, i], bins=40, range=(st.lower[i], st.upper[i]), color="0.4", density=True)
+
+    def pair(a, i, j):
+        a.plot(thin[:, j], thin[:, i], ".", ms=1, alpha=0.3, color="0.3")
+        for (label, ref), m in zip(references.items(), _MARKERS):
+            if st.names[i] in ref and st.names[j] in ref:
+                a.plot(ref[st.names[j]], ref[st.names[i]], m, ms=9, mfc="none", mec="C3", label=label)
+
+    limits = list(zip(st.lower, st.upper))
+    fig, ax = corner_grid(plt, st.names, limits, diagonal, pair, size=2.6, extra_width=0.6)
     handles, labels = ax[k - 1, 0].get_legend_handles_labels() if k > 1 else ([], [])
     if handles:
         fig.legend(handles, labels, loc="upper right", frameon=False)

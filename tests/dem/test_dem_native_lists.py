@@ -104,7 +104,8 @@ def test_seeds_run_the_same_bits_with_native_or_jax_lists(tiny_seeds, monkeypatc
     bodies = sim.bodies(1)
 
     def run():  # a new function each call: traced again with the lists as patched now
-        return jax.jit(lambda s: jax.lax.fori_loop(0, 300, lambda k, c: step.batched_step(cfg, c, bodies, pb), s))(state)
+        loop = lambda s: jax.lax.fori_loop(0, 300, lambda k, c: step.batched_step(cfg, c, bodies, pb), s)  # noqa: E731
+        return jax.jit(loop)(state)
 
     native_run = run()
     monkeypatch.setattr(step, "_native_lists", lambda c: False)

@@ -7,7 +7,8 @@ built-in rolling model), called as an XLA FFI custom call, replaces the blocked 
 native too (``lists.cc``): the Verlet half list (:func:`verlet_pairs`, the same sorted list as
 :func:`jaxdem.physics.neighbors.build_pairs`), the near-contact compaction (:func:`near_list`, as
 :func:`jaxdem.physics.neighbors.contact_list` and the history gather of a refresh) and the compaction of the wall
-lists (:func:`wall_lists`). The wall contacts and their geometry, the history remap and the integration stay in JAX; on an accelerator the JAX path is the only one.
+lists (:func:`wall_lists`). The wall contacts and their geometry, the history remap and the integration stay in
+JAX; on an accelerator the JAX path is the only one.
 
 The library is compiled on first use with the machine's C++ compiler (``$CXX`` or ``c++``) against the FFI
 headers that jaxlib ships, into ``$JAXDEM_NATIVE_CACHE`` (default ``~/.cache/jaxdem/native``), named by a hash of
@@ -37,7 +38,8 @@ import numpy as np
 
 from .. import contact
 
-__all__ = ["SOURCE", "SOURCES", "FLAGS", "verlet_pairs", "near_list", "wall_lists", "NativeUnavailable", "library_path", "load", "available", "native_models",
+__all__ = ["SOURCE", "SOURCES", "FLAGS", "verlet_pairs", "near_list", "wall_lists",
+           "NativeUnavailable", "library_path", "load", "available", "native_models",
            "pair_forces", "FORCE_KERNELS", "FORCE_KERNEL_ENV", "resolve_force_kernel", "env_force_kernel"]
 
 SOURCE = Path(__file__).with_name("pair_forces.cc")
@@ -52,7 +54,8 @@ FORCE_KERNEL_ENV = "JAXDEM_FORCE_KERNEL"
 _TARGETS = {"float32": "jaxdem_pair_forces_f32", "float64": "jaxdem_pair_forces_f64"}
 #: FFI target -> library symbol of every handler (pair forces, Verlet pairs, near list; per dtype)
 _HANDLERS = {f"jaxdem_{kind}_{suffix}": f"Jaxdem{Kind}{suffix.upper()}"
-             for kind, Kind in (("pair_forces", "PairForces"), ("verlet_pairs", "VerletPairs"), ("near_list", "NearList"))
+             for kind, Kind in (("pair_forces", "PairForces"), ("verlet_pairs", "VerletPairs"),
+                                ("near_list", "NearList"))
              for suffix in ("f32", "f64")}
 _HANDLERS["jaxdem_wall_lists"] = "JaxdemWallLists"
 _SUFFIX = {"float32": "f32", "float64": "f64"}

@@ -111,9 +111,56 @@ def stage_sbc(a):
     print(coverage_table(ds).to_string(index=False))
 
 
+PILE_SCALE = ROOT / "studies" / "results" / "pile_scale"
+#: observables with a length: compared relative to each size's level at the optimum (inference.sbc.fidelity)
+LENGTHS = ("pile_height", "pile_base_radius")
+
+
+def stage_fidelity(a) -> None:
+    """Item 3b's first question, from the pile-scale study (no DEM): do the effects of a smaller pile track the
+    2000-seed ones, per parameter and observable? Writes ``fidelity.csv`` and ``fidelity.md`` under ``--out``."""
+    import pandas as pd
+    import xarray as xr
+
+    from inference.sbc.fidelity import effect_tracking, tracking_summary
+
+    effects = pd.read_csv(PILE_SCALE / "effects.csv")
+    levels_ds = xr.open_dataset(PILE_SCALE / "analysis.nc")
+    cost = pd.read_csv(PILE_SCALE / "cost.csv").set_index(["n_seeds", "model"])["cpu_s_per_pile_used"]
+    obs = [o for o in OBSERVABLES if o in set(effects.observable)]
+    tables, lines = [], []
+    for model in ("edem", "cdt"):
+        lv = {(int(n), o): float(levels_ds.setting_mean.sel(model=model, setting="optimum", n_seeds=n, observable=o))
+              for n in levels_ds.n_seeds.values for o in obs}
+        t = effect_tracking(effects, model, obs, relative=LENGTHS, levels=lv).assign(model=model)
+        tables.append(t)
+        summ = tracking_summary(t)
+        lines += [f"### `{model}`", "",
+                  "| small pile | factor | tracks the 2000-seed effects | largest abs z | not on |",
+                  "|---|---|---|---|---|"]
+        lines += [f"| {r.n_seeds} seeds | {r.factor} | {'yes' if r.tracks else 'no'} | {r.max_abs_z:.2f} | {r.not_on} |"
+                  for r in summ.itertuples()]
+        for n in sorted(t.n_seeds.unique()):
+            if (n, model) in cost.index and (2000, model) in cost.index:
+                lines.append(f"\nCPU per pile: {n} seeds {cost[(n, model)]:.0f} s against 2000 seeds "
+                             f"{cost[(2000, model)]:.0f} s (ratio {cost[(n, model)] / cost[(2000, model)]:.2f}).")
+        lines.append("")
+    a.out.mkdir(parents=True, exist_ok=True)
+    pd.concat(tables).to_csv(a.out / "fidelity.csv", index=False)
+    head = ["# Which small pile could stand in for the 2000-seed pile? (issue #38, item 3b)", "",
+            "From the pile-scale study's effects (`studies/results/pile_scale/effects.csv`: PB high - low at 250, "
+            "1000, 2000 seeds, 6 shared packings per setting; no new DEM). z = (effect_small - effect_2000) / "
+            "sqrt(se_small^2 + se_2000^2); a size tracks a factor on an observable when |z| <= 2 and, where the "
+            "2000-seed effect acts (|effect| >= 2 s.e.), the small one acts with the same sign; pile height and "
+            "base radius relative to each size's level at the optimum. Command: `python studies/coverage.py "
+            "--stage fidelity`; rows in `fidelity.csv`.", ""]
+    (a.out / "fidelity.md").write_text("\n".join(head + lines) + "\n")
+    print("\n".join(lines))
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--stage", choices=("emulator", "sbc", "report"), required=True)
+    ap.add_argument("--stage", choices=("emulator", "sbc", "fidelity", "report"), required=True)
     ap.add_argument("--method", default="fit")
     ap.add_argument("--label", default=None, help="the method's folder under --out (default: the method)")
     ap.add_argument("--store", action="append", help="a runs store of 2000-seed piles (repeatable)")
@@ -132,6 +179,8 @@ def main(argv=None) -> int:
         stage_emulator(a)
     elif a.stage == "sbc":
         stage_sbc(a)
+    elif a.stage == "fidelity":
+        stage_fidelity(a)
     else:
         from coverage_report import write_report
 

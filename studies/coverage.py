@@ -97,7 +97,11 @@ def method_of(a, cost: float):
         return grainlearning_method(num_samples=a.gl_samples, num_iter=a.gl_iterations, cpu_seconds_per_pile=cost)
     if a.method == "acces":
         return acces_method(num_solutions=a.acces_solutions, cpu_seconds_per_pile=cost)
-    raise SystemExit(f"coverage: --method {a.method!r} is not one of fit, grainlearning, acces")
+    if a.method == "classical":
+        from inference.sbc.classical import classical_method
+
+        return classical_method(replicates=a.classical_replicates, cpu_seconds_per_pile=cost)
+    raise SystemExit(f"coverage: --method {a.method!r} is not one of fit, grainlearning, acces, classical")
 
 
 def stage_sbc(a):
@@ -173,6 +177,7 @@ def main(argv=None) -> int:
     ap.add_argument("--gl-samples", type=int, default=16)
     ap.add_argument("--gl-iterations", type=int, default=5)
     ap.add_argument("--acces-solutions", type=int, default=8)
+    ap.add_argument("--classical-replicates", type=int, default=2, help="classical: piles per design run")
     ap.add_argument("--seed", type=int, default=0)
     a = ap.parse_args(argv)
     if a.stage == "emulator":

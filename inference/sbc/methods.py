@@ -209,3 +209,12 @@ def acces_method(*, num_solutions: int = 8, target_sigma: float = 0.1, cpu_secon
 
 
 METHODS["acces"] = acces_method
+
+
+def _classical(**kw):
+    from .classical import classical_method
+
+    return classical_method(**kw)
+
+
+METHODS["classical"] = _classical

@@ -40,6 +40,12 @@ def _paper_inside(cal, st) -> dict:
     return {"inside_hdi": inside, "hpd_level": float(np.mean(cal.log_prob_samples > lp[0]))}
 
 
+def _paper_optimum() -> dict:
+    from inference.paper.published import PAPER
+
+    return {n: float(v) for n, v in PAPER["optimum"].items()}
+
+
 def _fit_rows(a) -> list:
     rows = []
     for name in ("fit_prior", "fit_flat"):
@@ -94,14 +100,16 @@ def write_report(a) -> Path:
          "", f"Paper optimum: {json.dumps({k: float(v) for k, v in PAPER['optimum'].items()})}.", ""]
     for r in _fit_rows(a):
         s = r["summary"]
+        PAPER_OPTIMUM = _paper_optimum()  # noqa: N806
         L += [f"## {r['method']}", "", f"{s['piles']} piles, {s['cpu_hours']:.3g} CPU-hours, stopped by "
               f"{s['stopped_by']}, {'converged' if s['converged'] else 'NOT converged'}.", "",
               "| parameter | median | 94 % HDI | paper optimum inside the HDI |", "|---|---|---|---|"]
-        for n, p in s["parameters"].items():
-            L.append(f"| {n} | {p['median']:.4g} | [{p['hdi_94'][0]:.4g}, {p['hdi_94'][1]:.4g}] | "
-                     f"{r['paper']['inside_hdi'][n]} |")
+        for n, p in s["parameters"].items():  # inside the HDI printed (the fit's own, final sampler)
+            inside = p["hdi_94"][0] <= float(PAPER_OPTIMUM[n]) <= p["hdi_94"][1]
+            L.append(f"| {n} | {p['median']:.4g} | [{p['hdi_94'][0]:.4g}, {p['hdi_94'][1]:.4g}] | {inside} |")
         L += ["", f"The paper's optimum lies at the {100 * r['paper']['hpd_level']:.0f} % highest-posterior-density "
-              "level (0 %: the mode; near 100 %: outside the posterior's mass).", ""]
+              "level (0 %: the mode; near 100 %: outside the posterior's mass), on the posterior recomputed from the "
+              "same piles with the loop's sampler (the table's HDIs are the fit's own, final sampler).", ""]
     cl = a.out / "classical" / "summary.json"
     if cl.exists():
         c = json.loads(cl.read_text())

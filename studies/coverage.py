@@ -5,6 +5,8 @@
     python studies/coverage.py --stage sbc --method fit         # demcal fit's loop, --truths 200 (resumable)
     python studies/coverage.py --stage sbc --method grainlearning [--gl-samples 16 --gl-iterations 5]
     python studies/coverage.py --stage sbc --method acces
+    python studies/coverage.py --stage sbc --method multifidelity  # small (1000-seed) piles beside the 2000-seed
+    python studies/coverage.py --stage mfk-check               # our co-kriging against smt's MFK, same piles
     python studies/coverage.py --stage report                   # studies/results/coverage/report.md
 
 The emulator (:mod:`inference.sbc.emulator`, a ridge polynomial with one residual covariance, not a GP) is fitted
@@ -24,6 +26,7 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "studies"))
 
 OUT = ROOT / "studies" / "results" / "coverage"
 NAMES = ("friction_pw", "friction_pp", "rolling_friction_pp")
@@ -101,7 +104,37 @@ def method_of(a, cost: float):
         from inference.sbc.classical import classical_method
 
         return classical_method(replicates=a.classical_replicates, cpu_seconds_per_pile=cost)
-    raise SystemExit(f"coverage: --method {a.method!r} is not one of fit, grainlearning, acces, classical")
+    if a.method == "multifidelity":
+        from inference.fit.loop import QUICK_SAMPLER
+        from inference.sbc.multifidelity import multifidelity_method
+
+        small, ratio = load_small_emulator(load_emulator(a.out)[0])
+        quick = dict(QUICK_SAMPLER) if a.quick else None
+        return multifidelity_method(small, batch=a.batch, small_batch=2 * a.batch, cost_small=ratio * cost,
+                                    cost_high=cost, loop_sampler=quick,
+                                    final_sampler=dict(QUICK_SAMPLER, max_steps=3000) if a.quick else None)
+    raise SystemExit(f"coverage: --method {a.method!r} is not one of fit, grainlearning, acces, classical, "
+                     "multifidelity")
+
+
+#: the small pile of the multi-fidelity method: 1000 seeds, the size whose effects track rolling friction
+#: (fidelity.md) and that carries the most information per CPU-hour in the pile-scale study (edem)
+SMALL_SEEDS = 1000
+
+
+def load_small_emulator(em):
+    """``(small-pile emulator, its CPU per pile over the 2000-seed pile's)`` from the pile-scale study's edem
+    piles at 1000 and 2000 seeds (:mod:`inference.sbc.two_fidelity`) and its cost table."""
+    import pandas as pd
+
+    from inference.sbc.two_fidelity import fit_small_pile_emulator
+    from pile_scale import settings
+
+    piles = pd.read_csv(PILE_SCALE / "piles.csv")
+    piles = piles[piles.model == "edem"]
+    small = fit_small_pile_emulator(em, piles, {s["setting"]: s["params"] for s in settings()}, n_seeds=SMALL_SEEDS)
+    cost = pd.read_csv(PILE_SCALE / "cost.csv").set_index(["n_seeds", "model"])["cpu_s_per_pile_used"]
+    return small, float(cost[(SMALL_SEEDS, "edem")] / cost[(2000, "edem")])
 
 
 def stage_sbc(a):
@@ -164,7 +197,7 @@ def stage_fidelity(a) -> None:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--stage", choices=("emulator", "sbc", "fidelity", "report"), required=True)
+    ap.add_argument("--stage", choices=("emulator", "sbc", "fidelity", "mfk-check", "report"), required=True)
     ap.add_argument("--method", default="fit")
     ap.add_argument("--label", default=None, help="the method's folder under --out (default: the method)")
     ap.add_argument("--store", action="append", help="a runs store of 2000-seed piles (repeatable)")
@@ -178,6 +211,9 @@ def main(argv=None) -> int:
     ap.add_argument("--gl-iterations", type=int, default=5)
     ap.add_argument("--acces-solutions", type=int, default=8)
     ap.add_argument("--classical-replicates", type=int, default=2, help="classical: piles per design run")
+    ap.add_argument("--mfk-small", type=int, default=24, help="mfk-check: small piles per replicate")
+    ap.add_argument("--mfk-high", type=int, default=8, help="mfk-check: 2000-seed piles per replicate (nested)")
+    ap.add_argument("--mfk-replicates", type=int, default=3)
     ap.add_argument("--seed", type=int, default=0)
     a = ap.parse_args(argv)
     if a.stage == "emulator":
@@ -186,6 +222,10 @@ def main(argv=None) -> int:
         stage_sbc(a)
     elif a.stage == "fidelity":
         stage_fidelity(a)
+    elif a.stage == "mfk-check":
+        from coverage_mfk import stage_mfk_check
+
+        stage_mfk_check(a)
     else:
         from coverage_report import write_report
 

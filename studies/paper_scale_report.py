@@ -12,17 +12,29 @@ import xarray as xr
 from paper_scale import INCLINED, N_PHOTOS, OBSERVED, _factors, _lab
 
 
+def _settings(a, name: str):
+    """The settings fit ``name`` ran with (the inclined-plane priors for ``fit_prior``, flat for ``fit_flat``)."""
+    from inference.fit import FitSettings
+
+    priors = {n: (v, a.prior_sd) for n, v in INCLINED.items()} if name == "fit_prior" else {}
+    return FitSettings(_factors(), ("repose_angle_silhouette",), a.budget, batch=a.batch, priors=priors, seed=a.seed)
+
+
+def _piles(a, name: str, st):
+    """The parameters and observables of fit ``name``'s simulated piles."""
+    from inference.fit.loop import _load_plan, pile_values
+
+    plan = _load_plan(a.out / name, st.names)
+    with xr.open_dataset(a.out / name / "runs.nc") as runs:
+        return pile_values(runs.load(), plan[plan["run"].isin(runs["run"].values)], st.names, st.observables)
+
+
 def _refit(a, name: str, photo_sd: float):
     """The posterior of fit ``name``'s piles under another assumed photo s.d. (no DEM), and its settings."""
-    from inference.fit import FitSettings
-    from inference.fit.loop import LOOP_SAMPLER, _load_plan, pile_values, posterior
+    from inference.fit.loop import LOOP_SAMPLER, posterior
 
-    out = a.out / name
-    priors = {n: (v, a.prior_sd) for n, v in INCLINED.items()} if name == "fit_prior" else {}
-    st = FitSettings(_factors(), ("repose_angle_silhouette",), a.budget, batch=a.batch, priors=priors, seed=a.seed)
-    plan = _load_plan(out, st.names)
-    with xr.open_dataset(out / "runs.nc") as runs:
-        X, Y = pile_values(runs.load(), plan[plan["run"].isin(runs["run"].values)], st.names, st.observables)
+    st = _settings(a, name)
+    X, Y = _piles(a, name, st)
     cal, _, _ = posterior(X, Y, _lab(photo_sd), st, 9000, dict(LOOP_SAMPLER), seed=a.seed + 9000)
     return cal, st
 
@@ -76,6 +88,31 @@ def _optimum_table(a) -> pd.DataFrame | None:
                          "cpu_hours": cpu / 3600.0})
 
 
+def _floor_rows(a) -> list:
+    """Where the DEM can reach the target: per fit, the surrogate's lowest and highest mean angle over the PB box
+    (an 11^3 grid), where the lowest is, its s.d., the mean at the paper's optimum, and the lowest pile."""
+    from inference.fit.loop import fit_surrogates
+
+    rows = []
+    for name in ("fit_prior", "fit_flat"):
+        if not (a.out / name / "summary.json").exists():
+            continue
+        st = _settings(a, name)
+        X, Y = _piles(a, name, st)
+        gp = fit_surrogates(X, Y, st, 9000)[0]
+        axes = [np.linspace(lo, hi, 11) for lo, hi in zip(st.lower, st.upper)]
+        grid = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, len(axes))
+        mean, sd = (np.asarray(v) for v in gp.predict(grid))
+        x_opt = np.array([[_paper_optimum()[n] for n in st.names]])
+        m_opt, s_opt = (float(np.asarray(v)[0]) for v in gp.predict(x_opt))
+        i = int(np.argmin(mean))
+        rows.append({"fit": name, "low": float(mean[i]), "low_sd": float(sd[i]),
+                     "at": dict(zip(st.names, grid[i].round(3).tolist())), "high": float(mean.max()),
+                     "paper": (m_opt, s_opt), "lowest_pile": float(np.nanmin(Y[:, 0])), "piles": len(Y),
+                     "noise_sd": float(np.sqrt(gp.noise_variance))})
+    return rows
+
+
 def _sd_rows(a) -> list:
     from inference.calibration.posterior import hdi
 
@@ -123,6 +160,21 @@ def write_report(a) -> Path:
         L += ["| " + " | ".join(v if isinstance(v, str) else f"{v:.3g}" for v in row) + " |"
               for row in t.itertuples(index=False)]
         L.append("")
+    fl = _floor_rows(a)
+    if fl:
+        L += ["## Can this DEM reach 25.34 deg in the paper's box?", "",
+              "Each fit's surrogate (the GP of its piles) over an 11^3 grid of the PB box: its lowest and highest mean "
+              "silhouette angle, where the lowest lies, and its mean at the paper's optimum; beside it the lowest "
+              "single pile and the surrogate's pile-noise s.d.", "",
+              "| fit | piles | lowest mean (deg) | at | highest mean (deg) | at the paper optimum (deg) "
+              "| lowest pile (deg) | pile noise s.d. (deg) |", "|---|---|---|---|---|---|---|---|"]
+        L += [f"| {r['fit']} | {r['piles']} | {r['low']:.2f} +- {r['low_sd']:.2f} | "
+              + ", ".join(f"{k}={v:g}" for k, v in r["at"].items())
+              + f" | {r['high']:.2f} | {r['paper'][0]:.2f} +- {r['paper'][1]:.2f} | {r['lowest_pile']:.2f} | "
+              f"{r['noise_sd']:.2f} |" for r in fl]
+        L += ["", "Where the lowest mean is above the target, the target lies at or below the floor of the box for "
+              "this DEM: the posterior is then pressed into the corner where the angle is lowest, and its HDIs say "
+              "where the box ends rather than where the seed's parameters are.", ""]
     sd = _sd_rows(a)
     if sd:
         L += ["## The assumed photo s.d., varied (the prior fit's piles, posterior recomputed)", "",

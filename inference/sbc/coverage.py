@@ -77,6 +77,7 @@ def _row(res: MethodResult, truth, lower, upper, n_rank: int, rng) -> dict:
     rank = np.full(k, -1)
     inside = {lv: np.zeros(k, bool) for lv in LEVELS}
     in_hdi = np.zeros(k, bool)
+    width = np.full(k, np.nan)
     if res.draws is not None and len(res.draws) >= n_rank:
         idx = rng.choice(len(res.draws), n_rank, replace=False)
         rank = (res.draws[idx] < truth[None]).sum(0)
@@ -85,15 +86,17 @@ def _row(res: MethodResult, truth, lower, upper, n_rank: int, rng) -> dict:
             inside[lv] = (lo <= truth) & (truth <= hi)
         h = np.array([hdi(res.draws[:, j]) for j in range(k)])
         in_hdi = (h[:, 0] <= truth) & (truth <= h[:, 1])
+        width = (h[:, 1] - h[:, 0]) / (upper - lower)
     elif res.interval:
         for lv, (lo, hi) in res.interval.items():
             inside[lv] = (np.asarray(lo) <= truth) & (truth <= np.asarray(hi))
         if res.hdi94 is not None:
             in_hdi = (np.asarray(res.hdi94[0]) <= truth) & (truth <= np.asarray(res.hdi94[1]))
+            width = (np.asarray(res.hdi94[1]) - np.asarray(res.hdi94[0])) / (upper - lower)
     err = np.abs(np.asarray(res.estimate) - truth) / (upper - lower)
     return {"rank": rank, **{f"in_{int(lv * 100)}": inside[lv] for lv in LEVELS}, "in_hdi94": in_hdi,
-            "error": err, "piles": res.piles, "cpu_hours": res.cpu_hours,
-            "trace": json.dumps([[int(p), list(map(float, e))] for p, e in res.trace])}
+            "error": err, "hdi_width": width, "piles": res.piles, "cpu_hours": res.cpu_hours,
+            "trace": json.dumps([[int(p), list(map(float, e))] for p, e in res.trace]), "notes": res.notes}
 
 
 def run_sbc(method: Callable, emulator, out, *, n_truths: int, n_lab: int, budget: int, seed: int = 0,
@@ -108,7 +111,7 @@ def run_sbc(method: Callable, emulator, out, *, n_truths: int, n_lab: int, budge
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     path = out / "sbc.nc"
-    done = xr.open_dataset(path).load() if path.exists() else None
+    done = _upgrade(xr.open_dataset(path).load()) if path.exists() else None
     have = set(done["truth"].values.tolist()) if done is not None else set()
     lower, upper, names = emulator.lower, emulator.upper, list(emulator.names)
     draw = prior_draw or (lambda rng: lower + (upper - lower) * rng.random(len(names)))
@@ -136,12 +139,24 @@ def run_sbc(method: Callable, emulator, out, *, n_truths: int, n_lab: int, budge
     return done
 
 
+def _upgrade(done: xr.Dataset) -> xr.Dataset:
+    """A store written before ``hdi_width`` and ``notes`` were recorded gets them empty (NaN, "")."""
+    if "hdi_width" not in done:
+        done["hdi_width"] = (("truth", "parameter"), np.full((done.sizes["truth"], done.sizes["parameter"]), np.nan))
+    if "notes" not in done:
+        done["notes"] = ("truth", np.array([""] * done.sizes["truth"], dtype=object))
+    return done
+
+
 def _dataset(ids, truths, rows, names, seconds) -> xr.Dataset:
     T = np.array(truths)
     d = {"truth_value": (("truth", "parameter"), T),
          "rank": (("truth", "parameter"), np.array([r["rank"] for r in rows])),
          "error": (("truth", "parameter"), np.array([r["error"] for r in rows]),
                    {"long_name": "|estimate - truth| / prior range"}),
+         "hdi_width": (("truth", "parameter"), np.array([r["hdi_width"] for r in rows]),
+                       {"long_name": "94 % HDI width / prior range"}),
+         "notes": ("truth", [str(r.get("notes", "")) for r in rows]),
          "piles": ("truth", [r["piles"] for r in rows]), "cpu_hours": ("truth", [r["cpu_hours"] for r in rows]),
          "trace": ("truth", [r["trace"] for r in rows]), "seconds": ("truth", [seconds] * len(rows))}
     for k in [k for k in rows[0] if k.startswith("in_")]:
@@ -172,5 +187,7 @@ def coverage_table(ds: xr.Dataset) -> pd.DataFrame:
             row[k.replace("in_", "cover_")] = float(s[k].mean())
         row["rank_p"] = rank_uniformity(s["rank"].values, int(ds.attrs.get("n_rank", 99)))
         row["median_error"] = float(s["error"].median())
+        if "hdi_width" in s:  # stores written before the width was recorded lack it
+            row["median_hdi_width"] = float(s["hdi_width"].median())
         rows.append(row)
     return pd.DataFrame(rows)

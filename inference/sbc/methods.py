@@ -9,6 +9,10 @@ workdir) -> MethodResult`` (:mod:`inference.sbc.coverage`), driving the emulator
   ``pip install --no-deps grainlearning==2.0.5`` (:data:`GRAINLEARNING_INSTALL`; it needs only numpy, scipy,
   scikit-learn and matplotlib, all here).  Its posterior is its last iteration's weighted ensemble
   (importance weights of its SMC at the sigma that meets its effective-sample-size target), resampled.
+- ``"acces"``: ACCES (coexist's CMA-ES) through its user script; its spread is a search spread, scored as such.
+- ``"classical"``: the paper's procedure (:mod:`inference.sbc.classical`), solution-set ranges as intervals.
+- ``"multifidelity"``: small piles beside the 2000-seed ones, AR(1) co-kriging (:mod:`inference.sbc.multifidelity`;
+  its first argument the small-pile emulator, :mod:`inference.sbc.two_fidelity`).
 """
 from __future__ import annotations
 
@@ -218,3 +222,12 @@ def _classical(**kw):
 
 
 METHODS["classical"] = _classical
+
+
+def _multifidelity(small, **kw):
+    from .multifidelity import multifidelity_method
+
+    return multifidelity_method(small, **kw)
+
+
+METHODS["multifidelity"] = _multifidelity

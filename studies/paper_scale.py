@@ -77,7 +77,7 @@ def run_classical_stage(a, client):
     from inference.virtual.lab import DemRunner, StageSeeds
 
     runner = DemRunner(a.out / "classical", preset=a.preset, batch_size=2 * a.workers, seeds=StageSeeds(a.seed),
-                       workers=a.workers if client is not None else 1,
+                       workers=a.workers if client is not None else 1, store_positions=False,
                        campaign_kwargs={"client": client} if client is not None else {}, quiet=a.quiet)
     cl = classical_procedure(runner, OBSERVED, replicates=a.replicates, verify_replicates=a.verify, seed=a.seed)
     summary = {"significant": list(cl.significant), "estimate": cl.estimate, "verification": cl.verification,
@@ -105,7 +105,7 @@ def run_optimum_stage(a, client):
     if p.exists():
         points["classical estimate"] = json.loads(p.read_text())["estimate"]
     runner = DemRunner(a.out / "optimum", preset=a.preset, batch_size=a.verify * a.workers, seeds=StageSeeds(a.seed),
-                       workers=a.workers if client is not None else 1,
+                       workers=a.workers if client is not None else 1, store_positions=False,
                        campaign_kwargs={"client": client} if client is not None else {}, quiet=a.quiet)
     labels = list(points)
     X = np.array([[points[k][n] for n in PARAMETER_NAMES] for k in labels])

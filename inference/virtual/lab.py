@@ -276,7 +276,8 @@ class DemRunner:
     size; the lab is then NOT independent of the procedures: machinery checks only.
     ``engine``: the code of :func:`~jaxdem.campaigns.run.run_campaign` (``"jaxdem"``; another one, e.g. the
     lab's ``"liggghts"``, writes its stores as ``<stage>_<engine>.nc``); ``engine_options`` its own options
-    (``liggghts``, ``liggghts_timeout``, ``jobs``)."""
+    (``liggghts``, ``liggghts_timeout``, ``jobs``).  ``store_positions=False``: no final positions in the
+    stores (small enough to commit; nothing can be re-measured from them)."""
 
     root: Path
     preset: object = "reduced"
@@ -287,6 +288,7 @@ class DemRunner:
     simulate: bool = True
     quiet: bool = True
     measure_image: bool = True
+    store_positions: bool = True
     packing: str = "per_run"
     campaign_kwargs: dict = field(default_factory=dict)
     workers: int = 1
@@ -300,6 +302,14 @@ class DemRunner:
             raise ValueError(f"batch_size must be >= 1, got {self.batch_size}")
         if int(self.workers) < 1:
             raise ValueError(f"workers must be >= 1, got {self.workers}")
+
+    def _options(self) -> dict:
+        """The scenario options of every stage (``store_positions`` only when off: the stores written before
+        it was an option keep their identity)."""
+        opts = dict(packing=self.packing, measure_image=self.measure_image)
+        if not self.store_positions:
+            opts["store_positions"] = False
+        return opts
 
     def campaign_batch(self, replicates: int) -> int:
         """Points per campaign batch (one batched DEM call / one Dask task): the ``batch_size // replicates``
@@ -350,7 +360,7 @@ class DemRunner:
         ds = run_campaign("lifted_cylinder", design, self.store(stage), preset=self.preset, **eng,
                           replicates=int(replicates), seed=self._seed(kind),
                           batch_size=self.campaign_batch(replicates), quiet=self.quiet,
-                          options=dict(packing=self.packing, measure_image=self.measure_image),
+                          options=self._options(),
                           time_step_design=plan, **self.campaign_kwargs, **self.config)
         ds = stage_observables(ds.load())
         ds.attrs.update(stage=stage, stage_kind=kind, truth_index=int(self.truth_index))

@@ -54,14 +54,16 @@ def write_report(out: Path) -> Path:
         lines += [f"| {q} | {c['50']:.2f} | {c['90']:.2f} |" for q, c in emu["validation_coverage"].items()]
         lines.append("")
     lines += ["| method | truths | parameter | cover 50 % | cover 90 % | cover 94 % | cover HDI 94 % | rank p | "
-              "median error / range | median piles | median CPU-h |", "|---|---|---|---|---|---|---|---|---|---|---|"]
+              "median error / range | median HDI width / range | median piles | median CPU-h |",
+              "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     fig, axes = plt.subplots(len(runs) or 1, 3, figsize=(10, 2.6 * max(1, len(runs))), squeeze=False)
     for r, (name, ds) in enumerate(runs.items()):
         t = coverage_table(ds)
         for _, row in t.iterrows():
             lines.append(f"| {name} | {row['truths']} | {row['parameter']} | {row['cover_50']:.2f} | "
                          f"{row['cover_90']:.2f} | {row['cover_94']:.2f} | {row['cover_hdi94']:.2f} | "
-                         f"{row['rank_p']:.3g} | {row['median_error']:.3f} | {float(ds['piles'].median()):.0f} | "
+                         f"{row['rank_p']:.3g} | {row['median_error']:.3f} | "
+                         f"{row.get('median_hdi_width', float('nan')):.3f} | {float(ds['piles'].median()):.0f} | "
                          f"{float(ds['cpu_hours'].median()):.2f} |")
         for j, p in enumerate(ds["parameter"].values):
             ax = axes[r, j]
@@ -82,13 +84,17 @@ def write_report(out: Path) -> Path:
     for name, ds in runs.items():
         ax.plot(grid, error_against_piles(ds, grid), label=name)
     ax.axhline(0.1, color="k", lw=0.8, ls="--")
-    ax.set_xlabel("piles spent (2000 seeds)")
+    ax.set_xlabel("piles spent (2000 seeds; multifidelity: their CPU)")
     ax.set_ylabel("median largest error / PB range")
     ax.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(out / "error_vs_budget.png", dpi=150)
     plt.close(fig)
-    lines += ["", "![rank histograms](rank_histograms.png)", "", "![error against budget](error_vs_budget.png)", ""]
+    lines += ["", "median HDI width: blank for stores written before the width was recorded and for methods without "
+              "a posterior or HDI. multifidelity: 'piles' counts its 2000-seed piles; its 1000-seed piles are in its "
+              "CPU-h and in the notes of each truth (`sbc.nc`); its error trace is against 2000-seed piles' worth of "
+              "CPU.", "", "![rank histograms](rank_histograms.png)", "",
+              "![error against budget](error_vs_budget.png)", ""]
     path = out / "report.md"
     path.write_text("\n".join(lines))
     return path

@@ -150,10 +150,21 @@ def write_report(a) -> Path:
     cl = a.out / "classical" / "summary.json"
     if cl.exists():
         c = json.loads(cl.read_text())
+        v = c["verification"]
+        dem_h = sum(x for x in c["dem_seconds"].values() if np.isfinite(x)) / 3600.0
         L += ["## Classical procedure at 2000 seeds", "", f"{c['total_piles']} piles ({a.replicates} per design "
-              f"point); significant: {', '.join(c['significant'])}; estimate " + ", ".join(
+              f"point; piles per stage {json.dumps(c['runs'])}), {dem_h:.3g} h of DEM wall time (both workers); "
+              f"significant in the PB screening: {', '.join(c['significant'])}; estimate " + ", ".join(
                   f"{n}={c['estimate'][n]:.4g}" for n in ("friction_pw", "friction_pp", "rolling_friction_pp")),
-              f"; verification {c['verification']['angle_mean']:.2f} deg.", ""]
+              f"; the RSM predicts {v['rsm_predicted']:.2f} deg there and {v['angle_n']} new piles gave "
+              f"{v['angle_mean']:.2f} +- {v['angle_sd']:.2f} deg (s.d.), {v['relative_error_percent']:.1f} % from "
+              f"the observed {OBSERVED}.", "",
+              f"Solution set (RSM within the target's tolerance; reachable: {c['reachable']}):", "",
+              "| parameter | solution range | paper optimum inside |", "|---|---|---|"]
+        for n, (lo, hi) in c["solution_ranges"].items():
+            po = _paper_optimum().get(n)
+            L.append(f"| {n} | [{lo:.4g}, {hi:.4g}] | {'' if po is None else lo <= po <= hi} |")
+        L += [""] + [f"- {x}" for x in c.get("notes", [])] + [""]
     t = _optimum_table(a)
     if t is not None:
         L += ["## The DEM at each estimate", "", "| " + " | ".join(t.columns) + " |", "|---" * len(t.columns) + "|"]

@@ -10,10 +10,12 @@ runs' mean to ``f_lo``'s mean at their points (:func:`estimate_rho`); ``d`` on
 ``rho * mean_lo + mean_d`` with variance ``rho^2 var_lo + var_d``; :meth:`CoKriging.level_variances` gives the
 two parts, the basis of choosing which fidelity to run next.
 
-Why not smt's MFK (the maintained library, tried first; ``studies/coverage.py --stage mfk-check`` compares the
-two): it fits the same recursive AR(1) model, but each fit costs tens of times this one (its hyper-parameter
-search, measured there), and SBC over 200 truths refits every observable's surrogate every iteration.  This
-module reuses the GP of the single-fidelity fit for both levels, so the two methods differ only in the data.
+Why not smt's MFK (the maintained library, tried first; ``python studies/coverage.py --stage mfk-check``,
+``studies/results/coverage/mfk_check.md``): it fits the same recursive AR(1) model, and on the same emulated
+nested designs (24 small + 8 large piles, 7 observables, 3 replicates) it was as good (median RMSE 1.04 against
+our 1.09 pile-noise s.d.s, 90 % intervals covering 0.78 against 0.77) at 2.5x the CPU per fit (3.9 against
+1.6 s); an SBC refits every observable's surrogate every iteration of every truth, and this module reuses the GP
+of the single-fidelity fit at both levels, so the two methods differ only in their piles.
 The design should be nested (an expensive run's point also has a cheap run), as MFK requires; it is not
 enforced here, but ``rho`` is then estimated from ``f_lo``'s mean at the expensive points only.
 """

@@ -183,9 +183,13 @@ def write_report(a) -> Path:
               + ", ".join(f"{k}={v:g}" for k, v in r["at"].items())
               + f" | {r['high']:.2f} | {r['paper'][0]:.2f} +- {r['paper'][1]:.2f} | {r['lowest_pile']:.2f} | "
               f"{r['noise_sd']:.2f} |" for r in fl]
-        L += ["", "Where the lowest mean is above the target, the target lies at or below the floor of the box for "
-              "this DEM: the posterior is then pressed into the corner where the angle is lowest, and its HDIs say "
-              "where the box ends rather than where the seed's parameters are.", ""]
+        L += [""] + [f"- {r['fit']}: the target is {abs(OBSERVED - r['low']):.2f} deg "
+                     f"{'above' if OBSERVED > r['low'] else 'below'} the box's lowest mean, "
+                     f"{(OBSERVED - r['low']) / (r['high'] - r['low']):.0%} of the way from it to the highest."
+                     for r in fl]
+        L += ["", "Near or below the floor, the posterior is pressed into the corner where the angle is lowest, and "
+              "its HDIs there say where the box ends rather than where the seed's parameters are; the surrogate "
+              "whose piles reach the corner is the one to trust for the floor.", ""]
     sd = _sd_rows(a)
     if sd:
         L += ["## The assumed photo s.d., varied (the prior fit's piles, posterior recomputed)", "",

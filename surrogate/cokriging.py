@@ -41,7 +41,6 @@ class CoKriging:
     low: GPRegression
     discrepancy: GPRegression
     rho: float
-    offset: float
     response: str = "response"
     units: str = ""
     input_units: str = "natural"  # mean_sd takes natural units (surrogate protocol)
@@ -101,20 +100,20 @@ class CoKriging:
         return self.predict(decode(np.atleast_2d(x_coded), self.lower, self.upper), include_noise)
 
     def describe(self) -> dict:
-        return {"kind": "AR(1) co-kriging (recursive)", "rho": float(self.rho), "offset": float(self.offset),
+        return {"kind": "AR(1) co-kriging (recursive)", "rho": float(self.rho),
                 "low_runs": int(len(self.low.y)), "high_runs": int(len(self.discrepancy.y)),
                 "low_noise_sd": float(np.sqrt(self.low.noise_variance)),
                 "high_noise_sd": float(np.sqrt(self.discrepancy.noise_variance))}
 
 
-def estimate_rho(mean_lo_at_hi: np.ndarray, y_hi: np.ndarray) -> tuple[float, float]:
-    """``(rho, 0)``: the ratio of the expensive runs' mean to the cheap mean at their points (the level scale
+def estimate_rho(mean_lo_at_hi: np.ndarray, y_hi: np.ndarray) -> float:
+    """``rho``: the ratio of the expensive runs' mean to the cheap mean at their points (the level scale
     between the pile sizes: heights grow with the pile, angles hardly), clipped to :data:`RHO_RANGE`; what the
     scale misses the discrepancy GP takes (its trend).  A least-squares slope of ``y_hi`` on the cheap mean was
     tried first: with 8 noisy expensive runs it ranged 0.46-1.6 about a true 1.0 (toy of the tests)."""
     m, y = np.asarray(mean_lo_at_hi, float), np.asarray(y_hi, float)
     rho = float(np.mean(y) / np.mean(m)) if abs(np.mean(m)) > 1e-12 * max(1.0, float(np.abs(m).max())) else 1.0
-    return float(np.clip(rho, *RHO_RANGE)), 0.0
+    return float(np.clip(rho, *RHO_RANGE))
 
 
 def fit_cokriging(x_lo, y_lo, x_hi, y_hi, lower, upper, names, *, kernel: str = "quad+matern52",
@@ -125,7 +124,7 @@ def fit_cokriging(x_lo, y_lo, x_hi, y_hi, lower, upper, names, *, kernel: str = 
     low = fit_gp(x_lo, y_lo, lower, upper, names, kernel=kernel, n_restarts=n_restarts, seed=seed,
                  response=f"{response} (cheap)", units=units)
     m_lo = low.predict(x_hi)[0]
-    rho, offset = estimate_rho(m_lo, y_hi)
+    rho = estimate_rho(m_lo, y_hi)
     d = fit_gp(x_hi, np.asarray(y_hi, float) - rho * m_lo, lower, upper, names, kernel=kernel,
                n_restarts=n_restarts, seed=seed + 1, response=f"{response} discrepancy", units=units)
-    return CoKriging(low, d, rho, offset, response, units)
+    return CoKriging(low, d, rho, response, units)

@@ -43,8 +43,8 @@ def test_cokriging_beats_the_expensive_runs_alone_when_the_cheap_runs_carry_the_
 
 
 def test_rho_is_the_level_scale_and_is_clipped():
-    assert estimate_rho(np.array([10.0, 20.0]), np.array([12.0, 24.0]))[0] == pytest.approx(1.2)
-    assert estimate_rho(np.array([1.0, 1.0]), np.array([50.0, 50.0]))[0] == RHO_RANGE[1]
+    assert estimate_rho(np.array([10.0, 20.0]), np.array([12.0, 24.0])) == pytest.approx(1.2)
+    assert estimate_rho(np.array([1.0, 1.0]), np.array([50.0, 50.0])) == RHO_RANGE[1]
 
 
 class _Line:

@@ -3,6 +3,7 @@
 
     python studies/coverage.py --stage emulator                 # fit + K-fold check of the emulator
     python studies/coverage.py --stage sbc --method fit         # demcal fit's loop, --truths 200 (resumable)
+    python studies/coverage.py --stage sbc --method fit --workers 2   # the truths on 2 Dask workers at once
     python studies/coverage.py --stage sbc --method grainlearning [--gl-samples 16 --gl-iterations 5]
     python studies/coverage.py --stage sbc --method acces
     python studies/coverage.py --stage sbc --method multifidelity  # small (1000-seed) piles beside the 2000-seed
@@ -142,9 +143,16 @@ def stage_sbc(a):
 
     em, info = load_emulator(a.out)
     label = a.label or a.method
-    ds = run_sbc(method_of(a, info["cpu_seconds_per_pile"]), em, a.out / label, n_truths=a.truths,
-                 n_lab=a.lab_piles, budget=a.budget, seed=a.seed, method_name=label,
-                 attrs={"command": " ".join(sys.argv)})
+    if a.workers is not None and a.workers < 1:
+        raise SystemExit(f"coverage: --workers {a.workers} is out of range: allowed >= 1")
+    from jaxdem.campaigns.dask import resolve_client
+
+    # truths in parallel (each one task, seeded by its index alone: the rows are those of a serial run)
+    where = a.scheduler or ("local" if (a.workers or 1) > 1 else None)
+    with resolve_client(where, a.workers if where == "local" else None) as client:
+        ds = run_sbc(method_of(a, info["cpu_seconds_per_pile"]), em, a.out / label, n_truths=a.truths,
+                     n_lab=a.lab_piles, budget=a.budget, seed=a.seed, method_name=label,
+                     attrs={"command": " ".join(sys.argv)}, client=client)
     print(coverage_table(ds).to_string(index=False))
 
 
@@ -215,6 +223,8 @@ def main(argv=None) -> int:
     ap.add_argument("--mfk-high", type=int, default=8, help="mfk-check: 2000-seed piles per replicate (nested)")
     ap.add_argument("--mfk-replicates", type=int, default=3)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--workers", type=int, default=None, help="sbc: truths on N local Dask workers at once")
+    ap.add_argument("--scheduler", default=None, metavar="ADDRESS", help="sbc: truths on an existing Dask cluster")
     a = ap.parse_args(argv)
     if a.stage == "emulator":
         stage_emulator(a)

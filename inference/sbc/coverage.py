@@ -99,43 +99,66 @@ def _row(res: MethodResult, truth, lower, upper, n_rank: int, rng) -> dict:
             "trace": json.dumps([[int(p), list(map(float, e))] for p, e in res.trace]), "notes": res.notes}
 
 
+def _one_truth(method: Callable, emulator, i: int, *, n_lab: int, budget: int, seed: int, n_rank: int, out: Path,
+               draw: Callable) -> tuple:
+    """Truth ``i`` of :func:`run_sbc`: ``(i, truth, row, seconds)``.  Everything random is seeded by ``seed`` and
+    ``i`` alone, so a truth gives the same row whichever process runs it and in whatever order."""
+    from inference.fit import lab_from_values
+
+    rng = np.random.default_rng([int(seed), i])
+    truth = draw(rng)
+    lab_sim = EmulatedSimulator(emulator, seed=10_000_000 + 1000 * int(seed) + i)
+    piles = lab_sim.piles(np.repeat(truth[None], n_lab, 0), np.arange(n_lab))
+    lab = lab_from_values(dict(zip(emulator.observables, piles.T)), f"SBC truth {i}", "emulated")
+    t0 = time.time()
+    res = method(emulator, lab, budget, int(seed) * 100_000 + i, out / f"truth_{i:04d}")
+    return i, truth, _row(res, truth, emulator.lower, emulator.upper, n_rank, rng), time.time() - t0
+
+
+def _uniform_draw(lower, upper):
+    return lambda rng: lower + (upper - lower) * rng.random(len(lower))
+
+
 def run_sbc(method: Callable, emulator, out, *, n_truths: int, n_lab: int, budget: int, seed: int = 0,
             n_rank: int = 99, method_name: str = "", progress: bool = True, prior_draw: Callable | None = None,
-            attrs: dict | None = None) -> xr.Dataset:
+            attrs: dict | None = None, client=None) -> xr.Dataset:
     """SBC of ``method(emulator, lab, budget, seed, workdir) -> MethodResult`` over ``n_truths`` truths into
     ``out/sbc.nc`` (resumable: finished truths are kept).  ``prior_draw(rng) -> (k,)`` (default: uniform over the
-    emulator's box)."""
+    emulator's box).  ``client``: a :class:`distributed.Client` to run the truths on its workers (each truth one
+    task, written as it finishes; the rows are those of a serial run, truth by truth)."""
+    from tqdm.auto import tqdm
+
     from jaxdem.campaigns.store import write_atomic
-    from inference.fit import lab_from_values
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     path = out / "sbc.nc"
     done = _upgrade(xr.open_dataset(path).load()) if path.exists() else None
     have = set(done["truth"].values.tolist()) if done is not None else set()
-    lower, upper, names = emulator.lower, emulator.upper, list(emulator.names)
-    draw = prior_draw or (lambda rng: lower + (upper - lower) * rng.random(len(names)))
-    rows = []
-    from tqdm.auto import tqdm
+    names = list(emulator.names)
+    todo = [i for i in range(n_truths) if i not in have]
+    kw = dict(n_lab=n_lab, budget=budget, seed=seed, n_rank=n_rank, out=out,
+              draw=prior_draw or _uniform_draw(emulator.lower, emulator.upper))
+    bar = tqdm(total=n_truths, initial=n_truths - len(todo), desc=f"SBC {method_name}", unit="truth",
+               disable=not progress)
+    if client is None:
+        results = (_one_truth(method, emulator, i, **kw) for i in todo)
+    else:
+        from distributed import as_completed
 
-    for i in tqdm(range(n_truths), desc=f"SBC {method_name}", unit="truth", disable=not progress):
-        if i in have:
-            continue
-        rng = np.random.default_rng([int(seed), i])
-        truth = draw(rng)
-        lab_sim = EmulatedSimulator(emulator, seed=10_000_000 + 1000 * int(seed) + i)
-        piles = lab_sim.piles(np.repeat(truth[None], n_lab, 0), np.arange(n_lab))
-        lab = lab_from_values(dict(zip(emulator.observables, piles.T)), f"SBC truth {i}", "emulated")
-        t0 = time.time()
-        res = method(emulator, lab, budget, int(seed) * 100_000 + i, out / f"truth_{i:04d}")
-        row = _row(res, truth, lower, upper, n_rank, rng)
-        ds = _dataset([i], [truth], [row], names, time.time() - t0)
-        done = ds if done is None else xr.concat([done, ds], dim="truth")
+        futures = [client.submit(_one_truth, method, emulator, i, **kw, pure=False)
+                   for i in todo]
+        results = (f.result() for f in as_completed(futures))
+    for i, truth, row, seconds in results:
+        ds = _dataset([i], [truth], [row], names, seconds)
+        done = ds if done is None else xr.concat([done, ds], dim="truth").sortby("truth")
         done.attrs.update({"method": method_name, "n_lab": n_lab, "budget": budget, "seed": seed, "n_rank": n_rank,
-                           "lower": json.dumps(list(map(float, lower))), "upper": json.dumps(list(map(float, upper))),
+                           "lower": json.dumps(list(map(float, emulator.lower))),
+                           "upper": json.dumps(list(map(float, emulator.upper))),
                            "emulator": json.dumps(emulator.describe()), **(attrs or {})})
         write_atomic(done, path)
-        rows.append(row)
+        bar.update(1)
+    bar.close()
     return done
 
 

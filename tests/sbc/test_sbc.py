@@ -104,6 +104,27 @@ def test_a_killed_sbc_resumes_with_the_missing_truths_only(emulator, tmp_path):
     np.testing.assert_array_equal(first["truth_value"].values, again["truth_value"].values[:4])
 
 
+def test_truths_on_dask_workers_give_the_rows_of_a_serial_run(emulator, tmp_path):
+    """Each truth is seeded by its index alone: two workers, finishing in any order, write the serial store."""
+    import sys
+
+    import cloudpickle
+    from distributed import Client, LocalCluster
+
+    cloudpickle.register_pickle_by_value(sys.modules[__name__])  # the grid method runs in the workers
+    serial = run_sbc(_grid_method(emulator), emulator, tmp_path / "serial", n_truths=6, n_lab=3, budget=1,
+                     progress=False)
+    half = run_sbc(_grid_method(emulator), emulator, tmp_path / "dask", n_truths=2, n_lab=3, budget=1,
+                   progress=False)  # a resumed store: the workers take only the missing truths
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster, \
+            Client(cluster) as client:
+        par = run_sbc(_grid_method(emulator), emulator, tmp_path / "dask", n_truths=6, n_lab=3, budget=1,
+                      progress=False, client=client)
+    assert half.sizes["truth"] == 2 and par["truth"].values.tolist() == list(range(6))
+    for v in ("truth_value", "rank", "error", "in_90", "hdi_width"):
+        np.testing.assert_array_equal(par[v].values, serial[v].values, err_msg=v)
+
+
 def test_the_emulated_simulator_gives_the_same_pile_for_the_same_run(emulator):
     import pandas as pd
 

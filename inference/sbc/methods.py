@@ -64,18 +64,23 @@ def _grainlearning():
 
 
 def grainlearning_method(*, num_samples: int = 16, num_iter: int = 5, ess_target: float = 0.3,
-                         max_num_components: int = 2, n_draws: int = 4000, cpu_seconds_per_pile: float = 0.0):
+                         max_num_components: int = 2, n_draws: int = 4000, cpu_seconds_per_pile: float = 0.0,
+                         simulator=None):
     """GrainLearning 2 at ``num_samples`` per iteration for ``num_iter`` iterations (its tutorials: about 16 x 5
     for 3 parameters); the budget passed by SBC caps the iterations (``num_iter`` <= budget // num_samples).
     The observables are weighted by their lab relative variance (``inv_obs_weight`` = (s.d. / mean)^2), as a
-    careful user with replicates would; GrainLearning scales its covariance with the observations."""
+    careful user with replicates would; GrainLearning scales its covariance with the observations.
+    ``simulator(seed)``: the piles in place of the emulator's, an object with ``piles(X, run_ids)`` (one row per
+    pile, the emulator's observables) and optionally ``cpu_hours`` (then the CPU reported): e.g.
+    :class:`inference.sbc.dem.CampaignPiles`, the DEM in the loop."""
 
     def method(emulator, lab, budget: int, seed: int, workdir: Path) -> MethodResult:
         import os
 
         BayesianCalibration, DynamicSystem = _grainlearning()
         iters = max(1, min(int(num_iter), int(budget) // int(num_samples)))
-        sim = EmulatedSimulator(emulator, seed=int(seed), cpu_seconds_per_pile=cpu_seconds_per_pile)
+        sim = simulator(int(seed)) if simulator is not None else \
+            EmulatedSimulator(emulator, seed=int(seed), cpu_seconds_per_pile=cpu_seconds_per_pile)
         cols = [emulator.observables.index(q) for q in lab.observables]
         spent, trace = [0], []
 
@@ -113,7 +118,9 @@ def grainlearning_method(*, num_samples: int = 16, num_iter: int = 5, ess_target
             os.chdir(cwd)
         rng = np.random.default_rng(int(seed))
         draws = X[rng.choice(len(X), int(n_draws), p=post / post.sum())]
-        return MethodResult(draws, post @ X, spent[0], spent[0] * cpu_seconds_per_pile / 3600.0, trace,
+        cpu = getattr(sim, "cpu_hours", None)
+        cpu = spent[0] * cpu_seconds_per_pile / 3600.0 if cpu is None else float(cpu)
+        return MethodResult(draws, post @ X, spent[0], cpu, trace,
                             notes=f"GrainLearning {len(trace)} iterations x {num_samples} samples")
 
     return method

@@ -121,7 +121,7 @@ def _sd_rows(a) -> list:
     rows = []
     for sd in (0.5, 1.0, 2.0):
         cal, st = _refit(a, "fit_prior", sd)
-        rows.append((sd, {n: hdi(cal.samples[:, j]).tolist() for j, n in enumerate(st.names)}))
+        rows.append((sd, {n: hdi(cal.samples[:, j]).tolist() for j, n in enumerate(st.names)}, bool(cal.converged)))
     return rows
 
 
@@ -193,9 +193,13 @@ def write_report(a) -> Path:
     sd = _sd_rows(a)
     if sd:
         L += ["## The assumed photo s.d., varied (the prior fit's piles, posterior recomputed)", "",
-              "| photo s.d. (deg) | " + " | ".join(f"{n} 94 % HDI" for n in sd[0][1]) + " |",
-              "|---|" + "---|" * len(sd[0][1])]
-        L += [f"| {v:g} | " + " | ".join(f"[{h[0]:.3g}, {h[1]:.3g}]" for h in d.values()) + " |" for v, d in sd]
+              "The loop's sampler (short chains, checked): where its verdict is 'no', the chains did not agree and a "
+              "wide HDI may be a second mode they visited rather than the posterior's width; the fit's own final "
+              "posterior at 1 deg is the table above.", "",
+              "| photo s.d. (deg) | " + " | ".join(f"{n} 94 % HDI" for n in sd[0][1]) + " | sampler converged |",
+              "|---|" + "---|" * (len(sd[0][1]) + 1)]
+        L += [f"| {v:g} | " + " | ".join(f"[{h[0]:.3g}, {h[1]:.3g}]" for h in d.values())
+              + f" | {'yes' if ok else 'no'} |" for v, d, ok in sd]
     path = a.report_dir / "report.md"
     path.write_text("\n".join(L) + "\n")
     return path

@@ -14,9 +14,9 @@ def _methods(out: Path) -> dict:
     return {p.parent.name: xr.open_dataset(p).load() for p in sorted(out.glob("*/sbc.nc"))}
 
 
-def error_against_piles(ds: xr.Dataset, grid) -> np.ndarray:
-    """Median over truths of the largest parameter error / prior range after ``grid`` piles (the method's trace:
-    its estimate after each iteration)."""
+def error_against_piles(ds: xr.Dataset, grid, parameter: int | None = None) -> np.ndarray:
+    """Median over truths of the largest parameter error / prior range (or parameter ``parameter``'s) after
+    ``grid`` piles (the method's trace: its estimate after each iteration)."""
     T = ds["truth_value"].values
     span = np.asarray(json.loads(ds.attrs["upper"])) - np.asarray(json.loads(ds.attrs["lower"]))
     out = np.full((len(T), len(grid)), np.nan)
@@ -25,12 +25,27 @@ def error_against_piles(ds: xr.Dataset, grid) -> np.ndarray:
         for g, n in enumerate(grid):
             seen = [e for p, e in steps if p <= n]
             if seen:
-                out[i, g] = np.max(np.abs(np.asarray(seen[-1]) - T[i]) / span)
+                e = np.abs(np.asarray(seen[-1]) - T[i]) / span
+                out[i, g] = np.max(e) if parameter is None else e[parameter]
     import warnings
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)  # piles before a method's first estimate: NaN
         return np.nanmedian(out, axis=0)
+
+
+def budget_to_error(ds: xr.Dataset, target: float = 0.1, grid=None, parameter: int | None = None) -> tuple:
+    """``(piles, CPU-hours)`` after which the median over truths of the largest parameter error / range (or
+    parameter ``parameter``'s) stays at or below ``target`` (NaN where it never does within the method's budget);
+    CPU-hours at the method's median CPU per pile."""
+    grid = np.arange(1, int(ds["piles"].max()) + 1) if grid is None else np.asarray(grid)
+    err = error_against_piles(ds, grid, parameter)
+    bad = ~(err <= target)  # NaN (no estimate yet) counts as not reached
+    if bad[-1]:
+        return float("nan"), float("nan")
+    n = float(grid[np.nonzero(bad)[0][-1] + 1]) if bad.any() else float(grid[0])
+    per = float(np.median(ds["cpu_hours"].values / np.maximum(ds["piles"].values, 1)))
+    return n, n * per
 
 
 def write_report(out: Path) -> Path:
@@ -90,6 +105,22 @@ def write_report(out: Path) -> Path:
     fig.tight_layout()
     fig.savefig(out / "error_vs_budget.png", dpi=150)
     plt.close(fig)
+    lines += ["", "Budget to 10 % error: the piles after which the median over truths of the largest parameter error "
+              "(|estimate - truth| / PB range, the method's estimate after each of its iterations) stays <= 0.1; "
+              "CPU-hours at the method's median CPU per pile; 'not reached' within its budget.", "",
+              "| method | largest of the three: piles, CPU-h | " + " | ".join(
+                  f"{p}: piles, CPU-h" for p in next(iter(runs.values()))["parameter"].values) + " |",
+              "|---|---|" + "---|" * 3] if runs else []
+    for name, ds in runs.items():
+        cells = []
+        for j in (None, *range(ds.sizes["parameter"])):
+            n, h = budget_to_error(ds, parameter=j)
+            cells.append(f"{n:.0f}, {h:.2f}" if np.isfinite(n) else "not reached")
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    dem = out / "dem_truths" / "report.md"
+    if dem.exists():
+        body = dem.read_text().split("\n", 2)[2]  # its table, without its title
+        lines += ["", "## Back on the real DEM (`studies/dem_truths.py`)", "", body.strip()]
     lines += ["", "median HDI width: blank for stores written before the width was recorded and for methods without "
               "a posterior or HDI. multifidelity: 'piles' counts its 2000-seed piles; its 1000-seed piles are in its "
               "CPU-h and in the notes of each truth (`sbc.nc`); its error trace is against 2000-seed piles' worth of "

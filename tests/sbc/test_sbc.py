@@ -167,3 +167,30 @@ def test_acces_runs_its_user_script_on_the_emulator(emulator, tmp_path):
     assert int(ds["piles"][0]) == 8
     assert np.all(ds["rank"].values == -1)  # a search spread has no ranks; its intervals are scored
     assert set(np.unique(ds["in_90"].values)) <= {0, 1}
+
+
+def test_the_budget_to_ten_percent_error_is_read_off_the_median_trace():
+    """Two truths whose estimates reach the truth after 8 and 12 piles: the median largest error is <= 0.1 from
+    the pile where both are (12); a parameter never within 0.1 is 'not reached' (NaN)."""
+    import json
+
+    import xarray as xr
+
+    from studies._common import load_study
+
+    rep = load_study("coverage_report")
+    T = np.array([[0.40, 0.10], [0.50, 0.12]])
+    span = HI - LO
+
+    def far(t, k):  # 0.3 of the range off in friction_pp, 0.05 k in rolling friction
+        return (t + np.array([0.3 * span[0], 0.05 * span[1] * k])).tolist()
+    traces = [[[4, far(T[0], 1)], [8, T[0].tolist()], [12, T[0].tolist()]],
+              [[4, far(T[1], 1)], [8, far(T[1], 1)], [12, T[1].tolist()]]]
+    ds = xr.Dataset({"truth_value": (("truth", "parameter"), T), "piles": ("truth", [12, 12]),
+                     "cpu_hours": ("truth", [1.2, 1.2]), "trace": ("truth", [json.dumps(t) for t in traces])},
+                    coords={"truth": [0, 1], "parameter": ["friction_pp", "rolling_friction_pp"]},
+                    attrs={"lower": json.dumps(LO.tolist()), "upper": json.dumps(HI.tolist())})
+    assert rep.budget_to_error(ds) == (12.0, pytest.approx(1.2))
+    assert rep.budget_to_error(ds, parameter=1) == (4.0, pytest.approx(0.4))  # within 0.05 from the start
+    ds["trace"] = ("truth", [json.dumps([[4, far(t, 1)], [12, far(t, 1)]]) for t in T])
+    assert np.isnan(rep.budget_to_error(ds, parameter=0)[0])

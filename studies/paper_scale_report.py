@@ -125,6 +125,81 @@ def _sd_rows(a) -> list:
     return rows
 
 
+PILE_SCALE = Path(__file__).resolve().parent / "results" / "pile_scale"
+
+
+def _replicates_note(a, factorial_runs: int = 12) -> list:
+    """Why ``a.replicates`` piles per design point: the pile-scale study's per-pile s.d. of the silhouette angle
+    (2000 seeds, ``edem``, pooled over its settings) and its three effects (PB high - low), as the expected
+    |effect| / s.e. of a ``factorial_runs``-run PB screening with 1, 2, 3 piles per point."""
+    import pandas as pd
+
+    if not (PILE_SCALE / "stats.csv").exists() or not (PILE_SCALE / "effects.csv").exists():
+        return []
+    st, ef = pd.read_csv(PILE_SCALE / "stats.csv"), pd.read_csv(PILE_SCALE / "effects.csv")
+    q = "repose_angle_silhouette"
+    sd = st[(st.n_seeds == 2000) & (st.model == "edem") & (st.observable == q)]
+    sigma = float(np.sqrt(np.average(sd["sd"] ** 2, weights=sd["n"] - 1)))
+    eff = ef[(ef.n_seeds == 2000) & (ef.model == "edem") & (ef.observable == q)].set_index("factor")["effect"]
+    small = float(eff.abs().min())
+    fewest = next(r for r in range(1, 100) if small / (2 * sigma / np.sqrt(factorial_runs * r)) >= 4.0)
+    rows = ["| factor | effect (deg) | " + " | ".join(f"{r} pile(s): effect / s.e." for r in (1, 2, 3)) + " |",
+            "|---|---|---|---|---|"]
+    for f, e in eff.items():
+        rows.append(f"| {f} | {e:+.2f} | " + " | ".join(
+            f"{abs(e) / (2 * sigma / np.sqrt(factorial_runs * r)):.1f}" for r in (1, 2, 3)) + " |")
+    return [f"Piles per design point ({a.replicates}): from the pile-scale study (`studies/results/pile_scale/`), "
+            f"one 2000-seed pile's silhouette angle scatters by {sigma:.2f} deg (s.d., pooled over its settings); "
+            f"a PB effect (high - low) over {factorial_runs} runs with r piles each has s.e. "
+            f"2 sd / sqrt({factorial_runs} r). The study's effects (the other two frictions at the optimum) "
+            "against that s.e.:", "", *rows, "",
+            f"With {a.replicates} pile(s) per point the smallest of them stands at "
+            f"{small / (2 * sigma / np.sqrt(factorial_runs * a.replicates)):.1f} s.e. (one pile: "
+            f"{small / (2 * sigma / np.sqrt(factorial_runs)):.1f}); the fewest piles per point that put every "
+            f"effect beyond 4 s.e. of the pile noise alone: {fewest}.", "",
+            *_screening_note(a, sigma, factorial_runs)]
+
+
+def _screening_note(a, sigma: float, factorial_runs: int) -> list:
+    """The classical stage's PB screening recomputed from its store, with the centre points' curvature pooled
+    into the residual (as Tao et al.'s Table 3 and the procedure) and as its own term."""
+    import xarray as xr
+
+    from inference.virtual.classical import _response
+    from inference.virtual.lab import pb_factors
+    from surrogate.coding import Factor
+    from surrogate.designs import plackett_burman
+    from surrogate.screening import analyze_pb
+
+    path = a.out / "classical" / "pb.nc"
+    if not path.exists():
+        return []
+    factors = pb_factors()
+    pb = plackett_burman(factors, n_center=3, n_dummy=2, seed=a.seed)
+    nat, names = pb["natural"].values, [str(f) for f in pb.factor.values]
+    with xr.open_dataset(path) as ds:
+        if not all(np.allclose(ds[f.name].values, nat[:, names.index(f.name)]) for f in factors):
+            return ["(the PB store's design is not the seeded design of this `--seed`: screening not recomputed)", ""]
+        y, _ = _response(ds.load())
+    allf = factors + [Factor(n, -1.0, 1.0, "-") for n in names if n not in {f.name for f in factors}]
+    res = {c: analyze_pb(nat, y, allf, response="repose_angle", curvature=c) for c in ("pooled", "separate")}
+    fr = ["friction_pw", "friction_pp", "rolling_friction_pp"]
+    pooled, sep = res["pooled"].effects.loc[fr], res["separate"].effects.loc[fr]
+    cv = res["separate"].curvature
+    single = 2 * sigma / np.sqrt(factorial_runs * a.replicates)
+    rows = ["| factor | effect in the PB run (deg) | p, curvature pooled (the paper's) | p, curvature its own term |",
+            "|---|---|---|---|"]
+    rows += [f"| {f} | {2 * pooled.loc[f, 'coef']:+.2f} | {pooled.loc[f, 'p']:.3g} | {sep.loc[f, 'p']:.3g} |"
+             for f in fr]
+    hidden = bool((sep["p"] < 0.05).all() and not (pooled["p"] < 0.05).all())
+    lead = "What limited the screening in the run was not the piles per point. " if hidden else ""
+    return [lead + "The PB run's centre points stood "
+            f"{cv['coef']:.2f} deg above the factorial mean (curvature p {cv['p']:.3g}); pooled into the residual, as "
+            f"the paper's Table 3 does, that curvature set each effect's s.e. to {2 * pooled['coef_se'].iloc[0]:.2f} "
+            f"deg, where the piles' own scatter gives {single:.2f}; with the curvature as its own term the same runs "
+            "give:", "", *rows, ""]
+
+
 def write_report(a) -> Path:
     from inference.paper.published import PAPER
 
@@ -164,7 +239,7 @@ def write_report(a) -> Path:
         for n, (lo, hi) in c["solution_ranges"].items():
             po = _paper_optimum().get(n)
             L.append(f"| {n} | [{lo:.4g}, {hi:.4g}] | {'' if po is None else lo <= po <= hi} |")
-        L += [""] + [f"- {x}" for x in c.get("notes", [])] + [""]
+        L += [""] + [f"- {x}" for x in c.get("notes", [])] + [""] + _replicates_note(a)
     t = _optimum_table(a)
     if t is not None:
         L += ["## The DEM at each estimate", "", "| " + " | ".join(t.columns) + " |", "|---" * len(t.columns) + "|"]

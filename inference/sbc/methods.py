@@ -72,7 +72,9 @@ def grainlearning_method(*, num_samples: int = 16, num_iter: int = 5, ess_target
     careful user with replicates would; GrainLearning scales its covariance with the observations.
     ``simulator(seed)``: the piles in place of the emulator's, an object with ``piles(X, run_ids)`` (one row per
     pile, the emulator's observables) and optionally ``cpu_hours`` (then the CPU reported): e.g.
-    :class:`inference.sbc.dem.CampaignPiles`, the DEM in the loop."""
+    :class:`inference.sbc.dem.CampaignPiles`, the DEM in the loop.  A pile with an unmeasured observable (NaN: a
+    DEM pile too flat to measure) is given an observation 1000 lab scales away there, i.e. no weight, and
+    counted in the notes (GrainLearning itself takes no NaN)."""
 
     def method(emulator, lab, budget: int, seed: int, workdir: Path) -> MethodResult:
         import os
@@ -82,13 +84,17 @@ def grainlearning_method(*, num_samples: int = 16, num_iter: int = 5, ess_target
         sim = simulator(int(seed)) if simulator is not None else \
             EmulatedSimulator(emulator, seed=int(seed), cpu_seconds_per_pile=cpu_seconds_per_pile)
         cols = [emulator.observables.index(q) for q in lab.observables]
-        spent, trace = [0], []
+        spent, trace, unmeasured = [0], [], [0]
+        mean = np.asarray(lab.mean, float)
+        far = mean + 1e3 * np.maximum(np.abs(mean), np.nan_to_num(np.asarray(lab.sd, float)))
 
         def callback(calib):
             X = np.asarray(calib.system.param_data, float)
             Y = sim.piles(X, spent[0] + np.arange(len(X)))[:, cols]
             spent[0] += len(X)
-            calib.system.set_sim_data(Y[:, :, None])
+            bad = ~np.isfinite(Y)  # a DEM pile too flat to measure: GrainLearning takes no NaN, so no match
+            unmeasured[0] += int(bad.any(1).sum())
+            calib.system.set_sim_data(np.where(bad, far[None], Y)[:, :, None])
 
         weight = (np.asarray(lab.sd, float) / np.abs(np.asarray(lab.mean, float))) ** 2
         calib = BayesianCalibration.from_dict({
@@ -120,8 +126,9 @@ def grainlearning_method(*, num_samples: int = 16, num_iter: int = 5, ess_target
         draws = X[rng.choice(len(X), int(n_draws), p=post / post.sum())]
         cpu = getattr(sim, "cpu_hours", None)
         cpu = spent[0] * cpu_seconds_per_pile / 3600.0 if cpu is None else float(cpu)
+        miss = f"; {unmeasured[0]} pile(s) with an unmeasured observable given no weight" if unmeasured[0] else ""
         return MethodResult(draws, post @ X, spent[0], cpu, trace,
-                            notes=f"GrainLearning {len(trace)} iterations x {num_samples} samples")
+                            notes=f"GrainLearning {len(trace)} iterations x {num_samples} samples{miss}")
 
     return method
 

@@ -15,9 +15,10 @@ NAMES = ("friction_pp", "rolling_friction_pp")
 class _FakeCampaign:
     """A campaign store in memory: each run id simulated once, its point checked on every later call."""
 
-    def __init__(self):
+    def __init__(self, nan_above: float = np.inf):
         from surrogate.coding import Factor
 
+        self.nan_above = nan_above  # friction_pp above it: a pile too flat to measure (NaN angle)
         self.factors = [Factor("friction_pp", 0.3, 0.6), Factor("rolling_friction_pp", 0.05, 0.17)]
         self.stored, self.simulated = {}, []
 
@@ -31,7 +32,8 @@ class _FakeCampaign:
                 self.simulated.append(r.run)
         runs = sorted(self.stored)
         X = np.array([self.stored[r] for r in runs])
-        return xr.Dataset({"repose_angle": (("run", "replicate"), (20 + 30 * X[:, :1] + 40 * X[:, 1:])),
+        angle = np.where(X[:, :1] > self.nan_above, np.nan, 20 + 30 * X[:, :1] + 40 * X[:, 1:])
+        return xr.Dataset({"repose_angle": (("run", "replicate"), angle),
                            "bulk_density": (("run", "replicate"), (400 - 90 * X[:, :1])),
                            "cpu_seconds": (("run", "replicate"), np.full((len(runs), 1), 90.0))},
                           coords={"run": runs, "replicate": [0]})
@@ -61,7 +63,7 @@ def test_grainlearning_drives_the_campaign_and_a_rerun_simulates_nothing(tmp_pat
     box = DemBox(NAMES, np.array([0.3, 0.05]), np.array([0.6, 0.17]), obs)
     lab = lab_from_values({"repose_angle": np.array([36.0, 36.5, 35.5]), "bulk_density": np.array([359, 360, 361.0])},
                           "toy lab", "csv")
-    sim = _FakeCampaign()
+    sim = _FakeCampaign(nan_above=0.5)  # some piles unmeasured: no weight, counted, never a NaN in the filter
     method = grainlearning_method(num_samples=6, num_iter=2,
                                   simulator=lambda seed: CampaignPiles(sim, obs))
     first = method(box, lab, 12, 3, tmp_path / "a")
@@ -70,3 +72,6 @@ def test_grainlearning_drives_the_campaign_and_a_rerun_simulates_nothing(tmp_pat
     assert first.piles == 12 and n == 12 and len(sim.simulated) == n  # the rerun asked for the same points
     np.testing.assert_array_equal(first.draws, second.draws)
     assert first.cpu_hours == pytest.approx(12 * 90 / 3600)
+    n_nan = sum(x[0] > 0.5 for x in sim.stored.values())
+    assert n_nan > 0 and f"{n_nan} pile(s) with an unmeasured observable" in first.notes
+    assert np.all(np.isfinite(first.draws)) and np.all(first.draws[:, 0] <= 0.5 + 1e-9)

@@ -114,7 +114,8 @@ def run(js, a) -> None:
             j.store.parent.mkdir(parents=True, exist_ok=True)
             design = j.design.drop(columns=[c for c in ("factor", "level") if c in j.design])
             run_campaign("lifted_cylinder", design, j.store, engine=j.engine, preset=BASE, replicates=a.packings,
-                         seed=a.seed, batch_size=1, quiet=a.quiet, client=client, options={"packing": "shared"},
+                         seed=a.seed, batch_size=1, quiet=a.quiet, client=client, options={
+                             "packing": "shared", **({"store_positions": False} if j.engine == "jaxdem" else {})},
                          **j.changes)
 
 
@@ -202,7 +203,8 @@ def parse(argv=None) -> argparse.Namespace:
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--quiet", action="store_true")
-    p.add_argument("--out", type=Path, default=ROOT / "studies" / "out" / "rolling_2000")
+    # committed (no final positions): the study outlasts a session and resumes from the stores in git
+    p.add_argument("--out", type=Path, default=ROOT / "studies" / "results" / "rolling_2000")
     a = p.parse_args(argv)
     if a.packings < 2 or a.workers < 1:
         p.error("--packings must be >= 2 and --workers >= 1")

@@ -167,9 +167,14 @@ def _load_history(out: Path) -> list:
 # -- one iteration ---------------------------------------------------------------------------------------
 
 def pile_values(runs: xr.Dataset, plan: pd.DataFrame, names, observables) -> tuple[np.ndarray, np.ndarray]:
-    """``X`` (piles, k) and ``Y`` (piles, m) of the plan's runs, in the plan's order (one replicate each)."""
-    ds = runs.sel(run=plan["run"].to_numpy()).isel(replicate=0)
-    X = np.column_stack([np.asarray(ds[n].values, float) for n in names])
+    """``X`` (piles, k) and ``Y`` (piles, m) of the plan's runs, in the plan's order (one replicate each); a run
+    the store lacks (its pile failed: :meth:`inference.fit.simulator.CampaignSimulator.failed_runs`) has NaN
+    observables, so no surrogate uses it, and its planned point as ``X``."""
+    ids = plan["run"].to_numpy()
+    runs = runs.reindex(run=ids)
+    ds = runs.isel(replicate=0)
+    X = np.column_stack([np.where(np.isfinite(np.asarray(ds[n].values, float)), np.asarray(ds[n].values, float),
+                                  plan[n].to_numpy(float)) for n in names])
     cols = []
     for q in observables:
         if q in ds:
@@ -177,7 +182,7 @@ def pile_values(runs: xr.Dataset, plan: pd.DataFrame, names, observables) -> tup
         elif q == "bulk_density":
             from inference.virtual.lab import settled_bulk_density
 
-            cols.append(np.asarray(settled_bulk_density(runs.sel(run=plan["run"].to_numpy())).isel(replicate=0), float))
+            cols.append(np.asarray(settled_bulk_density(runs).isel(replicate=0), float))
         else:
             raise ValueError(f"the simulated piles have no {q!r}")
     return X, np.column_stack(cols)

@@ -11,6 +11,7 @@ that of the whole box (its corners), so every call asks for the same one and the
 from __future__ import annotations
 
 import itertools
+import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -85,15 +86,52 @@ class CampaignSimulator:
                 df[k] = float(v)
         return df
 
+    @property
+    def failed_path(self) -> Path:
+        """``failed_runs.json`` beside the store: the runs whose pile failed, each tried once."""
+        return Path(self.store).with_name("failed_runs.json")
+
+    def failed_runs(self) -> dict:
+        """``{run id: reason}`` of the piles that failed (went unstable, or LIGGGHTS past its time limit)."""
+        p = self.failed_path
+        return {int(k): v for k, v in json.loads(p.read_text()).items()} if p.exists() else {}
+
     def __call__(self, plan: pd.DataFrame, new_points: int | None = None) -> xr.Dataset:
         """The runs of ``plan``; the missing ones (``new_points`` of them: the batch's size) are simulated in
-        :meth:`campaign_batch` runs per campaign batch (each one stored as it finishes)."""
+        :meth:`campaign_batch` runs per campaign batch (each one stored as it finishes).  A pile that fails
+        (:class:`~jaxdem.scenarios.base.SimulationUnstable`: unstable, or a LIGGGHTS pile past its time limit) is
+        recorded in :attr:`failed_path` and not tried again; the Dataset lacks it (the fit reads it as unmeasured)."""
         from jaxdem.campaigns.run import run_campaign
+        from jaxdem.campaigns.store import read_netcdf
+        from jaxdem.scenarios.base import SimulationUnstable
 
+        failed = self.failed_runs()
+        todo = plan[~plan["run"].isin(list(failed))]
         batch = self.campaign_batch(int(new_points or len(plan)))
         eng = {} if self.engine == "jaxdem" else {"engine": self.engine, "engine_options": dict(self.engine_options)}
-        ds = run_campaign(self.scenario, self.design(plan), self.store, preset=self.preset, replicates=1,
-                          seed=self.packing_seed, batch_size=min(batch, 64), quiet=self.quiet,
-                          options={"packing": "per_run", **self.options}, client=self.client,
-                          time_step_design=self.box_corners(), **eng, **self.config)
-        return ds.load()
+
+        def campaign(size):
+            return run_campaign(self.scenario, self.design(todo), self.store, preset=self.preset, replicates=1,
+                                seed=self.packing_seed, batch_size=min(size, 64), quiet=self.quiet,
+                                options={"packing": "per_run", **self.options}, client=self.client,
+                                time_step_design=self.box_corners(), **eng, **self.config).load()
+
+        try:
+            return campaign(batch)
+        except SimulationUnstable as exc:  # the other batches are stored
+            reason = str(exc).splitlines()[0]
+        if batch > 1:  # the failed batches again, one pile each: only the piles that fail are recorded
+            try:
+                return campaign(1)
+            except SimulationUnstable as exc:
+                reason = str(exc).splitlines()[0]
+        ds = read_netcdf(self.store).load() if Path(self.store).exists() else None
+        have = set() if ds is None else set(np.asarray(ds["run"].values).tolist())
+        failed.update({int(r): reason for r in todo["run"] if int(r) not in have})
+        tmp = self.failed_path.with_suffix(".json.tmp")
+        tmp.write_text(json.dumps({str(k): v for k, v in sorted(failed.items())}, indent=1))
+        tmp.replace(self.failed_path)
+        if ds is None:
+            raise RuntimeError(f"no pile of the plan could be simulated ({reason}); the failed runs are listed in "
+                               f"{self.failed_path}")
+        return ds.sel(run=[r for r in todo["run"].tolist() if r in have])

@@ -49,6 +49,12 @@ def simulate(params, *, preset, replicates, seed, dt, run_ids, progress, **optio
     n = len(p["friction_pp"])
     run_ids = np.arange(n) if run_ids is None else np.asarray(run_ids)
     mean = responses(p["friction_pw"], p["friction_pp"], p["rolling_friction_pp"])
+    if os.environ.get("STANDIN_FAIL_ABOVE"):  # a pile that fails, as an unstable DEM pile or a LIGGGHTS timeout
+        from jaxdem.scenarios.base import SimulationUnstable
+
+        bad = np.flatnonzero(p["friction_pp"] > float(os.environ["STANDIN_FAIL_ABOVE"]))
+        if len(bad):
+            raise SimulationUnstable("stand-in failure above STANDIN_FAIL_ABOVE", run=int(bad[0]), step=0)
     names = list(NOISE_SD)
     L = np.array([NOISE_SD[q] for q in names])[:, None] * np.linalg.cholesky(_CORR)  # cov = diag(sd) C diag(sd)
     out = {q: np.zeros((n, replicates)) for q in names}

@@ -133,3 +133,25 @@ def test_posterior_mass_no_pile_supports_gets_a_pile():
     np.testing.assert_allclose(got, (corner[-1] - 0.5) * 2)  # the corner's most probable draw
     assert unsupported_mode(_Draws(main, np.zeros(970)), piles, lo, hi) is None  # every draw near a pile
     assert unsupported_mode(_Draws(np.vstack([main, corner[:5]]), logp[:975]), piles, lo, hi) is None  # 0.5 %
+
+
+def test_a_failed_pile_is_recorded_once_and_the_fit_goes_on_without_it(registered, tmp_path, monkeypatch):
+    """A pile that fails (unstable, or LIGGGHTS past its time limit) is written to failed_runs.json, read as
+    unmeasured (no surrogate uses it) and never tried again by a resumed fit; the other piles are used."""
+    monkeypatch.setenv("STANDIN_FAIL_ABOVE", "0.55")
+    monkeypatch.setenv("STANDIN_LOG", str(tmp_path / "log"))
+    lab = lab_from_values(standin.lab_piles(TRUTH, n=6), "stand-in lab", "csv").select(OBS)
+    st = FitSettings(FACTORS, OBS, budget=15, batch=3, seed=3, loop_sampler=dict(QUICK_SAMPLER),
+                     final_sampler=dict(QUICK_SAMPLER))
+    sim = CampaignSimulator(tmp_path / "runs.nc", FACTORS, scenario=standin.NAME)
+    res = run_fit(sim, lab, st, tmp_path / "fit", progress=False)
+    failed = sim.failed_runs()
+    bad = res.plan.loc[res.plan["friction_pp"] > 0.55, "run"].tolist()
+    assert bad and sorted(failed) == sorted(bad)
+    assert np.isnan(res.Y[res.plan["run"].isin(bad).to_numpy()]).all()
+    assert np.isfinite(res.Y[~res.plan["run"].isin(bad).to_numpy()]).all() and len(res.plan) == 15
+    simulated = (tmp_path / "log").read_text().split()[::2]
+    again = run_fit(CampaignSimulator(tmp_path / "runs.nc", FACTORS, scenario=standin.NAME), lab, st,
+                    tmp_path / "fit", progress=False)
+    assert (tmp_path / "log").read_text().split()[::2] == simulated  # nothing simulated or retried
+    np.testing.assert_array_equal(again.X, res.X)

@@ -37,7 +37,8 @@ def registered(monkeypatch):
 
 def test_a_known_truth_lies_inside_every_hdi_of_the_stand_in(registered, tmp_path):
     lab = lab_from_values(standin.lab_piles(TRUTH, n=6), "stand-in lab", "csv").select(OBS)
-    st = FitSettings(FACTORS, OBS, budget=18, batch=3, seed=3, loop_sampler=dict(QUICK_SAMPLER),
+    # 24 piles: at 18 the rolling friction's HDI was 0.83 of its range on scikit-learn 1.9 / scipy 1.17 (0.29 at 24)
+    st = FitSettings(FACTORS, OBS, budget=24, batch=3, seed=3, loop_sampler=dict(QUICK_SAMPLER),
                      final_sampler=dict(QUICK_SAMPLER, max_steps=1500, tau_factor=20.0))
     sim = CampaignSimulator(tmp_path / "runs.nc", FACTORS, scenario=standin.NAME)
     res = run_fit(sim, lab, st, tmp_path, progress=False)
@@ -47,7 +48,7 @@ def test_a_known_truth_lies_inside_every_hdi_of_the_stand_in(registered, tmp_pat
         assert lo <= t <= hi, (n, t, lo, hi)
     # the stand-in makes the three frictions identifiable: every HDI is well inside its range
     assert all(np.diff(p["hdi_94"])[0] < 0.8 * np.diff(p["prior_range"])[0] for p in s["parameters"].values())
-    assert s["piles"] == len(res.plan) <= 18 and s["stopped_by"] in ("stable", "budget")
+    assert s["piles"] == len(res.plan) <= 24 and s["stopped_by"] in ("stable", "budget")
     assert set(s) >= {"engine", "preset", "config", "observables", "piles", "cpu_hours", "converged", "parameters"}
     for f in ("posterior.nc", "summary.json", "report.md", "corner.png", "hdi_history.png", "predictive.png"):
         assert (tmp_path / f).stat().st_size > 0

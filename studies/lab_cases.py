@@ -86,6 +86,13 @@ def report(case: str, cals: list) -> str:
                     f"{s['cpu_hours']:.2f} | {s['stopped_by']} | {s['converged']}") if j == 0 else "| | | | |"
             lines.append(f"| {head} | {n} | {p['median']:.4g} | [{lo:.4g}, {hi:.4g}] | {r:.2f} | "
                          f"{'yes' if r < 0.5 else 'no'} |")
+    for s in cals:
+        f = RESULTS / case / s["calibration"] / "failed_runs.json"
+        failed = s.get("failed_piles") or (json.loads(f.read_text()) if f.exists() else {})
+        if failed:
+            lines += ["", f"{s['calibration']}: {len(failed)} of its {s['piles']} piles failed and were left out "
+                          "(counted against the budget, never measured; `failed_runs.json`):"]
+            lines += [f"- run {r}: {why.split('; log ')[0]}" for r, why in failed.items()]
     lines += ["", "Discrepancy s.d. per observable (added to the likelihood; 0 = none):", ""]
     for s in cals:
         d = {q: v for q, v in s["discrepancy"].items() if v}

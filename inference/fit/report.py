@@ -60,6 +60,8 @@ def write_outputs(result, lab, out, *, engine: str, preset: str, config: dict, r
 
     out = Path(out)
     s = summary(result, lab, engine=engine, preset=preset, config=config, fixed=fixed)
+    failed = out / "failed_runs.json"  # piles that failed (CampaignSimulator): counted in "piles", unmeasured
+    s["failed_piles"] = json.loads(failed.read_text()) if failed.exists() else {}
     tmp = out / ".posterior.nc.tmp"
     result.calibration.to_netcdf(tmp)
     tmp.replace(out / "posterior.nc")
@@ -93,6 +95,9 @@ def _report(s: dict, figs: dict) -> str:
          f"Lab: `{s['lab']['source']}` ({s['lab']['kind']}, {s['lab']['piles']} piles). Observables calibrated "
          f"jointly: {', '.join(s['observables'])}.", ""]
     L += [f"- {n}" for n in s["lab"]["notes"]]
+    if s.get("failed_piles"):
+        L += ["", f"{len(s['failed_piles'])} pile(s) failed and were left out (counted in the piles, not measured; "
+                  "`failed_runs.json`):"] + [f"- run {r}: {why}" for r, why in s["failed_piles"].items()]
     disc = {q: v for q, v in s["discrepancy"].items() if v > 0}
     L += ["", "Model discrepancy: " + (", ".join(f"{q} N(0, {v:g}^2)" for q, v in disc.items()) if disc
                                        else "none (the DEM is taken as the lab's model)"), "",

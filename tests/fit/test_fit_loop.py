@@ -156,3 +156,6 @@ def test_a_failed_pile_is_recorded_once_and_the_fit_goes_on_without_it(registere
                     tmp_path / "fit", progress=False)
     assert (tmp_path / "log").read_text().split()[::2] == simulated  # nothing simulated or retried
     np.testing.assert_array_equal(again.X, res.X)
+    s = write_outputs(again, lab, tmp_path, engine="jaxdem", preset="standin", config={})  # beside failed_runs.json
+    assert sorted(map(int, s["failed_piles"])) == sorted(bad) and "failed and were left out" in \
+        (tmp_path / "report.md").read_text()

@@ -163,7 +163,13 @@ def test_quick_chain_writes_every_stage(quick_run):
     bayes = sum(v for k, v in piles.items() if k.startswith(("bayes_", "ppc_")))  # retries included
     assert int(s.dem_runs[m["classical"]]) == classical
     assert int(s.dem_runs[m["bayes_angle"]]) == bayes
-    assert piles["pb"] == 15 and piles["bbd"] == 17 and 1 <= piles["ascent"] <= 6
+    # the BBD spans the factors the screening carried on (3 -> 17 runs; 4, where a fourth factor's p falls
+    # under 0.05 on another library build, -> 29)
+    from inference.virtual.classical import expected_classical_runs
+
+    k = int(s.calibrated[m["classical"]].values.sum())
+    assert piles["pb"] == 15 and 1 <= piles["ascent"] <= 6
+    assert piles["bbd"] == expected_classical_runs(1, 1, k)["box_behnken"], (piles["bbd"], k)
     # the Bayesian posteriors calibrate S5-S7 only; the classical one what its screening carried on
     assert s.calibrated[m["bayes_angle"]].values.sum() == 3
     assert s.calibrated[m["classical"]].values.sum() >= 3

@@ -337,13 +337,13 @@ def test_a_pile_past_the_time_limit_is_killed(tmp_path):
 def test_a_pile_that_loses_its_spheres_is_killed_at_once(tmp_path, monkeypatch):
     """blind_B, run 36: a pile lost 17433 of its 18000 spheres in the settle and then stalled for 20 min; the log
     is read while the pile runs, so such a blow-up is killed and named, not left to the time limit."""
-    from jaxdem.scenarios.lifted_cylinder.liggghts import runner
+    from jaxdem.scenarios.lifted_cylinder.liggghts import watch
 
-    assert runner.lost_spheres("Loop time of 1 on 1 procs for 1000 steps with 18000 atoms\n") is None
-    assert runner.lost_spheres("with 18000 atoms\nwith 17950 atoms\n") is None  # a few seeds out of the box
-    assert runner.lost_spheres("with 18000 atoms\nwith 702 atoms\nwith 567 atoms\n") == \
+    assert watch.lost_spheres("Loop time of 1 on 1 procs for 1000 steps with 18000 atoms\n") is None
+    assert watch.lost_spheres("with 18000 atoms\nwith 17950 atoms\n") is None  # a few seeds out of the box
+    assert watch.lost_spheres("with 18000 atoms\nwith 702 atoms\nwith 567 atoms\n") == \
         "lost 17433 of its 18000 spheres (a blow-up: they left the domain)"
-    monkeypatch.setattr(runner, "LOG_CHECK_S", 0.2)
+    monkeypatch.setattr(watch, "LOG_CHECK_S", 0.2)
     exe = fake(tmp_path, "blowup", '#!/bin/sh\ncase "$*" in *"/dev/null"*) exit 0;; esac\n'
                                    'echo "Loop time of 1 on 1 procs for 1000 steps with 18000 atoms"\n'
                                    'echo "Loop time of 9 on 1 procs for 1000 steps with 567 atoms"\nexec sleep 60\n')

@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from ...base import SimulationUnstable
+from . import watch
 from ...packing import packing_seeds
 from .script import (
     INPUT, INSERT_TRIES, _template, insertion_seed, liggghts_command, liggghts_variables, size_seed, template_text,
@@ -258,40 +259,18 @@ def _reap(pile: Pile) -> bool:
     return True
 
 
-#: a running pile whose sphere count falls below this share of the most it had has blown up (spheres leave the
-#: domain); seen on blind_B: 18000 -> 567 atoms in the settle, then a stall past any useful time
-LOST_SPHERES_FRACTION = 0.9
-#: seconds between two reads of a running pile's log
-LOG_CHECK_S = 10.0
-_ATOMS = re.compile(r"\bwith (\d+) atoms\b")
-
-
-def lost_spheres(log_text: str, fraction: float = LOST_SPHERES_FRACTION) -> str | None:
-    """The reason a pile has blown up, from its LIGGGHTS log so far (``Loop time ... with N atoms`` lines): the
-    last count below ``fraction`` of the largest; else None."""
-    counts = [int(n) for n in _ATOMS.findall(log_text)]
-    if counts and counts[-1] < fraction * max(counts):
-        return f"lost {max(counts) - counts[-1]} of its {max(counts)} spheres (a blow-up: they left the domain)"
-    return None
-
-
 def _poll(pile: Pile, timeout: float | None) -> str | None:
     """None while the pile runs; else :func:`_finish`'s outcome, or the reason it was killed: past the time
-    limit, or spheres lost (:func:`lost_spheres`, its log read every :data:`LOG_CHECK_S` s)."""
+    limit, or spheres lost (:func:`.watch.check`)."""
     if not _reap(pile):
         now = time.perf_counter()
         if timeout is not None and now - pile.t0 > timeout:
             _kill(pile)
             return f"killed after {timeout:g} s, the time limit (--liggghts-timeout{pile.where})"
-        if now - pile.checked > LOG_CHECK_S:
-            pile.checked = now
-            try:
-                lost = lost_spheres(pile.file(".log").read_text(errors="replace"))
-            except OSError:
-                lost = None
-            if lost:
-                _kill(pile)
-                return f"killed after {now - pile.t0:.0f} s: {lost}{pile.where}"
+        lost = watch.check(pile, now)
+        if lost:
+            _kill(pile)
+            return f"killed after {now - pile.t0:.0f} s: {lost}{pile.where}"
         return None
     return _finish(pile)
 

@@ -1,0 +1,34 @@
+"""Watching a running LIGGGHTS pile for a blow-up: its log's sphere counts (``Loop time ... with N atoms``).
+
+blind_B, run 36: a pile went 18000 -> 702 -> 567 spheres in its settle (they left the domain) and then ran on for
+20 min without a log line; LIGGGHTS ignores lost atoms (``thermo_modify lost ignore``), so only the count shows it.
+"""
+from __future__ import annotations
+
+import re
+
+#: a pile whose sphere count falls below this share of the most it had has blown up
+LOST_SPHERES_FRACTION = 0.9
+#: seconds between two reads of a running pile's log
+LOG_CHECK_S = 10.0
+_ATOMS = re.compile(r"\bwith (\d+) atoms\b")
+
+
+def lost_spheres(log_text: str, fraction: float = LOST_SPHERES_FRACTION) -> str | None:
+    """The reason a pile has blown up, from its log so far: the last count below ``fraction`` of the largest;
+    else None."""
+    counts = [int(n) for n in _ATOMS.findall(log_text)]
+    if counts and counts[-1] < fraction * max(counts):
+        return f"lost {max(counts) - counts[-1]} of its {max(counts)} spheres (a blow-up: they left the domain)"
+    return None
+
+
+def check(pile, now: float) -> str | None:
+    """:func:`lost_spheres` of a running pile's log, read at most every :data:`LOG_CHECK_S` s (``pile.checked``)."""
+    if now - pile.checked <= LOG_CHECK_S:
+        return None
+    pile.checked = now
+    try:
+        return lost_spheres(pile.file(".log").read_text(errors="replace"))
+    except OSError:
+        return None

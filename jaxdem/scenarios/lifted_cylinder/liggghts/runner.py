@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from ...base import SimulationUnstable
-from . import watch
+from .watch import check as watch_log
 from ...packing import packing_seeds
 from .script import (
     INPUT, INSERT_TRIES, _template, insertion_seed, liggghts_command, liggghts_variables, size_seed, template_text,
@@ -267,7 +267,7 @@ def _poll(pile: Pile, timeout: float | None) -> str | None:
         if timeout is not None and now - pile.t0 > timeout:
             _kill(pile)
             return f"killed after {timeout:g} s, the time limit (--liggghts-timeout{pile.where})"
-        lost = watch.check(pile, now)
+        lost = watch_log(pile, now)
         if lost:
             _kill(pile)
             return f"killed after {now - pile.t0:.0f} s: {lost}{pile.where}"

@@ -86,8 +86,10 @@ def report(case: str, cals: list) -> str:
                     f"{s['cpu_hours']:.2f} | {s['stopped_by']} | {s['converged']}") if j == 0 else "| | | | |"
             lines.append(f"| {head} | {n} | {p['median']:.4g} | [{lo:.4g}, {hi:.4g}] | {r:.2f} | "
                          f"{'yes' if r < 0.5 else 'no'} |")
+    from inference.fit.simulator import FAILED_RUNS
+
     for s in cals:
-        f = RESULTS / case / s["calibration"] / "failed_runs.json"
+        f = RESULTS / case / s["calibration"] / FAILED_RUNS
         failed = s.get("failed_piles") or (json.loads(f.read_text()) if f.exists() else {})
         if failed:
             lines += ["", f"{s['calibration']}: {len(failed)} of its {s['piles']} piles failed and were left out "

@@ -173,8 +173,8 @@ def pile_values(runs: xr.Dataset, plan: pd.DataFrame, names, observables) -> tup
     ids = plan["run"].to_numpy()
     runs = runs.reindex(run=ids)
     ds = runs.isel(replicate=0)
-    X = np.column_stack([np.where(np.isfinite(np.asarray(ds[n].values, float)), np.asarray(ds[n].values, float),
-                                  plan[n].to_numpy(float)) for n in names])
+    stored = [np.asarray(ds[n].values, float) for n in names]  # NaN where the pile failed: its planned point
+    X = np.column_stack([np.where(np.isfinite(v), v, plan[n].to_numpy(float)) for v, n in zip(stored, names)])
     cols = []
     for q in observables:
         if q in ds:

@@ -60,7 +60,9 @@ def write_outputs(result, lab, out, *, engine: str, preset: str, config: dict, r
 
     out = Path(out)
     s = summary(result, lab, engine=engine, preset=preset, config=config, fixed=fixed)
-    failed = out / "failed_runs.json"  # piles that failed (CampaignSimulator): counted in "piles", unmeasured
+    from .simulator import FAILED_RUNS
+
+    failed = out / FAILED_RUNS  # piles that failed (CampaignSimulator): counted in "piles", unmeasured
     s["failed_piles"] = json.loads(failed.read_text()) if failed.exists() else {}
     tmp = out / ".posterior.nc.tmp"
     result.calibration.to_netcdf(tmp)

@@ -19,7 +19,10 @@ import numpy as np
 import pandas as pd
 import xarray as xr
 
-__all__ = ["CampaignSimulator", "PACKING_SEED_BASE"]
+__all__ = ["CampaignSimulator", "PACKING_SEED_BASE", "FAILED_RUNS"]
+
+#: beside the store: ``{run id: reason}`` of the piles that failed (each tried once)
+FAILED_RUNS = "failed_runs.json"
 
 #: the calibration's packing seeds start here (+ 1_000_000 x --seed): apart from a lab's seeds 0, 1, ...
 PACKING_SEED_BASE = 50_000_000
@@ -89,7 +92,7 @@ class CampaignSimulator:
     @property
     def failed_path(self) -> Path:
         """``failed_runs.json`` beside the store: the runs whose pile failed, each tried once."""
-        return Path(self.store).with_name("failed_runs.json")
+        return Path(self.store).with_name(FAILED_RUNS)
 
     def failed_runs(self) -> dict:
         """``{run id: reason}`` of the piles that failed (went unstable, or LIGGGHTS past its time limit)."""
@@ -104,6 +107,8 @@ class CampaignSimulator:
         from jaxdem.campaigns.run import run_campaign
         from jaxdem.campaigns.store import read_netcdf
         from jaxdem.scenarios.base import SimulationUnstable
+
+        from .loop import _write_text
 
         failed = self.failed_runs()
         todo = plan[~plan["run"].isin(list(failed))]
@@ -128,9 +133,7 @@ class CampaignSimulator:
         ds = read_netcdf(self.store).load() if Path(self.store).exists() else None
         have = set() if ds is None else set(np.asarray(ds["run"].values).tolist())
         failed.update({int(r): reason for r in todo["run"] if int(r) not in have})
-        tmp = self.failed_path.with_suffix(".json.tmp")
-        tmp.write_text(json.dumps({str(k): v for k, v in sorted(failed.items())}, indent=1))
-        tmp.replace(self.failed_path)
+        _write_text(self.failed_path, json.dumps({str(k): v for k, v in sorted(failed.items())}, indent=1))
         if ds is None:
             raise RuntimeError(f"no pile of the plan could be simulated ({reason}); the failed runs are listed in "
                                f"{self.failed_path}")

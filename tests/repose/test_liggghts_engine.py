@@ -354,6 +354,62 @@ def test_a_pile_that_loses_its_spheres_is_killed_at_once(tmp_path, monkeypatch):
     assert "lost 17433 of its 18000 spheres" in one_line(err)
 
 
+CHUNKS_IN = """atom_style granular
+atom_modify map array sort 0 0
+boundary f f f
+units si
+region box block 0 1 0 1 0 1 units box
+create_box 1 box
+thermo 100
+timestep 1e-5
+variable i loop 8
+label chunk
+run 100
+shell sleep 1
+next i
+jump SELF chunk
+"""
+
+
+@needs_liggghts
+def test_a_running_pile_s_log_is_readable_as_it_runs(tmp_path):
+    """blind_B, runs 42 and 47: LIGGGHTS's stdout into a file is block-buffered, so the watch read an empty log while
+    the piles lost their spheres.  A real LIGGGHTS in 100-step chunks, 1 s apart, started as a pile is: its first
+    ``Loop time ... with N atoms`` line is in the log while the process still runs."""
+    from jaxdem.scenarios.lifted_cylinder.liggghts.watch import start_logged
+
+    inp = tmp_path / "chunks.in"
+    inp.write_text(CHUNKS_IN)
+    proc, log = start_logged(LIG.liggghts_command(REAL, {}, input_file=inp), tmp_path / "pile.log", tmp_path)
+    try:
+        seen, t0 = False, time.perf_counter()
+        while not seen and proc.poll() is None and time.perf_counter() - t0 < 6:
+            time.sleep(0.2)
+            seen = "with 0 atoms" in (tmp_path / "pile.log").read_text(errors="replace")
+        running = proc.poll() is None
+    finally:
+        proc.kill()
+        proc.wait()
+        log.close()
+    assert seen and running
+
+
+def test_the_lift_stops_where_the_box_ends():
+    """blind_B, runs 42 and 47: a seed thrown high in the settle set the fill top, and the lift carried the cylinder
+    mesh out of the box (LIGGGHTS: "Mesh elements have been lost / left the domain").  The lift is clamped at the
+    insertion top + 2 bounding radii, and the box holds the cylinder lifted that far."""
+    from jaxdem.scenarios.lifted_cylinder import DEFAULTS
+
+    scn = LIG.scenario(get_preset("medium", rolling_model="cdt"), 1e-5)
+    v = LIG.liggghts_variables(scn, dict(DEFAULTS), LIG.insertion_seed(0), Path("."), "pile")
+    text = LIG.INPUT.read_text()
+    assert "(${fillnow}>${fillmax})*${fillmax}" in text and "LIFT_CLAMPED" in text
+    fillmax = float(v["fillmax"])
+    assert fillmax == pytest.approx(scn["insert_height"] + 2 * scn["bounding_radius"])
+    mesh_top_lifted = scn["cylinder_height"] + fillmax + scn["clearance"]
+    assert mesh_top_lifted < scn["box"]["zhi"]
+
+
 # ---- a tiny LIGGGHTS campaign -----------------------------------------------------------------------
 
 @needs_liggghts

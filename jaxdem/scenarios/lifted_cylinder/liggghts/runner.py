@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from ...base import SimulationUnstable
-from .watch import check as watch_log
+from .watch import check as watch_log, start_logged
 from ...packing import packing_seeds
 from .script import (
     INPUT, INSERT_TRIES, _template, insertion_seed, liggghts_command, liggghts_variables, size_seed, template_text,
@@ -161,11 +161,9 @@ def _launch(pile: Pile, exe) -> None:
         pile.file(suffix).unlink(missing_ok=True)
     cmd = liggghts_command(exe, pile.variables(), pile.ranks)
     pile.info["command"] = " ".join(cmd)
-    pile.log = open(pile.file(".log"), "w")
     pile.tries += 1
     pile.t0 = time.perf_counter()
-    pile.proc = subprocess.Popen(cmd, stdout=pile.log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                                 cwd=pile.folder, start_new_session=True)
+    pile.proc, pile.log = start_logged(cmd, pile.file(".log"), pile.folder)
 
 
 def _kill(pile: Pile) -> None:

@@ -259,6 +259,7 @@ def liggghts_variables(scn: dict, params: dict, insert_seed: int, outdir, stem: 
              nseeds=scn["n_seeds"], nspheres=scn["n_spheres"], seed=int(insert_seed), sizeseed=int(sizes),
              xlo=scn["box"]["xlo"], xhi=scn["box"]["xhi"], zlo=scn["box"]["zlo"], zhi=scn["box"]["zhi"],
              rins=scn["insert_radius"], zins=scn["insert_height"],
+             fillmax=scn["insert_height"] + 2 * scn["bounding_radius"],
              density=params["density"], E_seed=params["youngs_modulus"] * scn["stiffness_scale"],
              nu_seed=params["poisson_ratio"], E_steel=scn["steel"]["youngs_modulus"],
              nu_steel=scn["steel"]["poisson_ratio"],

@@ -47,6 +47,8 @@ class Lab:
     preset: str | None = None
     engine: str | None = None
     notes: list = field(default_factory=list)
+    #: observables whose s.d. of one pile is stated (``--lab-sd``), not estimated from the lab's piles
+    stated: tuple = ()
 
     @property
     def n_piles(self) -> int:
@@ -56,6 +58,7 @@ class Lab:
         """The lab restricted to ``names`` with the stated s.d.s applied; ValueError where an s.d. is missing."""
         idx = [self.observables.index(n) for n in names]
         sd, notes = self.sd[idx].copy(), list(self.notes)
+        stated = tuple(n for n in names if n in self.stated or n in (stated_sd or {}))
         for j, n in enumerate(names):
             if n in (stated_sd or {}):
                 had = f"{sd[j]:.4g} from the lab's piles" if np.isfinite(sd[j]) else "none in the lab"
@@ -68,7 +71,7 @@ class Lab:
                              f"pile with --lab-sd {missing[0]}=SD")
         values = None if self.values is None else self.values[:, idx]
         return Lab(tuple(names), self.mean[idx], sd, self.n[idx], values, self.source, self.kind, self.preset,
-                   self.engine, notes)
+                   self.engine, notes, stated)
 
     def to_dataset(self) -> xr.Dataset:
         """The lab as a Dataset: per observable ``<q>_mean``, ``<q>_sd``, ``<q>_n`` and the piles (dim ``pile``)."""

@@ -6,7 +6,12 @@ pile correlated:
 * ``y_bar`` (m,): the lab's mean of each observable over its ``n`` piles;
 * ``S`` (m, m): the covariance of the observables of ONE pile, ``D R D``: ``D`` the lab's s.d. of one pile
   (from its replicates, or stated), ``R`` their correlation (:func:`pile_correlation`); ``S / n`` is
-  ``R_ij sd_i sd_j / sqrt(n_i n_j)``, exact where every pile has every observable;
+  ``R_ij sd_i sd_j / sqrt(n_i n_j)``, exact where every pile has every observable.  An s.d. estimated from the
+  lab's own n piles is itself uncertain (the mean's error over s / sqrt(n) is Student-t with n - 1 dof, not
+  normal): it is widened by :func:`estimated_sd_factor` (n = 6: x 1.23), so that the Gaussian's 90 % interval
+  is the t's; a stated s.d. (``--lab-sd``) is taken as known.  Measured (issue #38, SBC on the emulator,
+  ``studies/coverage_diagnosis.py``, 40 truths): with the plug-in s.d. of 6 piles the lab residual's squared
+  distance at the truth averaged 12.5 (7.1 with the true s.d.) where chi^2_7 gives 7 and t_5 predicts 11.7;
 * ``s_q(theta)``: the surrogate's s.d. of its mean response of observable q (the GP's uncertainty);
 * ``delta_q``: an optional model-discrepancy bias of observable q, ``N(0, delta_q^2)``, independent across
   observables, marginalised (adds ``delta_q^2``); 0: none.
@@ -25,7 +30,22 @@ from inference.virtual.joint import JointGaussianLikelihood
 
 from .observables import OBSERVABLES
 
-__all__ = ["CorrelatedGaussianLikelihood", "pile_correlation", "standardised_residuals"]
+__all__ = ["CorrelatedGaussianLikelihood", "pile_correlation", "standardised_residuals", "estimated_sd_factor"]
+
+#: the interval whose Student-t width the widened Gaussian matches (:func:`estimated_sd_factor`)
+MATCHED_LEVEL = 0.90
+
+
+def estimated_sd_factor(n) -> np.ndarray:
+    """Per observable, the factor on ``s / sqrt(n)`` (``s`` estimated from ``n`` piles) that makes the Gaussian's
+    :data:`MATCHED_LEVEL` interval of the mean the Student-t's with ``n - 1`` dof: ``t_q(n-1) / z_q``
+    (n = 2: 3.84, 3: 1.78, 6: 1.23, 20: 1.05, large: 1); 1 where n < 2 (no s.d. estimated)."""
+    from scipy.stats import norm, t
+
+    n = np.asarray(n, float)
+    q = 0.5 + MATCHED_LEVEL / 2
+    nu = np.where(n >= 2, n - 1, 1.0)
+    return np.where(n >= 2, t.ppf(q, nu) / norm.ppf(q), 1.0)
 
 _LOG2PI = np.log(2 * np.pi)
 
@@ -63,7 +83,8 @@ class CorrelatedGaussianLikelihood(JointGaussianLikelihood):
     """See the module docstring.  ``surrogates`` one per observable of ``lab`` (same order), ``correlation`` R,
     ``discrepancy_sds`` one per observable (0: none)."""
 
-    def __init__(self, surrogates, lab, correlation, discrepancy_sds=None, include_surrogate_variance: bool = True):
+    def __init__(self, surrogates, lab, correlation, discrepancy_sds=None, include_surrogate_variance: bool = True,
+                 sd_uncertainty: bool = True):
         surs = [as_surrogate(s) for s in surrogates]
         m = len(lab.observables)
         if len(surs) != m:
@@ -72,11 +93,15 @@ class CorrelatedGaussianLikelihood(JointGaussianLikelihood):
         R = np.asarray(correlation, float)
         if R.shape != (m, m):
             raise ValueError(f"the correlation must be ({m}, {m}), got {R.shape}")
-        comps = [GaussianLikelihood(s, float(lab.mean[j]), float(lab.sd[j]) ** 2 / int(lab.n[j]), 0.0,
+        stated = set(getattr(lab, "stated", ()))
+        widen = np.array([1.0 if q in stated else float(f) for q, f in
+                          zip(lab.observables, estimated_sd_factor(lab.n))]) if sd_uncertainty else np.ones(m)
+        scale = widen * np.asarray(lab.sd, float) / np.sqrt(lab.n.astype(float))
+        comps = [GaussianLikelihood(s, float(lab.mean[j]), float(scale[j]) ** 2, 0.0,
                                     include_surrogate_variance, q, OBSERVABLES[q].units, float(disc[j]) ** 2)
                  for j, (s, q) in enumerate(zip(surs, lab.observables))]
         super().__init__(comps)
-        scale = lab.sd / np.sqrt(lab.n.astype(float))
+        self.sd_widening = widen
         self.mean_covariance = R * np.outer(scale, scale)
         self.correlation = R
         self.discrepancy_sds = disc
@@ -101,5 +126,8 @@ class CorrelatedGaussianLikelihood(JointGaussianLikelihood):
         d = super().describe()
         d.update(kind="correlated Gaussian over the observables of one pile",
                  correlation=np.round(self.correlation, 4).tolist(),
-                 discrepancy_sds=self.discrepancy_sds.tolist())
+                 discrepancy_sds=self.discrepancy_sds.tolist(),
+                 lab_sd_widening=np.round(self.sd_widening, 4).tolist(),
+                 lab_sd_widening_rule=f"Student-t {MATCHED_LEVEL:.0%} interval of a mean whose s.d. is estimated "
+                                      "from its n piles (stated s.d.s: 1)")
         return d

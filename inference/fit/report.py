@@ -20,6 +20,14 @@ from .observables import OBSERVABLES
 __all__ = ["summary", "write_outputs"]
 
 
+def _sd_widening(lab) -> dict:
+    """Per observable, the factor on the lab mean's s.e. in the likelihood (:func:`estimated_sd_factor`)."""
+    from .likelihood import estimated_sd_factor
+
+    stated = set(getattr(lab, "stated", ()))
+    return {q: 1.0 if q in stated else float(f) for q, f in zip(lab.observables, estimated_sd_factor(lab.n))}
+
+
 def summary(result, lab, *, engine: str, preset: str, config: dict, fixed: dict | None = None) -> dict:
     """The ``summary.json`` object of a :class:`inference.fit.loop.FitResult`."""
     from inference.calibration.posterior import hdi
@@ -43,7 +51,8 @@ def summary(result, lab, *, engine: str, preset: str, config: dict, fixed: dict 
         "map": {n: float(v) for n, v in zip(st.names, cal.map)},
         "lab": {"source": lab.source, "kind": lab.kind, "piles": lab.n_piles,
                 "mean": dict(zip(lab.observables, map(float, lab.mean))),
-                "sd_one_pile": dict(zip(lab.observables, map(float, lab.sd))), "notes": list(lab.notes)},
+                "sd_one_pile": dict(zip(lab.observables, map(float, lab.sd))), "notes": list(lab.notes),
+                "sd_widening": _sd_widening(lab)},
         "discrepancy": {q: float(st.discrepancy.get(q, 0.0)) for q in st.observables},
         "priors": {n: list(map(float, v)) for n, v in st.priors.items()},
         "correlation": np.round(np.asarray(result.correlation), 4).tolist(),
@@ -97,6 +106,10 @@ def _report(s: dict, figs: dict) -> str:
          f"Lab: `{s['lab']['source']}` ({s['lab']['kind']}, {s['lab']['piles']} piles). Observables calibrated "
          f"jointly: {', '.join(s['observables'])}.", ""]
     L += [f"- {n}" for n in s["lab"]["notes"]]
+    wide = {q: f for q, f in s["lab"].get("sd_widening", {}).items() if f != 1.0}
+    if wide:
+        L.append("- the lab's s.d.s are estimated from its own piles, so the s.e. of each lab mean is widened to the "
+                 "Student-t's 90 % interval (" + ", ".join(f"{q} x{f:.3g}" for q, f in wide.items()) + ")")
     if s.get("failed_piles"):
         L += ["", f"{len(s['failed_piles'])} pile(s) failed and were left out (counted in the piles, not measured; "
                   "`failed_runs.json`):"] + [f"- run {r}: {why}" for r, why in s["failed_piles"].items()]

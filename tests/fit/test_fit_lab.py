@@ -8,7 +8,7 @@ from scipy.stats import multivariate_normal
 
 from inference.calibration.surrogates import LinearSurrogate
 from inference.fit import (CorrelatedGaussianLikelihood, check_observables, default_observables, lab_from_values,
-                           pile_correlation, read_lab)
+                           estimated_sd_factor, pile_correlation, read_lab)
 
 BLIND_A_LIKE = """pile,repose_angle,repose_angle_left,repose_angle_right,repose_angle_image,repose_angle_silhouette,\
 pile_height,pile_base_radius,bulk_density,fill_height,seeds_on_plate,at_rest
@@ -87,7 +87,8 @@ def test_the_correlated_likelihood_is_the_multivariate_normal_of_the_lab_means()
     R = np.array([[1.0, -0.6], [-0.6, 1.0]])
     lik = CorrelatedGaussianLikelihood(surs, lab, R, discrepancy_sds=[0.5, 0.0])
     x = np.array([[0.2, 0.4], [0.7, 0.1], [0.5, 0.9]])
-    S = R * np.outer(lab.sd, lab.sd) / 4
+    f = float(estimated_sd_factor(4))  # s.d.s from the lab's 4 piles: widened to the t's 90 % interval
+    S = R * np.outer(lab.sd, lab.sd) * f**2 / 4
     for xi, got in zip(x, lik.loglike(x)):
         mu = [30 + 5 * xi[0] + 2 * xi[1], 350 - 10 * xi[0] + 4 * xi[1]]
         C = S + np.diag([0.3**2 + 0.5**2, 1.0**2])
@@ -95,6 +96,31 @@ def test_the_correlated_likelihood_is_the_multivariate_normal_of_the_lab_means()
     # the correlation matters: the same point under independent observables differs
     ind = CorrelatedGaussianLikelihood(surs, lab, np.eye(2), discrepancy_sds=[0.5, 0.0])
     assert not np.allclose(ind.loglike(x), lik.loglike(x))
+
+
+def test_a_lab_mean_whose_sd_comes_from_its_own_piles_gets_a_90_percent_interval_that_covers_90_percent():
+    """Issue #38: with the plug-in s.d. of 6 piles the fit under-covered.  Over 20000 labs of n piles from N(0, 1),
+    mean +- 1.645 x (widened s.e.) covers the truth 90 % of the time for every n; unwidened it does not; a stated
+    s.d. is not widened."""
+    rng = np.random.default_rng(3)
+    for n in (2, 3, 6, 12):
+        y = rng.standard_normal((20000, n))
+        se = y.std(1, ddof=1) / np.sqrt(n)
+        z = np.abs(y.mean(1)) / se
+        assert np.mean(z <= 1.6449 * float(estimated_sd_factor(n))) == pytest.approx(0.90, abs=0.007)
+        assert np.mean(z <= 1.6449) < 0.885
+    assert float(estimated_sd_factor(1)) == 1.0 and float(estimated_sd_factor(10**6)) == pytest.approx(1.0, abs=1e-5)
+    names, lo, hi = ("a",), np.zeros(1), np.ones(1)
+    sur = [LinearSurrogate(names, lo, hi, 30.0, np.array([5.0]), sd=0.0)]
+    lab = lab_from_values({"repose_angle": [30.5, 32.0, 31.0, 33.0, 30.0, 31.5]}, "lab", "csv")
+    se2 = lab.sd[0] ** 2 / 6
+    assert CorrelatedGaussianLikelihood(sur, lab, np.eye(1)).mean_covariance[0, 0] == pytest.approx(
+        se2 * float(estimated_sd_factor(6)) ** 2)
+    stated = lab.select(["repose_angle"], {"repose_angle": 1.0})
+    assert stated.stated == ("repose_angle",)
+    assert CorrelatedGaussianLikelihood(sur, stated, np.eye(1)).mean_covariance[0, 0] == pytest.approx(1.0 / 6)
+    assert CorrelatedGaussianLikelihood(sur, lab, np.eye(1), sd_uncertainty=False).mean_covariance[0, 0] == \
+        pytest.approx(se2)
 
 
 def test_pile_correlation_recovers_a_strong_correlation_and_stays_positive_definite():

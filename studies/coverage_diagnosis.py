@@ -1,0 +1,165 @@
+"""Why does `demcal fit` under-cover in the SBC (issue #38)?  Its likelihood, checked at the truth.
+
+At each SBC truth (the same truths, labs and seeds as ``studies/coverage.py --stage sbc --method fit``), the fit
+runs to its end; then at the TRUE parameters theta* the residual of the lab's means about the surrogates,
+
+    r = y_bar - GP(theta*) = (y_bar - mu(theta*)) + (mu(theta*) - GP(theta*))  (lab part + surrogate part),
+
+is compared with the covariance the likelihood states for it: C = R D D / n (lab) + diag(s^2) (surrogate).
+If C is honest, r' C^-1 r ~ chi^2_m (m observables) and so is each part under its own block; a part whose
+squared distance runs far above m is the overconfident one.  The emulator gives mu(theta*) and the true pile
+covariance Sigma exactly (what no DEM study can), so the lab part is also checked against Sigma / n.
+
+    python studies/coverage_diagnosis.py --truths 30 --workers 2     # -> studies/results/coverage/diagnosis/
+
+Writes ``diagnosis.csv`` (one row per truth) and prints the medians and means against chi^2_m.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "studies"))
+
+
+def _d2(r, C) -> float:
+    L = np.linalg.cholesky(C)
+    z = np.linalg.solve(L, r)
+    return float(z @ z)
+
+
+def lengthscale_mixture(gp, x_coded, factors=(0.35, 0.5, 0.7, 1.0)) -> tuple:
+    """``(mean, sd)`` of the GP's mean response at ``x_coded`` averaged over its length scales x ``factors`` (the
+    other hyper-parameters as fitted), each weighted by its marginal likelihood: a crude integration over the
+    length scales that the plug-in GP takes as known."""
+    from sklearn.gaussian_process import GaussianProcessRegressor
+
+    g = gp.gpr
+    theta = g.kernel_.theta.copy()
+    idx = [j for j, h in enumerate(g.kernel_.hyperparameters) if "length_scale" in h.name]
+    means, vars_, lml = [], [], []
+    for f in factors:
+        t = theta.copy()
+        k = 0
+        for j, h in enumerate(g.kernel_.hyperparameters):
+            n = h.n_elements
+            if j in idx:
+                t[k:k + n] = theta[k:k + n] + np.log(f)
+            k += n
+        kern = g.kernel_.clone_with_theta(t)
+        r = GaussianProcessRegressor(kernel=kern, optimizer=None, normalize_y=True).fit(g.X_train_, gp.y)
+        m, sd = r.predict(np.atleast_2d(x_coded), return_std=True)
+        means.append(m[0])
+        vars_.append(max(sd[0] ** 2 - gp.noise_variance, 0.0))
+        lml.append(r.log_marginal_likelihood_value_)
+    w = np.exp(np.array(lml) - max(lml))
+    w /= w.sum()
+    means, vars_ = np.array(means), np.array(vars_)
+    mbar = float(w @ means)
+    return mbar, float(np.sqrt(w @ (vars_ + (means - mbar) ** 2))), w
+
+
+def diagnose_truth(i: int, out: str, n_lab: int = 6, budget: int = 60, seed: int = 0, quick: bool = True,
+                   kernel: str = "quad+matern52") -> dict:
+    """One truth: the fit, then the residual at the truth against the stated covariance (see the module)."""
+    from coverage import load_emulator
+    from inference.fit import FitSettings, lab_from_values, run_fit
+    from inference.fit.likelihood import CorrelatedGaussianLikelihood
+    from inference.fit.loop import FINAL_SAMPLER, LOOP_SAMPLER, QUICK_SAMPLER
+    from inference.sbc.coverage import EmulatedSimulator, _uniform_draw
+    from inference.calibration.surrogates import predict_natural
+    from surrogate.coding import Factor
+
+    em, _ = load_emulator(ROOT / "studies" / "results" / "coverage")
+    rng = np.random.default_rng([int(seed), i])
+    truth = _uniform_draw(em.lower, em.upper)(rng)  # as inference.sbc.coverage._one_truth
+    lab_sim = EmulatedSimulator(em, seed=10_000_000 + 1000 * int(seed) + i)
+    piles = lab_sim.piles(np.repeat(truth[None], n_lab, 0), np.arange(n_lab))
+    lab = lab_from_values(dict(zip(em.observables, piles.T)), f"SBC truth {i}", "emulated")
+    factors = [Factor(n, lo, hi) for n, lo, hi in zip(em.names, em.lower, em.upper)]
+    loop = dict(QUICK_SAMPLER) if quick else dict(LOOP_SAMPLER)
+    final = dict(QUICK_SAMPLER, max_steps=3000) if quick else dict(FINAL_SAMPLER)
+    st = FitSettings(factors, tuple(lab.observables), budget, batch=4, seed=int(seed) * 100_000 + i,
+                     loop_sampler=loop, final_sampler=final, kernel=kernel)
+    sim = EmulatedSimulator(em, seed=int(seed) * 100_000 + i)
+    res = run_fit(sim, lab, st, Path(out) / f"truth_{i:04d}", progress=False)
+    lik = CorrelatedGaussianLikelihood(res.gps, lab, res.correlation)
+    cols = [em.observables.index(q) for q in lab.observables]
+    mu = em.mean(truth[None])[0, cols]
+    gp = np.array([predict_natural(c.surrogate, truth[None])[0][0] for c in lik.components])
+    s = np.array([predict_natural(c.surrogate, truth[None])[1][0] for c in lik.components])
+    ybar = np.asarray(lab.mean, float)
+    S_lab = lik.mean_covariance
+    Sigma = em.cov[np.ix_(cols, cols)]
+    r_lab, r_gp = ybar - mu, mu - gp
+    mix = [lengthscale_mixture(g, g_coded) for g, g_coded in
+           zip(res.gps, [2.0 * (truth - em.lower) / (em.upper - em.lower) - 1.0] * len(res.gps))]
+    r_mix = mu - np.array([m_[0] for m_ in mix])
+    s_mix = np.array([m_[1] for m_ in mix])
+    m = len(cols)
+    draws = np.asarray(res.calibration.samples, float)
+    scale = em.upper - em.lower
+    return dict(truth=i, m=m, piles=res.piles, stopped_by=res.stopped_by,
+                d2_total=_d2(r_lab + r_gp, S_lab + np.diag(s**2)),
+                d2_total_gp_correlated=_d2(r_lab + r_gp, S_lab + np.diag(s) @ res.correlation @ np.diag(s)),
+                d2_lab_stated=_d2(r_lab, S_lab), d2_lab_true=_d2(r_lab, Sigma / n_lab),
+                d2_gp_diag=_d2(r_gp, np.diag(s**2) + 1e-30 * np.eye(m)),
+                d2_gp_lengthscale_mixture=_d2(r_mix, np.diag(s_mix**2) + 1e-30 * np.eye(m)),
+                mixture_weight_ml=float(np.median([m_[2][-1] for m_ in mix])),
+                d2_gp_correlated=_d2(r_gp, np.diag(s) @ res.correlation @ np.diag(s) + 1e-30 * np.eye(m)),
+                lab_sd_over_true=float(np.median(np.asarray(lab.sd, float) / np.sqrt(np.diag(Sigma)))),
+                gp_sd_over_lab_se=float(np.median(s / np.sqrt(np.diag(Sigma) / n_lab))),
+                gp_noise_over_true=float(np.median(np.sqrt([g.noise_variance for g in res.gps]) /
+                                                   np.sqrt(np.diag(Sigma)))),
+                gp_shortest_length=float(np.median([g.length_scales.min() for g in res.gps])),
+                **{f"z_{n}": float((np.median(draws[:, k]) - truth[k]) / draws[:, k].std()) for k, n in
+                   enumerate(em.names)},
+                **{f"sd_{n}": float(draws[:, k].std() / scale[k]) for k, n in enumerate(em.names)})
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--truths", type=int, default=30)
+    ap.add_argument("--workers", type=int, default=1)
+    ap.add_argument("--full-sampler", action="store_true", help="the fit's own samplers, not the quick ones")
+    ap.add_argument("--kernel", default="quad+matern52", help="the fit's GP kernel (surrogate.gp)")
+    ap.add_argument("--out", type=Path, default=ROOT / "studies" / "results" / "coverage" / "diagnosis")
+    a = ap.parse_args(argv)
+    a.out.mkdir(parents=True, exist_ok=True)
+    tag = ("_full" if a.full_sampler else "") + \
+        ("" if a.kernel == "quad+matern52" else "_" + a.kernel.replace("+", "_"))
+    path = a.out / f"diagnosis{tag}.csv"
+    have = pd.read_csv(path) if path.exists() else pd.DataFrame({"truth": []})
+    todo = [i for i in range(a.truths) if i not in set(have["truth"].astype(int))]
+    rows = [r for r in have.to_dict("records")]
+    if a.workers > 1:
+        from concurrent.futures import ProcessPoolExecutor, as_completed
+
+        with ProcessPoolExecutor(a.workers) as ex:
+            futs = [ex.submit(diagnose_truth, i, str(a.out / f"work{tag}"), quick=not a.full_sampler,
+                              kernel=a.kernel) for i in todo]
+            for f in as_completed(futs):
+                rows.append(f.result())
+                pd.DataFrame(rows).sort_values("truth").to_csv(path, index=False)
+                print(f"{len(rows)}/{a.truths}", flush=True)
+    else:
+        for i in todo:
+            rows.append(diagnose_truth(i, str(a.out / f"work{tag}"), quick=not a.full_sampler, kernel=a.kernel))
+            pd.DataFrame(rows).sort_values("truth").to_csv(path, index=False)
+    df = pd.DataFrame(rows)
+    m = int(df["m"].iloc[0])
+    cols = [c for c in df if c.startswith("d2_")]
+    print(f"squared distances at the truth (chi^2_{m}: mean {m}, median {m - 2 / 3:.2f}) over {len(df)} truths")
+    print(df[cols].agg(["mean", "median"]).T.to_string())
+    print(df[[c for c in df if c.startswith(("z_", "sd_")) or c.startswith("gp_") or c.endswith("_over_true")]]
+          .agg(["mean", "std", "median"]).T.to_string())
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -92,10 +92,13 @@ class GPRegression:
     units: str = ""
     gpr: GaussianProcessRegressor = field(repr=False, default=None)
     _linv: np.ndarray = field(repr=False, default=None)
+    #: ``[(weight, GaussianProcessRegressor)]`` when the length scales are integrated over
+    #: (:func:`integrate_length_scales`); empty: the fitted ones are taken as known
+    mixture: list = field(repr=False, default_factory=list)
 
     def __getstate__(self):  # the prediction caches (closures) are rebuilt on first use, not pickled
         state = dict(self.__dict__)
-        for k in ("_linv", "_cross", "_diag", "_scale", "_shift"):
+        for k in ("_linv", "_cross", "_diag", "_scale", "_shift", "_parts"):
             state.pop(k, None)
         state["_linv"] = None
         return state
@@ -109,18 +112,15 @@ class GPRegression:
         xc = np.atleast_2d(np.asarray(x_coded, float))
         if xc.shape[-1] != len(self.names):
             raise ValueError(f"expected {len(self.names)} factors per point, got shape {xc.shape}")
-        g = self.gpr
-        if self._linv is None:  # cache L^-1: a small matmul is far cheaper than a triangular solve per call
-            self._linv = np.linalg.inv(g.L_)
-            self._scale = float(np.atleast_1d(g._y_train_std)[0])
-            self._shift = float(np.atleast_1d(g._y_train_mean)[0])
-            # g.kernel_(x, X_train) and its diag without scikit-learn's per-call overhead (surrogate.kernels)
-            self._cross = kernels.compile_cross(g.kernel_, g.X_train_)
-            self._diag = kernels.compile_diag(g.kernel_)
-        kt = self._cross(xc)
-        mean = (kt @ g.alpha_).ravel() * self._scale + self._shift
-        v = self._linv @ kt.T
-        var = (self._diag(xc) - np.einsum("ij,ij->j", v, v)) * self._scale**2
+        if self._linv is None:  # cache L^-1 per part: a small matmul is far cheaper than a triangular solve
+            parts = self.mixture or [(1.0, self.gpr)]
+            self._parts = [(float(w), _Predictor(g)) for w, g in parts]
+            self._linv = self._parts[0][1].linv
+        means, vars_ = zip(*[pr(xc) for _, pr in self._parts])
+        w = np.array([w for w, _ in self._parts])
+        means, vars_ = np.array(means), np.array(vars_)
+        mean = w @ means  # the mixture's moments (one part: the GP itself)
+        var = w @ (vars_ + (means - mean) ** 2)
         if not include_noise:
             var = var - self.noise_variance
         return mean, np.sqrt(np.clip(var, 0.0, None))
@@ -182,6 +182,57 @@ class GPRegression:
     def loo(self) -> xr.Dataset:
         """Honest leave-one-out cross-validation (hyper-parameters refitted each time)."""
         return loo_cv(self)
+
+
+class _Predictor:
+    """Mean and variance (noise included) of one fitted scikit-learn GP at coded points, without its per-call
+    overhead: ``k(x, X_train)`` and its diagonal compiled (:mod:`surrogate.kernels`), ``L^-1`` cached."""
+
+    def __init__(self, g: GaussianProcessRegressor):
+        self.g, self.linv = g, np.linalg.inv(g.L_)
+        self.scale = float(np.atleast_1d(g._y_train_std)[0])
+        self.shift = float(np.atleast_1d(g._y_train_mean)[0])
+        self.cross = kernels.compile_cross(g.kernel_, g.X_train_)
+        self.diag = kernels.compile_diag(g.kernel_)
+
+    def __call__(self, xc):
+        kt = self.cross(xc)
+        mean = (kt @ self.g.alpha_).ravel() * self.scale + self.shift
+        v = self.linv @ kt.T
+        return mean, (self.diag(xc) - np.einsum("ij,ij->j", v, v)) * self.scale**2
+
+
+#: the grid of :func:`integrate_length_scales`: every fitted length scale times each factor (log-spaced)
+LENGTH_SCALE_FACTORS = (0.25, 0.35, 0.5, 0.71, 1.0, 1.41)
+
+
+def integrate_length_scales(gp: "GPRegression", factors=LENGTH_SCALE_FACTORS) -> "GPRegression":
+    """The GP with its length scales integrated over instead of taken as known: its stationary kernel's length
+    scales times each of ``factors`` (the other hyper-parameters as fitted), each part weighted by its marginal
+    likelihood (a log-uniform prior over the common factor); predictions are the mixture's mean and variance.
+
+    Why (issue #38, ``studies/coverage_diagnosis.py``): at the SBC truths the plug-in GP's error of the mean
+    response ran ~1.5x its stated s.d. (squared distance 16.9 where chi^2_7 gives 7, 40 truths), its fitted
+    length scale carrying less than half the marginal likelihood of a grid around it."""
+    g = gp.gpr
+    theta = g.kernel_.theta
+    scaled = np.zeros_like(theta, dtype=bool)
+    k = 0
+    for h in g.kernel_.hyperparameters:
+        if "length_scale" in h.name:
+            scaled[k:k + h.n_elements] = True
+        k += h.n_elements
+    parts, lml = [], []
+    for f in factors:
+        kern = g.kernel_.clone_with_theta(np.where(scaled, theta + np.log(f), theta))
+        r = GaussianProcessRegressor(kernel=kern, optimizer=None, normalize_y=True).fit(g.X_train_, gp.y)
+        parts.append(r)
+        lml.append(float(r.log_marginal_likelihood_value_))
+    w = np.exp(np.array(lml) - max(lml))
+    gp2 = GPRegression(gp.names, gp.lower, gp.upper, gp.x_coded, gp.y, gp.kernel, gp.seed, gp.n_restarts,
+                       gp.response, gp.units, gp.gpr)
+    gp2.mixture = list(zip((w / w.sum()).tolist(), parts))
+    return gp2
 
 
 def _fit_sklearn(xc, y, kernel, n_restarts, seed):

@@ -64,6 +64,9 @@ def register(subparsers):
     a("--keep-positions", action="store_true", help="store the final sphere positions of every pile")
     a("--sampler", default="full", choices=["full", "quick"],
       help="emcee: full (the final posterior run for 50 autocorrelation times) or quick (short chains, for checks)")
+    a("--length-scales", default="integrated", choices=["integrated", "fitted"],
+      help="the GPs' length scales: integrated over (default; honest coverage, issue #38) or taken as fitted (the "
+           "fits made before 2026-12-25 resume only with fitted)")
     a("--json", action="store_true", help="print the summary as one JSON object")
     a("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
@@ -107,7 +110,7 @@ def _checked(args) -> dict:
     try:
         settings = FitSettings(factors, lab.observables, int(args.budget), batch=int(batch), n_initial=args.initial,
                                priors=priors, discrepancy=_discrepancy(args, lab), seed=int(args.seed),
-                               cpu_hours=_cpu_hours(args), **_samplers(args))
+                               cpu_hours=_cpu_hours(args), length_scales=args.length_scales, **_samplers(args))
     except ValueError as exc:
         raise CLIError(_option_words(str(exc))) from None
     check_writable_dir(args.out)

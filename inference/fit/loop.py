@@ -72,9 +72,14 @@ class FitSettings:
     n_candidates: int = 2000
     loop_sampler: dict = field(default_factory=lambda: dict(LOOP_SAMPLER))
     final_sampler: dict = field(default_factory=lambda: dict(FINAL_SAMPLER))
+    #: "integrated": each GP's length scales integrated over (:func:`surrogate.gp.integrate_length_scales`; the
+    #: plug-in GP under-stated its error at the SBC truths, issue #38); "fitted": taken as known
+    length_scales: str = "integrated"
 
     def __post_init__(self):
         k = len(self.factors)
+        if self.length_scales not in ("integrated", "fitted"):
+            raise ValueError(f"length_scales {self.length_scales!r} is not known: allowed integrated, fitted")
         if k < 1:
             raise ValueError("at least one factor to calibrate is needed")
         if int(self.batch) < 1:
@@ -105,7 +110,7 @@ class FitSettings:
                 "observables": list(self.observables), "batch": int(self.batch), "n_initial": int(self.n_initial),
                 "priors": {k: list(map(float, v)) for k, v in sorted(self.priors.items())},
                 "discrepancy": {k: float(v) for k, v in sorted(self.discrepancy.items())}, "seed": int(self.seed),
-                "kernel": self.kernel}
+                "kernel": self.kernel, "length_scales": self.length_scales}
 
 
 @dataclass
@@ -144,7 +149,7 @@ def check_state(out: Path, identity: dict) -> None:
     p = out / "settings.json"
     if not p.exists():
         return
-    have = json.loads(p.read_text())
+    have = {"length_scales": "fitted", **json.loads(p.read_text())}  # fits before the option took them as fitted
     diff = [k for k in sorted(set(have) | set(identity)) if have.get(k) != identity.get(k)]
     if diff:
         k = diff[0]
@@ -190,7 +195,7 @@ def pile_values(runs: xr.Dataset, plan: pd.DataFrame, names, observables) -> tup
 
 def fit_surrogates(X, Y, settings: FitSettings, it: int) -> list:
     """One GP per observable on its finite piles."""
-    from surrogate.gp import fit_gp
+    from surrogate.gp import fit_gp, integrate_length_scales
 
     gps = []
     for j, q in enumerate(settings.observables):
@@ -198,8 +203,9 @@ def fit_surrogates(X, Y, settings: FitSettings, it: int) -> list:
         if ok.sum() < len(settings.names) + 2:
             raise RuntimeError(f"only {int(ok.sum())} of {len(Y)} simulated piles measured {q!r} (the others too "
                                f"flat to measure): too few for its surrogate")
-        gps.append(fit_gp(X[ok], Y[ok, j], settings.lower, settings.upper, settings.names, kernel=settings.kernel,
-                          seed=int(settings.seed) + it, n_restarts=2, response=q, units=OBSERVABLES[q].units))
+        gp = fit_gp(X[ok], Y[ok, j], settings.lower, settings.upper, settings.names, kernel=settings.kernel,
+                    seed=int(settings.seed) + it, n_restarts=2, response=q, units=OBSERVABLES[q].units)
+        gps.append(integrate_length_scales(gp) if settings.length_scales == "integrated" else gp)
     return gps
 
 

@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .gp import GPRegression, fit_gp
+from .gp import GPRegression, fit_gp, integrate_length_scales
 
 __all__ = ["CoKriging", "fit_cokriging", "RHO_RANGE"]
 
@@ -117,14 +117,19 @@ def estimate_rho(mean_lo_at_hi: np.ndarray, y_hi: np.ndarray) -> float:
 
 
 def fit_cokriging(x_lo, y_lo, x_hi, y_hi, lower, upper, names, *, kernel: str = "quad+matern52",
-                  n_restarts: int = 2, seed: int = 0, response: str = "response", units: str = "") -> CoKriging:
+                  n_restarts: int = 2, seed: int = 0, response: str = "response", units: str = "",
+                  length_scales: str = "fitted") -> CoKriging:
     """Fit :class:`CoKriging` (module docstring) to cheap runs ``(x_lo, y_lo)`` and expensive runs
-    ``(x_hi, y_hi)``, natural units; each level needs at least ``k + 2`` runs."""
+    ``(x_hi, y_hi)``, natural units; each level needs at least ``k + 2`` runs.  ``length_scales="integrated"``:
+    both GPs' length scales integrated over (:func:`surrogate.gp.integrate_length_scales`, as ``demcal fit``)."""
     x_lo, x_hi = np.atleast_2d(np.asarray(x_lo, float)), np.atleast_2d(np.asarray(x_hi, float))
-    low = fit_gp(x_lo, y_lo, lower, upper, names, kernel=kernel, n_restarts=n_restarts, seed=seed,
-                 response=f"{response} (cheap)", units=units)
+    if length_scales not in ("fitted", "integrated"):
+        raise ValueError(f"length_scales {length_scales!r} is not known: allowed integrated, fitted")
+    level = integrate_length_scales if length_scales == "integrated" else (lambda g: g)
+    low = level(fit_gp(x_lo, y_lo, lower, upper, names, kernel=kernel, n_restarts=n_restarts, seed=seed,
+                       response=f"{response} (cheap)", units=units))
     m_lo = low.predict(x_hi)[0]
     rho = estimate_rho(m_lo, y_hi)
-    d = fit_gp(x_hi, np.asarray(y_hi, float) - rho * m_lo, lower, upper, names, kernel=kernel,
-               n_restarts=n_restarts, seed=seed + 1, response=f"{response} discrepancy", units=units)
+    d = level(fit_gp(x_hi, np.asarray(y_hi, float) - rho * m_lo, lower, upper, names, kernel=kernel,
+                     n_restarts=n_restarts, seed=seed + 1, response=f"{response} discrepancy", units=units))
     return CoKriging(low, d, rho, response, units)

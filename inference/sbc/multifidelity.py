@@ -72,7 +72,8 @@ def _fit_cokrigings(run: MultiFidelityRun, settings, it: int):
 
     return [fit_cokriging(run.X_small, run.Y_small[:, j], run.X_high, run.Y_high[:, j], settings.lower,
                           settings.upper, settings.names, kernel=settings.kernel, seed=int(settings.seed) + it,
-                          response=q, units=OBSERVABLES[q].units) for j, q in enumerate(settings.observables)]
+                          response=q, units=OBSERVABLES[q].units, length_scales=settings.length_scales)
+            for j, q in enumerate(settings.observables)]
 
 
 def _posterior(run, lab, settings, it: int, sampler: dict, seed: int):

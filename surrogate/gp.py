@@ -95,6 +95,7 @@ class GPRegression:
     #: ``[(weight, GaussianProcessRegressor)]`` when the length scales are integrated over
     #: (:func:`integrate_length_scales`); empty: the fitted ones are taken as known
     mixture: list = field(repr=False, default_factory=list)
+    mixture_factors: tuple = ()
 
     def __getstate__(self):  # the prediction caches (closures) are rebuilt on first use, not pickled
         state = dict(self.__dict__)
@@ -112,13 +113,10 @@ class GPRegression:
         xc = np.atleast_2d(np.asarray(x_coded, float))
         if xc.shape[-1] != len(self.names):
             raise ValueError(f"expected {len(self.names)} factors per point, got shape {xc.shape}")
-        if self._linv is None:  # cache L^-1 per part: a small matmul is far cheaper than a triangular solve
-            parts = self.mixture or [(1.0, self.gpr)]
-            self._parts = [(float(w), _Predictor(g)) for w, g in parts]
-            self._linv = self._parts[0][1].linv
-        means, vars_ = zip(*[pr(xc) for _, pr in self._parts])
-        w = np.array([w for w, _ in self._parts])
-        means, vars_ = np.array(means), np.array(vars_)
+        if self._linv is None:  # cache L^-1: a small matmul is far cheaper than a triangular solve per call
+            self._parts = _Predictor(self.gpr, self.mixture, self.mixture_factors)
+            self._linv = self._parts.linv
+        w, means, vars_ = self._parts(xc)
         mean = w @ means  # the mixture's moments (one part: the GP itself)
         var = w @ (vars_ + (means - mean) ** 2)
         if not include_noise:
@@ -185,25 +183,34 @@ class GPRegression:
 
 
 class _Predictor:
-    """Mean and variance (noise included) of one fitted scikit-learn GP at coded points, without its per-call
-    overhead: ``k(x, X_train)`` and its diagonal compiled (:mod:`surrogate.kernels`), ``L^-1`` cached."""
+    """``(weights (P,), means (P, m), variances (P, m), noise included)`` of the P parts of a GP at coded points
+    (P = 1: the fitted GP; else its length-scale mixture, all parts in one call), without scikit-learn's per-call
+    overhead: ``k(x, X_train)`` and its diagonal compiled (:mod:`surrogate.kernels`), each ``L^-1`` cached.  The
+    parts share the training runs, y's normalisation and every hyper-parameter but the length scales."""
 
-    def __init__(self, g: GaussianProcessRegressor):
-        self.g, self.linv = g, np.linalg.inv(g.L_)
+    def __init__(self, g: GaussianProcessRegressor, mixture=(), factors=()):
+        parts = list(mixture) or [(1.0, g)]
+        self.w = np.array([float(w) for w, _ in parts])
+        self.linvs = np.stack([np.linalg.inv(r.L_) for _, r in parts])
+        self.alphas = np.stack([np.ravel(r.alpha_) for _, r in parts])
+        self.linv = self.linvs[0]
         self.scale = float(np.atleast_1d(g._y_train_std)[0])
         self.shift = float(np.atleast_1d(g._y_train_mean)[0])
-        self.cross = kernels.compile_cross(g.kernel_, g.X_train_)
-        self.diag = kernels.compile_diag(g.kernel_)
+        self.cross = kernels.compile_cross(g.kernel_, g.X_train_, factors if mixture else None)
+        self.diag = kernels.compile_diag(g.kernel_)  # the same for every part (a stationary kernel's is its scale)
 
     def __call__(self, xc):
         kt = self.cross(xc)
-        mean = (kt @ self.g.alpha_).ravel() * self.scale + self.shift
-        v = self.linv @ kt.T
-        return mean, (self.diag(xc) - np.einsum("ij,ij->j", v, v)) * self.scale**2
+        kt = kt[None] if kt.ndim == 2 else kt  # (P, m, n)
+        means = (kt @ self.alphas[:, :, None])[..., 0] * self.scale + self.shift
+        v = self.linvs @ kt.transpose(0, 2, 1)  # (P, n, m), batched BLAS
+        return self.w, means, (self.diag(xc)[None] - (v * v).sum(1)) * self.scale**2
 
 
 #: the grid of :func:`integrate_length_scales`: every fitted length scale times each factor (log-spaced)
 LENGTH_SCALE_FACTORS = (0.25, 0.35, 0.5, 0.71, 1.0, 1.41)
+#: parts of the mixture below this share of the weight are dropped (the rest renormalised)
+MIN_PART_WEIGHT = 1e-3
 
 
 def integrate_length_scales(gp: "GPRegression", factors=LENGTH_SCALE_FACTORS) -> "GPRegression":
@@ -215,23 +222,19 @@ def integrate_length_scales(gp: "GPRegression", factors=LENGTH_SCALE_FACTORS) ->
     response ran ~1.5x its stated s.d. (squared distance 16.9 where chi^2_7 gives 7, 40 truths), its fitted
     length scale carrying less than half the marginal likelihood of a grid around it."""
     g = gp.gpr
-    theta = g.kernel_.theta
-    scaled = np.zeros_like(theta, dtype=bool)
-    k = 0
-    for h in g.kernel_.hyperparameters:
-        if "length_scale" in h.name:
-            scaled[k:k + h.n_elements] = True
-        k += h.n_elements
     parts, lml = [], []
     for f in factors:
-        kern = g.kernel_.clone_with_theta(np.where(scaled, theta + np.log(f), theta))
+        kern = g.kernel_.clone_with_theta(kernels._scaled_theta(g.kernel_, f))
         r = GaussianProcessRegressor(kernel=kern, optimizer=None, normalize_y=True).fit(g.X_train_, gp.y)
         parts.append(r)
         lml.append(float(r.log_marginal_likelihood_value_))
     w = np.exp(np.array(lml) - max(lml))
+    keep = w >= MIN_PART_WEIGHT * w.sum()  # parts that cannot move a prediction cost time only
+    parts, w, factors = [r for r, k in zip(parts, keep) if k], w[keep], tuple(np.asarray(factors, float)[keep])
     gp2 = GPRegression(gp.names, gp.lower, gp.upper, gp.x_coded, gp.y, gp.kernel, gp.seed, gp.n_restarts,
                        gp.response, gp.units, gp.gpr)
     gp2.mixture = list(zip((w / w.sum()).tolist(), parts))
+    gp2.mixture_factors = tuple(float(f) for f in factors)
     return gp2
 
 

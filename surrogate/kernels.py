@@ -31,11 +31,14 @@ def _matern(d, nu):
     return None
 
 
-def compile_cross(kernel, Y):
-    """``f(X) = kernel(X, Y)`` for the fixed training points ``Y`` (their side precomputed once)."""
+def compile_cross(kernel, Y, length_scale_factors=None):
+    """``f(X) = kernel(X, Y)`` for the fixed training points ``Y`` (their side precomputed once).  With
+    ``length_scale_factors`` (P,): ``(P, len(X), len(Y))``, the kernel with every Matern / RBF length scale times
+    each factor (the other parts broadcast), for :func:`surrogate.gp.integrate_length_scales` in one call."""
     Y = np.asarray(Y, float)
+    fac = None if length_scale_factors is None else np.asarray(length_scale_factors, float)[:, None, None]
     if isinstance(kernel, (K.Sum, K.Product)):
-        f1, f2 = compile_cross(kernel.k1, Y), compile_cross(kernel.k2, Y)
+        f1, f2 = compile_cross(kernel.k1, Y, length_scale_factors), compile_cross(kernel.k2, Y, length_scale_factors)
         return (lambda X: f1(X) + f2(X)) if isinstance(kernel, K.Sum) else (lambda X: f1(X) * f2(X))
     if isinstance(kernel, K.ConstantKernel):
         c, n = float(kernel.constant_value), len(Y)
@@ -47,7 +50,7 @@ def compile_cross(kernel, Y):
         s2, YT = float(kernel.sigma_0) ** 2, Y.T.copy()
         return lambda X: X @ YT + s2
     if isinstance(kernel, K.Exponentiation):
-        f, p = compile_cross(kernel.kernel, Y), kernel.exponent
+        f, p = compile_cross(kernel.kernel, Y, length_scale_factors), kernel.exponent
         return lambda X: f(X) ** p
     stationary = isinstance(kernel, K.RBF) and not isinstance(kernel, K.Matern)
     if isinstance(kernel, K.Matern) and kernel.nu in (0.5, 1.5, 2.5, np.inf) or stationary:
@@ -59,9 +62,21 @@ def compile_cross(kernel, Y):
         def f(X):
             A = X / ls
             d = np.sqrt(np.clip((A * A).sum(1)[:, None] + b2 - 2.0 * A @ BT, 0.0, None))
-            return _matern(d, nu)
+            return _matern(d if fac is None else d[None] / fac, nu)
         return f
+    if fac is not None:
+        return lambda X: np.stack([kernel.clone_with_theta(_scaled_theta(kernel, f))(X, Y) for f in fac[:, 0, 0]])
     return lambda X: kernel(X, Y)
+
+
+def _scaled_theta(kernel, f: float) -> np.ndarray:
+    """``kernel.theta`` with every length scale times ``f`` (log scale)."""
+    theta, k = kernel.theta.copy(), 0
+    for h in kernel.hyperparameters:
+        if "length_scale" in h.name:
+            theta[k:k + h.n_elements] += np.log(f)
+        k += h.n_elements
+    return theta
 
 
 def compile_diag(kernel):

@@ -49,3 +49,14 @@ def test_a_gp_with_its_prediction_cache_pickles():
     before = gp.predict_coded(x[:3])
     again = pickle.loads(pickle.dumps(gp))
     np.testing.assert_array_equal(again.predict_coded(x[:3])[0], before[0])
+
+
+@pytest.mark.parametrize("kind", ["quad+matern52", "matern32", "rbf"])
+def test_the_cross_over_length_scale_factors_is_each_scaled_kernel(kind):
+    """One call for every part of a length-scale mixture (surrogate.gp.integrate_length_scales)."""
+    kern = _make_kernel(kind, 3)
+    kern = kern.clone_with_theta(kern.theta + RNG.normal(0, 0.3, kern.theta.shape))
+    f = (0.3, 1.0, 1.7)
+    got = kernels.compile_cross(kern, Y, f)(X)
+    want = np.stack([kern.clone_with_theta(kernels._scaled_theta(kern, fi))(X, Y) for fi in f])
+    np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12)

@@ -13,6 +13,8 @@ covariance Sigma exactly (what no DEM study can), so the lab part is also checke
     python studies/coverage_diagnosis.py --truths 30 --workers 2     # -> studies/results/coverage/diagnosis/
 
 Writes ``diagnosis.csv`` (one row per truth) and prints the medians and means against chi^2_m.
+``diagnosis.csv`` was made before the two fixes it led to (commit ed21fc1^: the lab's plug-in s.d. and the GPs'
+fitted length scales); ``--tag _after`` reruns it on the fixed fit.
 """
 from __future__ import annotations
 
@@ -128,11 +130,12 @@ def main(argv=None) -> int:
     ap.add_argument("--workers", type=int, default=1)
     ap.add_argument("--full-sampler", action="store_true", help="the fit's own samplers, not the quick ones")
     ap.add_argument("--kernel", default="quad+matern52", help="the fit's GP kernel (surrogate.gp)")
+    ap.add_argument("--tag", default="", help="appended to the table's name (diagnosis<tag>.csv), e.g. _after")
     ap.add_argument("--out", type=Path, default=ROOT / "studies" / "results" / "coverage" / "diagnosis")
     a = ap.parse_args(argv)
     a.out.mkdir(parents=True, exist_ok=True)
     tag = ("_full" if a.full_sampler else "") + \
-        ("" if a.kernel == "quad+matern52" else "_" + a.kernel.replace("+", "_"))
+        ("" if a.kernel == "quad+matern52" else "_" + a.kernel.replace("+", "_")) + a.tag
     path = a.out / f"diagnosis{tag}.csv"
     have = pd.read_csv(path) if path.exists() else pd.DataFrame({"truth": []})
     todo = [i for i in range(a.truths) if i not in set(have["truth"].astype(int))]

@@ -13,8 +13,8 @@ covariance Sigma exactly (what no DEM study can), so the lab part is also checke
     python studies/coverage_diagnosis.py --truths 30 --workers 2     # -> studies/results/coverage/diagnosis/
 
 Writes ``diagnosis.csv`` (one row per truth) and prints the medians and means against chi^2_m.
-``diagnosis.csv`` was made before the two fixes it led to (the library of commit a2bf6d8: the lab's plug-in s.d. and the GPs'
-fitted length scales); ``--tag _after`` reruns it on the fixed fit.
+``diagnosis.csv`` was made before the two fixes it led to (the library of commit a2bf6d8: the lab's plug-in
+s.d. and the GPs' fitted length scales); ``--tag _after`` reruns it on the fixed fit.
 """
 from __future__ import annotations
 

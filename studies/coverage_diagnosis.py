@@ -11,6 +11,7 @@ squared distance runs far above m is the overconfident one.  The emulator gives 
 covariance Sigma exactly (what no DEM study can), so the lab part is also checked against Sigma / n.
 
     python studies/coverage_diagnosis.py --truths 30 --workers 2     # -> studies/results/coverage/diagnosis/
+    python studies/coverage_diagnosis.py --exact-surrogate --truths 40   # the likelihood alone, no GP
 
 Writes ``diagnosis.csv`` (one row per truth) and prints the medians and means against chi^2_m.
 ``diagnosis.csv`` was made before the two fixes it led to (the library of commit a2bf6d8: the lab's plug-in
@@ -124,6 +125,58 @@ def diagnose_truth(i: int, out: str, n_lab: int = 6, budget: int = 60, seed: int
                 **{f"sd_{n}": float(draws[:, k].std() / scale[k]) for k, n in enumerate(em.names)})
 
 
+class ExactSurrogate:
+    """Observable ``j`` of the emulator's mean as a surrogate with no error (the surrogate protocol)."""
+
+    input_units = "natural"
+
+    def __init__(self, em, j: int):
+        d = em.to_dict()
+        self.names, self.lower, self.upper, self.j = tuple(em.names), em.lower, em.upper, j
+        self.powers, self.coef, self.intercept = np.array(d["powers"]), np.array(d["coef"])[j], d["intercept"][j]
+        self.scatter_variance, self.label = float(em.cov[j, j]), "the emulator's exact mean"
+
+    def mean_sd(self, x):
+        z = 2.0 * (np.atleast_2d(x) - self.lower) / (self.upper - self.lower) - 1.0
+        m = self.intercept + np.prod(z[:, None, :] ** self.powers[None], axis=2) @ self.coef
+        return m, np.zeros(len(m))
+
+
+def exact_surrogate_truth(i: int, widen: bool, n_lab: int = 6, seed: int = 0) -> dict:
+    """The likelihood alone at SBC truth ``i``: the exact mean as the surrogate (no GP), the true correlation, the
+    quick sampler; ``widen`` the lab s.d.'s Student-t widening.  Coverage of the central 90 % interval, z-scores."""
+    from coverage import load_emulator
+    from inference.calibration.posterior import calibrate_likelihood
+    from inference.fit import lab_from_values
+    from inference.fit.likelihood import CorrelatedGaussianLikelihood
+    from inference.fit.loop import QUICK_SAMPLER
+    from inference.sbc.coverage import EmulatedSimulator, _uniform_draw
+
+    em, _ = load_emulator(ROOT / "studies" / "results" / "coverage")
+    truth = _uniform_draw(em.lower, em.upper)(np.random.default_rng([int(seed), i]))
+    piles = EmulatedSimulator(em, seed=10_000_000 + 1000 * int(seed) + i).piles(np.repeat(truth[None], n_lab, 0),
+                                                                                np.arange(n_lab))
+    lab = lab_from_values(dict(zip(em.observables, piles.T)), f"SBC truth {i}", "emulated")
+    cols = [em.observables.index(q) for q in lab.observables]
+    C = em.cov[np.ix_(cols, cols)]
+    R = C / np.sqrt(np.outer(np.diag(C), np.diag(C)))
+    lik = CorrelatedGaussianLikelihood([ExactSurrogate(em, j) for j in cols], lab, R, sd_uncertainty=widen)
+    s = np.asarray(calibrate_likelihood(lik, seed=i, **dict(QUICK_SAMPLER, max_steps=3000)).samples)
+    lo, hi = np.quantile(s, 0.05, 0), np.quantile(s, 0.95, 0)
+    return {"truth": i, "lab_sd": "t-widened" if widen else "plug-in",
+            **{f"in90_{n}": bool(lo[k] <= truth[k] <= hi[k]) for k, n in enumerate(em.names)},
+            **{f"z_{n}": float((np.median(s[:, k]) - truth[k]) / s[:, k].std()) for k, n in enumerate(em.names)}}
+
+
+def exact_surrogate_stage(out: Path, n: int) -> None:
+    """``exact_surrogate.csv``: :func:`exact_surrogate_truth` for truths 0..n-1, plug-in and widened."""
+    rows = [exact_surrogate_truth(i, w) for w in (False, True) for i in range(n)]
+    df = pd.DataFrame(rows)
+    df.to_csv(out / "exact_surrogate.csv", index=False)
+    print(df.groupby("lab_sd")[[c for c in df if c.startswith("in90_")]].mean().round(2).to_string())
+    print(df.groupby("lab_sd")[[c for c in df if c.startswith("z_")]].std().round(2).to_string())
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--truths", type=int, default=30)
@@ -132,8 +185,13 @@ def main(argv=None) -> int:
     ap.add_argument("--kernel", default="quad+matern52", help="the fit's GP kernel (surrogate.gp)")
     ap.add_argument("--tag", default="", help="appended to the table's name (diagnosis<tag>.csv), e.g. _after")
     ap.add_argument("--out", type=Path, default=ROOT / "studies" / "results" / "coverage" / "diagnosis")
+    ap.add_argument("--exact-surrogate", action="store_true",
+                    help="the likelihood alone: the emulator's exact mean as the surrogate (exact_surrogate.csv)")
     a = ap.parse_args(argv)
     a.out.mkdir(parents=True, exist_ok=True)
+    if a.exact_surrogate:
+        exact_surrogate_stage(a.out, a.truths)
+        return 0
     tag = ("_full" if a.full_sampler else "") + \
         ("" if a.kernel == "quad+matern52" else "_" + a.kernel.replace("+", "_")) + a.tag
     path = a.out / f"diagnosis{tag}.csv"

@@ -142,14 +142,14 @@ class ExactSurrogate:
         return m, np.zeros(len(m))
 
 
-def exact_surrogate_truth(i: int, widen: bool, n_lab: int = 6, seed: int = 0) -> dict:
+def exact_surrogate_truth(i: int, widen: bool, n_lab: int = 6, seed: int = 0, full: bool = False) -> dict:
     """The likelihood alone at SBC truth ``i``: the exact mean as the surrogate (no GP), the true correlation, the
     quick sampler; ``widen`` the lab s.d.'s Student-t widening.  Coverage of the central 90 % interval, z-scores."""
     from coverage import load_emulator
     from inference.calibration.posterior import calibrate_likelihood
     from inference.fit import lab_from_values
     from inference.fit.likelihood import CorrelatedGaussianLikelihood
-    from inference.fit.loop import QUICK_SAMPLER
+    from inference.fit.loop import FINAL_SAMPLER, QUICK_SAMPLER
     from inference.sbc.coverage import EmulatedSimulator, _uniform_draw
 
     em, _ = load_emulator(ROOT / "studies" / "results" / "coverage")
@@ -161,18 +161,20 @@ def exact_surrogate_truth(i: int, widen: bool, n_lab: int = 6, seed: int = 0) ->
     C = em.cov[np.ix_(cols, cols)]
     R = C / np.sqrt(np.outer(np.diag(C), np.diag(C)))
     lik = CorrelatedGaussianLikelihood([ExactSurrogate(em, j) for j in cols], lab, R, sd_uncertainty=widen)
-    s = np.asarray(calibrate_likelihood(lik, seed=i, **dict(QUICK_SAMPLER, max_steps=3000)).samples)
+    sampler = dict(FINAL_SAMPLER) if full else dict(QUICK_SAMPLER, max_steps=3000)
+    s = np.asarray(calibrate_likelihood(lik, seed=i, **sampler).samples)
     lo, hi = np.quantile(s, 0.05, 0), np.quantile(s, 0.95, 0)
-    return {"truth": i, "lab_sd": "t-widened" if widen else "plug-in",
+    return {"truth": i, "lab_sd": "t-widened" if widen else "plug-in", "sampler": "full" if full else "quick",
             **{f"in90_{n}": bool(lo[k] <= truth[k] <= hi[k]) for k, n in enumerate(em.names)},
             **{f"z_{n}": float((np.median(s[:, k]) - truth[k]) / s[:, k].std()) for k, n in enumerate(em.names)}}
 
 
-def exact_surrogate_stage(out: Path, n: int) -> None:
-    """``exact_surrogate.csv``: :func:`exact_surrogate_truth` for truths 0..n-1, plug-in and widened."""
-    rows = [exact_surrogate_truth(i, w) for w in (False, True) for i in range(n)]
+def exact_surrogate_stage(out: Path, n: int, full: bool = False) -> None:
+    """``exact_surrogate.csv``: :func:`exact_surrogate_truth` for truths 0..n-1, plug-in and widened (quick
+    sampler); with ``full`` ``exact_surrogate_full.csv``, widened, the final sampler."""
+    rows = [exact_surrogate_truth(i, w, full=full) for w in ((True,) if full else (False, True)) for i in range(n)]
     df = pd.DataFrame(rows)
-    df.to_csv(out / "exact_surrogate.csv", index=False)
+    df.to_csv(out / ("exact_surrogate_full.csv" if full else "exact_surrogate.csv"), index=False)
     print(df.groupby("lab_sd")[[c for c in df if c.startswith("in90_")]].mean().round(2).to_string())
     print(df.groupby("lab_sd")[[c for c in df if c.startswith("z_")]].std().round(2).to_string())
 
@@ -190,7 +192,7 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
     a.out.mkdir(parents=True, exist_ok=True)
     if a.exact_surrogate:
-        exact_surrogate_stage(a.out, a.truths)
+        exact_surrogate_stage(a.out, a.truths, full=a.full_sampler)
         return 0
     tag = ("_full" if a.full_sampler else "") + \
         ("" if a.kernel == "quad+matern52" else "_" + a.kernel.replace("+", "_")) + a.tag

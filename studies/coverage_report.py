@@ -124,7 +124,10 @@ def write_report(out: Path) -> Path:
     lines += ["", "median HDI width: blank for stores written before the width was recorded and for methods without "
               "a posterior or HDI. multifidelity: 'piles' counts its 2000-seed piles; its 1000-seed piles are in its "
               "CPU-h and in the notes of each truth (`sbc.nc`); its error trace is against 2000-seed piles' worth of "
-              "CPU.", "", "![rank histograms](rank_histograms.png)", "",
+              "CPU. fit_quick_plugin: `demcal fit` before the two changes the SBC led to (the lab's plug-in s.d., "
+              "the GPs' fitted length scales; `studies/coverage_diagnosis.py`, docs/inference.md); fit_quick: after "
+              "them (the lab s.d. widened to the Student-t's 90 % interval, length scales integrated over).",
+              "", "![rank histograms](rank_histograms.png)", "",
               "![error against budget](error_vs_budget.png)", ""]
     path = out / "report.md"
     path.write_text("\n".join(lines))

@@ -79,6 +79,13 @@ def pile_correlation(*residual_sets) -> tuple[np.ndarray, int]:
     return c / np.outer(d, d), len(z)
 
 
+def sd_widening(lab) -> dict:
+    """Per observable of ``lab``, the factor on its mean's s.e.: :func:`estimated_sd_factor` of its piles, 1 where
+    its s.d. is stated (``lab.stated``)."""
+    stated = set(getattr(lab, "stated", ()))
+    return {q: 1.0 if q in stated else float(f) for q, f in zip(lab.observables, estimated_sd_factor(lab.n))}
+
+
 class CorrelatedGaussianLikelihood(JointGaussianLikelihood):
     """See the module docstring.  ``surrogates`` one per observable of ``lab`` (same order), ``correlation`` R,
     ``discrepancy_sds`` one per observable (0: none)."""
@@ -93,9 +100,7 @@ class CorrelatedGaussianLikelihood(JointGaussianLikelihood):
         R = np.asarray(correlation, float)
         if R.shape != (m, m):
             raise ValueError(f"the correlation must be ({m}, {m}), got {R.shape}")
-        stated = set(getattr(lab, "stated", ()))
-        widen = np.array([1.0 if q in stated else float(f) for q, f in
-                          zip(lab.observables, estimated_sd_factor(lab.n))]) if sd_uncertainty else np.ones(m)
+        widen = np.array(list(sd_widening(lab).values())) if sd_uncertainty else np.ones(m)
         scale = widen * np.asarray(lab.sd, float) / np.sqrt(lab.n.astype(float))
         comps = [GaussianLikelihood(s, float(lab.mean[j]), float(scale[j]) ** 2, 0.0,
                                     include_surrogate_variance, q, OBSERVABLES[q].units, float(disc[j]) ** 2)

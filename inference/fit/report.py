@@ -15,17 +15,10 @@ from pathlib import Path
 
 import numpy as np
 
+from .likelihood import sd_widening
 from .observables import OBSERVABLES
 
 __all__ = ["summary", "write_outputs"]
-
-
-def _sd_widening(lab) -> dict:
-    """Per observable, the factor on the lab mean's s.e. in the likelihood (:func:`estimated_sd_factor`)."""
-    from .likelihood import estimated_sd_factor
-
-    stated = set(getattr(lab, "stated", ()))
-    return {q: 1.0 if q in stated else float(f) for q, f in zip(lab.observables, estimated_sd_factor(lab.n))}
 
 
 def summary(result, lab, *, engine: str, preset: str, config: dict, fixed: dict | None = None) -> dict:
@@ -52,7 +45,7 @@ def summary(result, lab, *, engine: str, preset: str, config: dict, fixed: dict 
         "lab": {"source": lab.source, "kind": lab.kind, "piles": lab.n_piles,
                 "mean": dict(zip(lab.observables, map(float, lab.mean))),
                 "sd_one_pile": dict(zip(lab.observables, map(float, lab.sd))), "notes": list(lab.notes),
-                "sd_widening": _sd_widening(lab)},
+                "sd_widening": sd_widening(lab)},
         "discrepancy": {q: float(st.discrepancy.get(q, 0.0)) for q in st.observables},
         "priors": {n: list(map(float, v)) for n, v in st.priors.items()},
         "correlation": np.round(np.asarray(result.correlation), 4).tolist(),

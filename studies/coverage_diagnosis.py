@@ -15,7 +15,10 @@ covariance Sigma exactly (what no DEM study can), so the lab part is also checke
 
 Writes ``diagnosis.csv`` (one row per truth) and prints the medians and means against chi^2_m.
 ``diagnosis.csv`` was made before the two fixes it led to (the library of commit a2bf6d8: the lab's plug-in
-s.d. and the GPs' fitted length scales); ``--tag _after`` reruns it on the fixed fit.
+s.d. and the GPs' fitted length scales; its ``d2_gp_lengthscale_mixture`` column came from an earlier copy of
+the length-scale integration on a grid of x0.35..x1); ``--tag _after`` reruns it on the fixed fit, where
+``d2_gp_diag`` is the fit's own GP (length scales integrated, ``surrogate.gp.integrate_length_scales``) and
+``d2_gp_plugin`` the same GP with its fitted length scales taken as known.
 """
 from __future__ import annotations
 
@@ -36,39 +39,16 @@ def _d2(r, C) -> float:
     return float(z @ z)
 
 
-def lengthscale_mixture(gp, x_coded, factors=(0.35, 0.5, 0.7, 1.0)) -> tuple:
-    """``(mean, sd)`` of the GP's mean response at ``x_coded`` averaged over its length scales x ``factors`` (the
-    other hyper-parameters as fitted), each weighted by its marginal likelihood: a crude integration over the
-    length scales that the plug-in GP takes as known."""
-    from sklearn.gaussian_process import GaussianProcessRegressor
+def plugin_gp(gp):
+    """The fit's GP with its fitted length scales taken as known (its length-scale mixture, if any, dropped)."""
+    from surrogate.gp import GPRegression
 
-    g = gp.gpr
-    theta = g.kernel_.theta.copy()
-    idx = [j for j, h in enumerate(g.kernel_.hyperparameters) if "length_scale" in h.name]
-    means, vars_, lml = [], [], []
-    for f in factors:
-        t = theta.copy()
-        k = 0
-        for j, h in enumerate(g.kernel_.hyperparameters):
-            n = h.n_elements
-            if j in idx:
-                t[k:k + n] = theta[k:k + n] + np.log(f)
-            k += n
-        kern = g.kernel_.clone_with_theta(t)
-        r = GaussianProcessRegressor(kernel=kern, optimizer=None, normalize_y=True).fit(g.X_train_, gp.y)
-        m, sd = r.predict(np.atleast_2d(x_coded), return_std=True)
-        means.append(m[0])
-        vars_.append(max(sd[0] ** 2 - gp.noise_variance, 0.0))
-        lml.append(r.log_marginal_likelihood_value_)
-    w = np.exp(np.array(lml) - max(lml))
-    w /= w.sum()
-    means, vars_ = np.array(means), np.array(vars_)
-    mbar = float(w @ means)
-    return mbar, float(np.sqrt(w @ (vars_ + (means - mbar) ** 2))), w
+    return GPRegression(gp.names, gp.lower, gp.upper, gp.x_coded, gp.y, gp.kernel, gp.seed, gp.n_restarts,
+                        gp.response, gp.units, gp.gpr)
 
 
 def diagnose_truth(i: int, out: str, n_lab: int = 6, budget: int = 60, seed: int = 0, quick: bool = True,
-                   kernel: str = "quad+matern52") -> dict:
+                   kernel: str = "quad+matern52", length_scales: str = "integrated") -> dict:
     """One truth: the fit, then the residual at the truth against the stated covariance (see the module)."""
     from coverage import load_emulator
     from inference.fit import FitSettings, lab_from_values, run_fit
@@ -88,7 +68,7 @@ def diagnose_truth(i: int, out: str, n_lab: int = 6, budget: int = 60, seed: int
     loop = dict(QUICK_SAMPLER) if quick else dict(LOOP_SAMPLER)
     final = dict(QUICK_SAMPLER, max_steps=3000) if quick else dict(FINAL_SAMPLER)
     st = FitSettings(factors, tuple(lab.observables), budget, batch=4, seed=int(seed) * 100_000 + i,
-                     loop_sampler=loop, final_sampler=final, kernel=kernel)
+                     loop_sampler=loop, final_sampler=final, kernel=kernel, length_scales=length_scales)
     sim = EmulatedSimulator(em, seed=int(seed) * 100_000 + i)
     res = run_fit(sim, lab, st, Path(out) / f"truth_{i:04d}", progress=False)
     lik = CorrelatedGaussianLikelihood(res.gps, lab, res.correlation)
@@ -100,10 +80,11 @@ def diagnose_truth(i: int, out: str, n_lab: int = 6, budget: int = 60, seed: int
     S_lab = lik.mean_covariance
     Sigma = em.cov[np.ix_(cols, cols)]
     r_lab, r_gp = ybar - mu, mu - gp
-    mix = [lengthscale_mixture(g, g_coded) for g, g_coded in
-           zip(res.gps, [2.0 * (truth - em.lower) / (em.upper - em.lower) - 1.0] * len(res.gps))]
-    r_mix = mu - np.array([m_[0] for m_ in mix])
-    s_mix = np.array([m_[1] for m_ in mix])
+    plug = [plugin_gp(g).predict(truth[None]) for g in res.gps]  # the fitted length scales, taken as known
+    r_plug = mu - np.array([m_[0][0] for m_ in plug])
+    s_plug = np.array([m_[1][0] for m_ in plug])
+    w_fitted = [dict(zip(g.mixture_factors, (w for w, _ in g.mixture))).get(1.0, 0.0) if g.mixture else 1.0
+                for g in res.gps]
     m = len(cols)
     draws = np.asarray(res.calibration.samples, float)
     scale = em.upper - em.lower
@@ -112,8 +93,8 @@ def diagnose_truth(i: int, out: str, n_lab: int = 6, budget: int = 60, seed: int
                 d2_total_gp_correlated=_d2(r_lab + r_gp, S_lab + np.diag(s) @ res.correlation @ np.diag(s)),
                 d2_lab_stated=_d2(r_lab, S_lab), d2_lab_true=_d2(r_lab, Sigma / n_lab),
                 d2_gp_diag=_d2(r_gp, np.diag(s**2) + 1e-30 * np.eye(m)),
-                d2_gp_lengthscale_mixture=_d2(r_mix, np.diag(s_mix**2) + 1e-30 * np.eye(m)),
-                mixture_weight_ml=float(np.median([m_[2][-1] for m_ in mix])),
+                d2_gp_plugin=_d2(r_plug, np.diag(s_plug**2) + 1e-30 * np.eye(m)),
+                weight_fitted_length=float(np.median(w_fitted)),
                 d2_gp_correlated=_d2(r_gp, np.diag(s) @ res.correlation @ np.diag(s) + 1e-30 * np.eye(m)),
                 lab_sd_over_true=float(np.median(np.asarray(lab.sd, float) / np.sqrt(np.diag(Sigma)))),
                 gp_sd_over_lab_se=float(np.median(s / np.sqrt(np.diag(Sigma) / n_lab))),
@@ -185,6 +166,8 @@ def main(argv=None) -> int:
     ap.add_argument("--workers", type=int, default=1)
     ap.add_argument("--full-sampler", action="store_true", help="the fit's own samplers, not the quick ones")
     ap.add_argument("--kernel", default="quad+matern52", help="the fit's GP kernel (surrogate.gp)")
+    ap.add_argument("--gp-hyperparameters", default="integrated", choices=("integrated", "sampled", "fitted"),
+                    help="the fit's GP hyper-parameters (inference.fit.FitSettings.length_scales)")
     ap.add_argument("--tag", default="", help="appended to the table's name (diagnosis<tag>.csv), e.g. _after")
     ap.add_argument("--out", type=Path, default=ROOT / "studies" / "results" / "coverage" / "diagnosis")
     ap.add_argument("--exact-surrogate", action="store_true",
@@ -195,7 +178,8 @@ def main(argv=None) -> int:
         exact_surrogate_stage(a.out, a.truths, full=a.full_sampler)
         return 0
     tag = ("_full" if a.full_sampler else "") + \
-        ("" if a.kernel == "quad+matern52" else "_" + a.kernel.replace("+", "_")) + a.tag
+        ("" if a.kernel == "quad+matern52" else "_" + a.kernel.replace("+", "_")) + \
+        ("" if a.gp_hyperparameters == "integrated" else "_" + a.gp_hyperparameters) + a.tag
     path = a.out / f"diagnosis{tag}.csv"
     have = pd.read_csv(path) if path.exists() else pd.DataFrame({"truth": []})
     todo = [i for i in range(a.truths) if i not in set(have["truth"].astype(int))]
@@ -205,14 +189,15 @@ def main(argv=None) -> int:
 
         with ProcessPoolExecutor(a.workers) as ex:
             futs = [ex.submit(diagnose_truth, i, str(a.out / f"work{tag}"), quick=not a.full_sampler,
-                              kernel=a.kernel) for i in todo]
+                              kernel=a.kernel, length_scales=a.gp_hyperparameters) for i in todo]
             for f in as_completed(futs):
                 rows.append(f.result())
                 pd.DataFrame(rows).sort_values("truth").to_csv(path, index=False)
                 print(f"{len(rows)}/{a.truths}", flush=True)
     else:
         for i in todo:
-            rows.append(diagnose_truth(i, str(a.out / f"work{tag}"), quick=not a.full_sampler, kernel=a.kernel))
+            rows.append(diagnose_truth(i, str(a.out / f"work{tag}"), quick=not a.full_sampler, kernel=a.kernel,
+                                       length_scales=a.gp_hyperparameters))
             pd.DataFrame(rows).sort_values("truth").to_csv(path, index=False)
     df = pd.DataFrame(rows)
     m = int(df["m"].iloc[0])

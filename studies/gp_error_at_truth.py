@@ -10,13 +10,19 @@ remedy stays the diagnosis and the SBC; this only ranks the candidates.
 Per truth and observable: z = (mu(theta*) - GP mean) / GP s.d. (of the mean response). Honest: mean z^2 ~ 1
 (the squared distance over m observables ~ chi^2_m).
 
-    python studies/gp_error_at_truth.py --work studies/results/coverage/diagnosis/work --truths 40
+    python studies/gp_error_at_truth.py --work studies/results/coverage/diagnosis/work --truths 40 --workers 2
+
+Treatments: the fitted GP (``plugin``), its length scales integrated over the library's grid (``integrated``)
+and a wider one (``integrated_wide``), every hyper-parameter sampled (``hyper_mcmc``: 24 draws; ``hyper_mcmc_8``:
+8; :func:`surrogate.gp.sample_hyperparameters`), for each ``--kernels``.  The committed table
+(``studies/results/coverage/diagnosis/gp_error_at_truth.csv``, ~25 min of both cores) was made by this file's
+first version (commit a05a4cb), whose sampler was the library's algorithm inlined (same walkers, steps and
+burn-in; the 24 and 8 draws from one chain): a rerun draws other hyper-parameters, not another method.
 """
 from __future__ import annotations
 
 import argparse
 import sys
-import warnings
 from pathlib import Path
 
 import numpy as np
@@ -41,50 +47,15 @@ def _parts_predict(parts, xc):
     return float(mbar), float(np.sqrt(ws @ (vs + (ms - mbar) ** 2)))
 
 
-def hyper_posterior_parts(gp, n_parts=(24, 8), seed: int = 0, steps: int = 400):
-    """All hyper-parameters integrated over: emcee draws of the kernel's log-hyper-parameters under the marginal
-    likelihood (flat in log within the kernel's bounds), ``n`` of them as an equal-weight mixture for each ``n``
-    of ``n_parts`` (one chain)."""
-    import emcee
-    from sklearn.gaussian_process import GaussianProcessRegressor
-
-    g = gp.gpr
-    th0, b = g.kernel_.theta, g.kernel_.bounds
-
-    def logp(t):
-        if np.any(t < b[:, 0]) or np.any(t > b[:, 1]):
-            return -np.inf
-        return float(g.log_marginal_likelihood(t))
-
-    nd = len(th0)
-    nw = 2 * nd + 2
-    rng = np.random.default_rng(seed)
-    p0 = np.clip(th0 + 0.05 * rng.standard_normal((nw, nd)), b[:, 0] + 1e-6, b[:, 1] - 1e-6)
-    s = emcee.EnsembleSampler(nw, nd, logp)
-    s.random_state = np.random.RandomState(seed).get_state()
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        s.run_mcmc(p0, steps, progress=False)
-    chain = s.get_chain(discard=steps // 2, flat=True)
-    out = []
-    for n in n_parts:
-        parts = []
-        for t in chain[rng.choice(len(chain), n, replace=False)]:
-            kern = g.kernel_.clone_with_theta(t)
-            parts.append((1.0, GaussianProcessRegressor(kernel=kern, optimizer=None, normalize_y=True)
-                          .fit(g.X_train_, gp.y)))
-        out.append(parts)
-    return out
-
-
 def treatments(gp):
     """``{name: [(w, sklearn GPR)]}`` for one fitted GP."""
-    from surrogate.gp import integrate_length_scales
+    from surrogate.gp import integrate_length_scales, sample_hyperparameters
 
     out = {"plugin": [(1.0, gp.gpr)], "integrated": integrate_length_scales(gp).mixture}
     wide = integrate_length_scales(gp, factors=(0.125, 0.18, 0.25, 0.35, 0.5, 0.71, 1.0, 1.41, 2.0))
     out["integrated_wide"] = wide.mixture
-    out["hyper_mcmc"], out["hyper_mcmc_8"] = hyper_posterior_parts(gp)
+    out["hyper_mcmc"] = sample_hyperparameters(gp, n_parts=24, seed=gp.seed).mixture
+    out["hyper_mcmc_8"] = sample_hyperparameters(gp, n_parts=8, seed=gp.seed).mixture
     return out
 
 

@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .gp import GPRegression, fit_gp, integrate_length_scales
+from .gp import HYPERPARAMETERS, GPRegression, fit_gp, with_hyperparameters
 
 __all__ = ["CoKriging", "fit_cokriging", "RHO_RANGE"]
 
@@ -120,12 +120,16 @@ def fit_cokriging(x_lo, y_lo, x_hi, y_hi, lower, upper, names, *, kernel: str = 
                   n_restarts: int = 2, seed: int = 0, response: str = "response", units: str = "",
                   length_scales: str = "fitted") -> CoKriging:
     """Fit :class:`CoKriging` (module docstring) to cheap runs ``(x_lo, y_lo)`` and expensive runs
-    ``(x_hi, y_hi)``, natural units; each level needs at least ``k + 2`` runs.  ``length_scales="integrated"``:
-    both GPs' length scales integrated over (:func:`surrogate.gp.integrate_length_scales`, as ``demcal fit``)."""
+    ``(x_hi, y_hi)``, natural units; each level needs at least ``k + 2`` runs.  ``length_scales``: how both GPs'
+    hyper-parameters enter (:func:`surrogate.gp.with_hyperparameters`: "fitted", "integrated" (the length scales,
+    as ``demcal fit``'s loop) or "sampled" (every hyper-parameter))."""
     x_lo, x_hi = np.atleast_2d(np.asarray(x_lo, float)), np.atleast_2d(np.asarray(x_hi, float))
-    if length_scales not in ("fitted", "integrated"):
-        raise ValueError(f"length_scales {length_scales!r} is not known: allowed integrated, fitted")
-    level = integrate_length_scales if length_scales == "integrated" else (lambda g: g)
+    if length_scales not in HYPERPARAMETERS:  # before any fit
+        raise ValueError(f"length_scales {length_scales!r} is not known: allowed {', '.join(HYPERPARAMETERS)}")
+
+    def level(g):
+        return with_hyperparameters(g, length_scales)
+
     low = level(fit_gp(x_lo, y_lo, lower, upper, names, kernel=kernel, n_restarts=n_restarts, seed=seed,
                        response=f"{response} (cheap)", units=units))
     m_lo = low.predict(x_hi)[0]

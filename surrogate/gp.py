@@ -36,6 +36,10 @@ from .coding import code, decode  # natural <-> coded over the box; re-exported 
 __all__ = [
     "GPRegression",
     "fit_gp",
+    "integrate_length_scales",
+    "sample_hyperparameters",
+    "with_hyperparameters",
+    "HYPERPARAMETERS",
     "loo_cv",
     "quadratic_press",
     "compare_loo",
@@ -43,7 +47,7 @@ __all__ = [
     "decode",
 ]
 
-_KERNELS = ("quad+matern52", "matern52", "matern32", "rbf")
+_KERNELS = ("quad+matern52", "quad+matern32", "matern52", "matern32", "rbf")
 
 
 def _check_box(names, lower, upper):
@@ -116,11 +120,11 @@ class GPRegression:
         if self._linv is None:  # cache L^-1: a small matmul is far cheaper than a triangular solve per call
             self._parts = _Predictor(self.gpr, self.mixture, self.mixture_factors)
             self._linv = self._parts.linv
-        w, means, vars_ = self._parts(xc)
+        w, means, vars_, noise = self._parts(xc)
         mean = w @ means  # the mixture's moments (one part: the GP itself)
-        var = w @ (vars_ + (means - mean) ** 2)
-        if not include_noise:
-            var = var - self.noise_variance
+        var = w @ (vars_ - noise[:, None] + (means - mean) ** 2)  # of the mean response
+        if include_noise:
+            var = var + w @ noise
         return mean, np.sqrt(np.clip(var, 0.0, None))
 
     def predict(self, x_natural, include_noise: bool = False):
@@ -183,10 +187,12 @@ class GPRegression:
 
 
 class _Predictor:
-    """``(weights (P,), means (P, m), variances (P, m), noise included)`` of the P parts of a GP at coded points
-    (P = 1: the fitted GP; else its length-scale mixture, all parts in one call), without scikit-learn's per-call
-    overhead: ``k(x, X_train)`` and its diagonal compiled (:mod:`surrogate.kernels`), each ``L^-1`` cached.  The
-    parts share the training runs, y's normalisation and every hyper-parameter but the length scales."""
+    """``(weights (P,), means (P, m), variances (P, m), noise variances (P,))`` of the P parts of a GP at coded
+    points (P = 1: the fitted GP; else its mixture), without scikit-learn's per-call overhead: ``k(x, X_train)``
+    and its diagonal compiled (:mod:`surrogate.kernels`), each ``L^-1`` cached; variances include each part's
+    noise.  A length-scale mixture (``factors``) and a mixture over every hyper-parameter
+    (:func:`sample_hyperparameters`) are each evaluated in one call.  The parts share the training runs and y's
+    normalisation."""
 
     def __init__(self, g: GaussianProcessRegressor, mixture=(), factors=()):
         parts = list(mixture) or [(1.0, g)]
@@ -196,15 +202,21 @@ class _Predictor:
         self.linv = self.linvs[0]
         self.scale = float(np.atleast_1d(g._y_train_std)[0])
         self.shift = float(np.atleast_1d(g._y_train_mean)[0])
-        self.cross = kernels.compile_cross(g.kernel_, g.X_train_, factors if mixture else None)
-        self.diag = kernels.compile_diag(g.kernel_)  # the same for every part (a stationary kernel's is its scale)
+        self.noise = np.array([float(r.kernel_.k2.noise_level) for _, r in parts]) * self.scale**2
+        if mixture and not factors:  # every part its own hyper-parameters
+            self.cross = kernels.compile_cross_parts([r.kernel_ for _, r in parts], g.X_train_)
+            self.diag = kernels.compile_diag_parts([r.kernel_ for _, r in parts])
+        else:
+            self.cross = kernels.compile_cross(g.kernel_, g.X_train_, factors if mixture else None)
+            diag = kernels.compile_diag(g.kernel_)  # the same for every part (a stationary kernel's is its scale)
+            self.diag = lambda X: diag(X)[None]
 
     def __call__(self, xc):
         kt = self.cross(xc)
         kt = kt[None] if kt.ndim == 2 else kt  # (P, m, n)
         means = (kt @ self.alphas[:, :, None])[..., 0] * self.scale + self.shift
         v = self.linvs @ kt.transpose(0, 2, 1)  # (P, n, m), batched BLAS
-        return self.w, means, (self.diag(xc)[None] - (v * v).sum(1)) * self.scale**2
+        return self.w, means, (self.diag(xc) - (v * v).sum(1)) * self.scale**2, self.noise
 
 
 #: the grid of :func:`integrate_length_scales`: every fitted length scale times each factor (log-spaced)
@@ -236,6 +248,65 @@ def integrate_length_scales(gp: "GPRegression", factors=LENGTH_SCALE_FACTORS) ->
     gp2.mixture = list(zip((w / w.sum()).tolist(), parts))
     gp2.mixture_factors = tuple(float(f) for f in factors)
     return gp2
+
+
+def sample_hyperparameters(gp: "GPRegression", n_parts: int = 16, steps: int = 400,
+                           seed: int | None = None) -> "GPRegression":
+    """The GP with every kernel hyper-parameter (length scales, amplitudes, noise) integrated over instead of
+    taken as fitted: an affine-invariant ensemble (emcee, 2k + 2 walkers started around the fitted values) samples
+    the log hyper-parameters under the marginal likelihood, flat within the kernel's bounds; ``n_parts`` draws from
+    the chain's second half make an equal-weight mixture, whose mean and variance are the predictions.
+    Seeded (``seed``; default the GP's own).
+
+    Why (issue #38, ``studies/gp_error_at_truth.py``): at 40 SBC truths, on the fits' own designs, the GP's error
+    of the mean response ran at a squared distance of 16.7 over 7 observables with the fitted hyper-parameters,
+    13.9 with the length scales integrated (:func:`integrate_length_scales`) and less with every hyper-parameter
+    sampled (chi^2_7 gives 7): the fitted amplitudes and noise are uncertain too on ~60 noisy piles."""
+    import emcee
+
+    g = gp.gpr
+    theta, bounds = g.kernel_.theta, g.kernel_.bounds
+    lo, hi = bounds[:, 0], bounds[:, 1]
+
+    def log_prob(t):
+        if np.any(t < lo) or np.any(t > hi):
+            return -np.inf
+        return float(g.log_marginal_likelihood(t))
+
+    rng = np.random.default_rng(gp.seed if seed is None else seed)
+    k = len(theta)
+    walkers = 2 * k + 2
+    start = np.clip(theta + 0.05 * rng.standard_normal((walkers, k)), lo + 1e-6, hi - 1e-6)
+    ens = emcee.EnsembleSampler(walkers, k, log_prob)
+    ens.random_state = np.random.RandomState(int(rng.integers(2**31))).get_state()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # near-singular kernels at the bounds: their likelihood says so
+        ens.run_mcmc(start, int(steps), progress=False)
+    chain = ens.get_chain(discard=int(steps) // 2, flat=True)
+    parts = []
+    for t in chain[rng.choice(len(chain), int(n_parts), replace=False)]:
+        r = GaussianProcessRegressor(kernel=g.kernel_.clone_with_theta(t), optimizer=None, normalize_y=True)
+        parts.append((1.0 / n_parts, r.fit(g.X_train_, gp.y)))
+    gp2 = GPRegression(gp.names, gp.lower, gp.upper, gp.x_coded, gp.y, gp.kernel, gp.seed, gp.n_restarts,
+                       gp.response, gp.units, gp.gpr)
+    gp2.mixture = parts
+    gp2.mixture_factors = ()
+    return gp2
+
+
+#: how a GP's hyper-parameters enter its predictions (:func:`with_hyperparameters`)
+HYPERPARAMETERS = ("fitted", "integrated", "sampled")
+
+
+def with_hyperparameters(gp: "GPRegression", how: str, seed: int | None = None) -> "GPRegression":
+    """``gp`` with its hyper-parameters ``how``: "fitted" (taken as known: ``gp`` itself), "integrated" (the
+    length scales over a grid, :func:`integrate_length_scales`) or "sampled" (all of them,
+    :func:`sample_hyperparameters`)."""
+    if how not in HYPERPARAMETERS:
+        raise ValueError(f"GP hyper-parameters {how!r} is not known: allowed {', '.join(HYPERPARAMETERS)}")
+    if how == "integrated":
+        return integrate_length_scales(gp)
+    return sample_hyperparameters(gp, seed=seed) if how == "sampled" else gp
 
 
 def _fit_sklearn(xc, y, kernel, n_restarts, seed):

@@ -8,13 +8,15 @@ White, Sum, Product; any other kernel falls back to scikit-learn.  Agreement is 
 ``cross(kernel, X, Y)`` is ``kernel(X, Y)`` for ``Y`` not ``X`` (a WhiteKernel gives zeros there);
 ``diag(kernel, X)`` is ``kernel.diag(X)``; ``compile_cross(kernel, Y)`` / ``compile_diag(kernel)`` build those
 once as closures over the hyper-parameters and the training side (what a GP caches).
+``compile_cross_parts`` / ``compile_diag_parts`` do the same for P kernels of one structure and different
+hyper-parameters (a GP's hyper-parameter draws), all P in one call.
 """
 from __future__ import annotations
 
 import numpy as np
 from sklearn.gaussian_process import kernels as K
 
-__all__ = ["cross", "diag", "compile_cross", "compile_diag"]
+__all__ = ["cross", "diag", "compile_cross", "compile_diag", "compile_cross_parts", "compile_diag_parts"]
 
 
 def _matern(d, nu):
@@ -106,3 +108,70 @@ def cross(kernel, X, Y):
 def diag(kernel, X):
     """``kernel.diag(X)``."""
     return compile_diag(kernel)(np.asarray(X, float))
+
+
+def compile_cross_parts(kernels, Y):
+    """``f(X)`` = ``(P, len(X), len(Y))``: ``kernels[p](X, Y)`` for P kernels of one structure (the same tree,
+    other hyper-parameters: :func:`surrogate.gp.sample_hyperparameters`'s draws), in one call."""
+    Y = np.asarray(Y, float)
+    P, n = len(kernels), len(Y)
+    f = _cross_parts(list(kernels), Y)
+    return lambda X: np.broadcast_to(f(X), (P, len(X), n))
+
+
+def _cross_parts(ks, Y):
+    k0 = ks[0]
+    if isinstance(k0, (K.Sum, K.Product)):
+        f1, f2 = _cross_parts([k.k1 for k in ks], Y), _cross_parts([k.k2 for k in ks], Y)
+        return (lambda X: f1(X) + f2(X)) if isinstance(k0, K.Sum) else (lambda X: f1(X) * f2(X))
+    if isinstance(k0, K.ConstantKernel):
+        c = np.array([float(k.constant_value) for k in ks])[:, None, None]
+        return lambda X: c
+    if isinstance(k0, K.WhiteKernel):
+        return lambda X: np.zeros((1, len(X), len(Y)))
+    if isinstance(k0, K.DotProduct):
+        s2, YT = np.array([float(k.sigma_0) ** 2 for k in ks])[:, None, None], Y.T.copy()
+        return lambda X: (X @ YT)[None] + s2
+    if isinstance(k0, K.Exponentiation):
+        f, p = _cross_parts([k.kernel for k in ks], Y), k0.exponent
+        return lambda X: f(X) ** p
+    stationary = isinstance(k0, K.RBF) and not isinstance(k0, K.Matern)
+    if isinstance(k0, K.Matern) and k0.nu in (0.5, 1.5, 2.5, np.inf) or stationary:
+        ls = np.stack([np.broadcast_to(np.asarray(k.length_scale, float), (Y.shape[1],)) for k in ks])[:, None, :]
+        B = Y[None] / ls  # (P, n, d)
+        BT, b2 = B.transpose(0, 2, 1).copy(), (B * B).sum(-1)[:, None, :]
+        nu = np.inf if stationary else k0.nu
+
+        def f(X):
+            A = X[None] / ls
+            d2 = (A * A).sum(-1)[:, :, None] + b2 - 2.0 * A @ BT
+            return _matern(np.sqrt(np.clip(d2, 0.0, None)), nu)
+        return f
+    return lambda X: np.stack([k(X, Y) for k in ks])
+
+
+def compile_diag_parts(kernels):
+    """``f(X)`` = ``(P, len(X))``: ``kernels[p].diag(X)`` for P kernels of one structure, in one call."""
+    P = len(kernels)
+    f = _diag_parts(list(kernels))
+    return lambda X: np.broadcast_to(f(X), (P, len(X)))
+
+
+def _diag_parts(ks):
+    k0 = ks[0]
+    if isinstance(k0, (K.Sum, K.Product)):
+        f1, f2 = _diag_parts([k.k1 for k in ks]), _diag_parts([k.k2 for k in ks])
+        return (lambda X: f1(X) + f2(X)) if isinstance(k0, K.Sum) else (lambda X: f1(X) * f2(X))
+    if isinstance(k0, (K.ConstantKernel, K.WhiteKernel)):
+        c = np.array([float(k.constant_value if isinstance(k, K.ConstantKernel) else k.noise_level)
+                      for k in ks])[:, None]
+        return lambda X: c
+    if isinstance(k0, K.DotProduct):
+        s2 = np.array([float(k.sigma_0) ** 2 for k in ks])[:, None]
+        return lambda X: (X * X).sum(1)[None] + s2
+    if isinstance(k0, K.Exponentiation):
+        f, p = _diag_parts([k.kernel for k in ks]), k0.exponent
+        return lambda X: f(X) ** p
+    if isinstance(k0, (K.Matern, K.RBF)):
+        return lambda X: np.ones((1, len(X)))
+    return lambda X: np.stack([k.diag(X) for k in ks])

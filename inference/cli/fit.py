@@ -64,9 +64,11 @@ def register(subparsers):
     a("--keep-positions", action="store_true", help="store the final sphere positions of every pile")
     a("--sampler", default="full", choices=["full", "quick"],
       help="emcee: full (the final posterior run for 50 autocorrelation times) or quick (short chains, for checks)")
-    a("--length-scales", default="integrated", choices=["integrated", "fitted"],
-      help="the GPs' length scales: integrated over (default; honest coverage, issue #38) or taken as fitted (the "
-           "fits made before 2026-12-25 resume only with fitted)")
+    a("--gp-hyperparameters", "--length-scales", dest="length_scales", default="integrated",
+      choices=["integrated", "sampled", "fitted"],
+      help="the GPs' hyper-parameters: integrated: the length scales integrated over (default); sampled: that in "
+           "the loop, and every hyper-parameter sampled for the final posterior (issue #38); fitted: taken as known "
+           "(the fits made before 2026-12-25 resume only with fitted)")
     a("--json", action="store_true", help="print the summary as one JSON object")
     a("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=run)

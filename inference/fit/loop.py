@@ -72,14 +72,18 @@ class FitSettings:
     n_candidates: int = 2000
     loop_sampler: dict = field(default_factory=lambda: dict(LOOP_SAMPLER))
     final_sampler: dict = field(default_factory=lambda: dict(FINAL_SAMPLER))
+    #: how the GPs' hyper-parameters enter (the key's name is historical: it began with the length scales):
     #: "integrated": each GP's length scales integrated over (:func:`surrogate.gp.integrate_length_scales`; the
-    #: plug-in GP under-stated its error at the SBC truths, issue #38); "fitted": taken as known
+    #: plug-in GP under-stated its error at the SBC truths, issue #38); "sampled": the same in the loop, and for
+    #: the final posterior every hyper-parameter sampled (:func:`surrogate.gp.sample_hyperparameters`);
+    #: "fitted": taken as known
     length_scales: str = "integrated"
 
     def __post_init__(self):
         k = len(self.factors)
-        if self.length_scales not in ("integrated", "fitted"):
-            raise ValueError(f"length_scales {self.length_scales!r} is not known: allowed integrated, fitted")
+        if self.length_scales not in ("integrated", "sampled", "fitted"):
+            raise ValueError(f"length_scales {self.length_scales!r} is not known: allowed integrated, sampled, "
+                             f"fitted")
         if k < 1:
             raise ValueError("at least one factor to calibrate is needed")
         if int(self.batch) < 1:
@@ -193,10 +197,11 @@ def pile_values(runs: xr.Dataset, plan: pd.DataFrame, names, observables) -> tup
     return X, np.column_stack(cols)
 
 
-def fit_surrogates(X, Y, settings: FitSettings, it: int) -> list:
-    """One GP per observable on its finite piles."""
-    from surrogate.gp import fit_gp, integrate_length_scales
+def fit_surrogates(X, Y, settings: FitSettings, it: int, final: bool = False) -> list:
+    """One GP per observable on its finite piles (``final``: for the final posterior)."""
+    from surrogate.gp import fit_gp, with_hyperparameters
 
+    how = "integrated" if settings.length_scales == "sampled" and not final else settings.length_scales
     gps = []
     for j, q in enumerate(settings.observables):
         ok = np.isfinite(Y[:, j])
@@ -205,7 +210,7 @@ def fit_surrogates(X, Y, settings: FitSettings, it: int) -> list:
                                f"flat to measure): too few for its surrogate")
         gp = fit_gp(X[ok], Y[ok, j], settings.lower, settings.upper, settings.names, kernel=settings.kernel,
                     seed=int(settings.seed) + it, n_restarts=2, response=q, units=OBSERVABLES[q].units)
-        gps.append(integrate_length_scales(gp) if settings.length_scales == "integrated" else gp)
+        gps.append(with_hyperparameters(gp, how, seed=int(settings.seed) + 7919 * (j + 1) + it))
     return gps
 
 
@@ -215,11 +220,12 @@ def simulated_residuals(gps, X, Y) -> np.ndarray:
     return standardised_residuals(R)
 
 
-def posterior(X, Y, lab, settings: FitSettings, it: int, sampler: dict, seed: int | None = None):
-    """``(Calibration, gps, correlation)`` of the piles so far."""
+def posterior(X, Y, lab, settings: FitSettings, it: int, sampler: dict, seed: int | None = None,
+              final: bool = False):
+    """``(Calibration, gps, correlation)`` of the piles so far (``final``: the fit's last posterior)."""
     from inference.calibration.posterior import calibrate_likelihood
 
-    gps = fit_surrogates(X, Y, settings, it)
+    gps = fit_surrogates(X, Y, settings, it, final)
     lab_res = standardised_residuals(lab.values) if lab.values is not None and len(lab.values) >= 3 else None
     R, _ = pile_correlation(lab_res, simulated_residuals(gps, X, Y))
     disc = [float(settings.discrepancy.get(q, 0.0)) for q in settings.observables]
@@ -366,7 +372,8 @@ def run_fit(simulator, lab, settings: FitSettings, out, *, progress: bool = True
     finally:
         bar.close()
     plan = _load_plan(out, settings.names)
-    cal, gps, R = posterior(X, Y, lab, settings, len(rows), settings.final_sampler, seed=int(settings.seed) + 5000)
+    cal, gps, R = posterior(X, Y, lab, settings, len(rows), settings.final_sampler, seed=int(settings.seed) + 5000,
+                            final=True)
     converged = stopped_by == "stable" and bool(cal.converged)
     return FitResult(settings, cal, _history_dataset(rows, settings), plan, runs, X, Y, stopped_by, converged, gps, R)
 

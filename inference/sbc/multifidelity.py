@@ -65,23 +65,25 @@ class MultiFidelityRun:
         return len(self.X_small) * cost_small + len(self.X_high) * cost_high
 
 
-def _fit_cokrigings(run: MultiFidelityRun, settings, it: int):
+def _fit_cokrigings(run: MultiFidelityRun, settings, it: int, final: bool = False):
     from surrogate.cokriging import fit_cokriging
 
     from ..fit.observables import OBSERVABLES
 
     return [fit_cokriging(run.X_small, run.Y_small[:, j], run.X_high, run.Y_high[:, j], settings.lower,
                           settings.upper, settings.names, kernel=settings.kernel, seed=int(settings.seed) + it,
-                          response=q, units=OBSERVABLES[q].units, length_scales=settings.length_scales)
+                          response=q, units=OBSERVABLES[q].units,
+                          length_scales="integrated" if settings.length_scales == "sampled" and not final
+                          else settings.length_scales)
             for j, q in enumerate(settings.observables)]
 
 
-def _posterior(run, lab, settings, it: int, sampler: dict, seed: int):
+def _posterior(run, lab, settings, it: int, sampler: dict, seed: int, final: bool = False):
     from inference.calibration.posterior import calibrate_likelihood
 
     from ..fit.likelihood import CorrelatedGaussianLikelihood, pile_correlation, standardised_residuals
 
-    cks = _fit_cokrigings(run, settings, it)
+    cks = _fit_cokrigings(run, settings, it, final)
     res_high = standardised_residuals(np.column_stack([run.Y_high[:, j] - ck.mean_sd(run.X_high)[0]
                                                        for j, ck in enumerate(cks)]))
     lab_res = standardised_residuals(lab.values) if lab.values is not None and len(lab.values) >= 3 else None
@@ -94,7 +96,8 @@ def _posterior(run, lab, settings, it: int, sampler: dict, seed: int):
 
 def multifidelity_method(small, *, batch: int = 4, small_batch: int = 8, n_small: int = 12, n_high: int = 6,
                          cost_small: float, cost_high: float, loop_sampler: dict | None = None,
-                         final_sampler: dict | None = None, kernel: str = "quad+matern52", max_iterations: int = 40):
+                         final_sampler: dict | None = None, kernel: str = "quad+matern52", max_iterations: int = 40,
+                         length_scales: str = "integrated"):
     """The method of the module docstring as an SBC method ``method(emulator, lab, budget, seed, workdir)``:
     ``small`` the small-pile emulator (:class:`~inference.sbc.two_fidelity.SmallPileEmulator`), the costs in CPU
     seconds per pile; ``budget`` counts 2000-seed piles' CPU (``budget * cost_high`` seconds)."""
@@ -113,7 +116,7 @@ def multifidelity_method(small, *, batch: int = 4, small_batch: int = 8, n_small
                              f"n_high >= {k + 2} and n_small >= n_high")
         st = FitSettings(factors, tuple(lab.observables), int(budget), batch=int(batch), n_initial=int(n_small),
                          seed=int(seed), kernel=kernel, loop_sampler=dict(loop_sampler or LOOP_SAMPLER),
-                         final_sampler=dict(final_sampler or FINAL_SAMPLER))
+                         final_sampler=dict(final_sampler or FINAL_SAMPLER), length_scales=length_scales)
         cols = [emulator.observables.index(q) for q in lab.observables]
         spent = {"small": 0, "high": 0}
 
@@ -150,7 +153,7 @@ def multifidelity_method(small, *, batch: int = 4, small_batch: int = 8, n_small
                 run.X_high, run.Y_high = np.vstack([run.X_high, X]), np.vstack([run.Y_high, pile("high", X)])
         else:
             stopped_by = "iterations"
-        cal, _ = _posterior(run, lab, st, len(run.rows), st.final_sampler, int(seed) + 5000)
+        cal, _ = _posterior(run, lab, st, len(run.rows), st.final_sampler, int(seed) + 5000, final=True)
         draws = np.asarray(cal.samples, float)
         cpu = run.cpu_seconds(cost_small, cost_high)
         return MethodResult(draws, np.median(draws, 0), len(run.X_high), cpu / 3600.0, trace,

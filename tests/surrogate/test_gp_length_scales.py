@@ -60,7 +60,7 @@ def test_the_fit_integrates_by_default_and_an_old_fit_resumes_only_as_fitted(tmp
 
     st = FitSettings([Factor("a", 0.0, 1.0)], ("repose_angle",), 12)
     assert st.length_scales == "integrated" and st.identity()["length_scales"] == "integrated"
-    with pytest.raises(ValueError, match="length_scales 'plugin' is not known: allowed integrated, fitted"):
+    with pytest.raises(ValueError, match="length_scales 'plugin' is not known: allowed integrated, sampled, fitted"):
         FitSettings([Factor("a", 0.0, 1.0)], ("repose_angle",), 12, length_scales="plugin")
     old = {k: v for k, v in st.identity().items() if k != "length_scales"}  # settings.json of a fit before #38
     (tmp_path / "settings.json").write_text(json.dumps(old))

@@ -60,3 +60,14 @@ def test_the_cross_over_length_scale_factors_is_each_scaled_kernel(kind):
     got = kernels.compile_cross(kern, Y, f)(X)
     want = np.stack([kern.clone_with_theta(kernels._scaled_theta(kern, fi))(X, Y) for fi in f])
     np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.parametrize("kind", ["quad+matern52", "quad+matern32", "matern52", "rbf"])
+def test_the_parts_cross_and_diag_are_each_kernel_s(kind):
+    """One call for P kernels of one structure, other hyper-parameters (surrogate.gp.sample_hyperparameters)."""
+    base = _make_kernel(kind, 3)
+    ks = [base.clone_with_theta(base.theta + RNG.normal(0, 0.4, base.theta.shape)) for _ in range(5)]
+    got = kernels.compile_cross_parts(ks, Y)(X)
+    np.testing.assert_allclose(got, np.stack([k(X, Y) for k in ks]), rtol=1e-12, atol=1e-12)
+    d = kernels.compile_diag_parts(ks)(X)
+    np.testing.assert_allclose(d, np.stack([k.diag(X) for k in ks]), rtol=1e-12, atol=1e-12)

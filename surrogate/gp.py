@@ -47,7 +47,9 @@ __all__ = [
     "decode",
 ]
 
-_KERNELS = ("quad+matern52", "quad+matern32", "matern52", "matern32", "rbf")
+#: the kernels :func:`fit_gp` knows (``quad+``: with a Bayesian quadratic trend)
+KERNELS = ("quad+matern52", "quad+matern32", "matern52", "matern32", "rbf")
+_KERNELS = KERNELS
 
 
 def _check_box(names, lower, upper):

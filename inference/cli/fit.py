@@ -64,6 +64,9 @@ def register(subparsers):
     a("--keep-positions", action="store_true", help="store the final sphere positions of every pile")
     a("--sampler", default="full", choices=["full", "quick"],
       help="emcee: full (the final posterior run for 50 autocorrelation times) or quick (short chains, for checks)")
+    a("--kernel", default=None,
+      help="the GPs' kernel: quad+matern52, quad+matern32, matern52, matern32 or rbf (surrogate.gp.KERNELS; "
+           "default: inference.fit.FitSettings')")
     a("--gp-hyperparameters", "--length-scales", dest="length_scales", default="integrated",
       choices=["integrated", "sampled", "fitted"],
       help="the GPs' hyper-parameters: integrated: the length scales integrated over (default); sampled: that in "
@@ -112,7 +115,8 @@ def _checked(args) -> dict:
     try:
         settings = FitSettings(factors, lab.observables, int(args.budget), batch=int(batch), n_initial=args.initial,
                                priors=priors, discrepancy=_discrepancy(args, lab), seed=int(args.seed),
-                               cpu_hours=_cpu_hours(args), length_scales=args.length_scales, **_samplers(args))
+                               cpu_hours=_cpu_hours(args), length_scales=args.length_scales,
+                               **({} if args.kernel is None else {"kernel": args.kernel}), **_samplers(args))
     except ValueError as exc:
         raise CLIError(_option_words(str(exc))) from None
     check_writable_dir(args.out)
@@ -134,6 +138,9 @@ def _samplers(args) -> dict:
 
 
 def _option_words(msg: str) -> str:
+    for field, option in (("kernel ", "--kernel "), ("length_scales ", "--gp-hyperparameters ")):
+        if msg.startswith(field):
+            return option + msg[len(field):]
     return (msg.replace("budget ", "--budget ", 1).replace("batch ", "--batch ", 1)
             .replace("initial design ", "--initial ", 1))
 

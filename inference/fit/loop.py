@@ -81,6 +81,10 @@ class FitSettings:
 
     def __post_init__(self):
         k = len(self.factors)
+        from surrogate.gp import KERNELS
+
+        if self.kernel not in KERNELS:
+            raise ValueError(f"kernel {self.kernel!r} is not known: allowed {', '.join(KERNELS)}")
         if self.length_scales not in ("integrated", "sampled", "fitted"):
             raise ValueError(f"length_scales {self.length_scales!r} is not known: allowed integrated, sampled, "
                              f"fitted")

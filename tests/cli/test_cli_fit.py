@@ -70,6 +70,7 @@ def _store(tmp_path, preset="reduced"):
     ("prior of no factor", ["--prior", "friction_pw=normal:0.3:0.02"], "--prior 'friction_pw' is not a --factor"),
     ("negative discrepancy", ["--discrepancy", "bulk_density=-1"], "--discrepancy bulk_density=-1 is out of range"),
     ("liggghts with edem", ["--engine", "liggghts"], "rolling"),
+    ("unknown kernel", ["--kernel", "quad+spline"], "--kernel 'quad+spline' is not known: allowed quad+matern52"),
 ])
 def test_bad_input_is_one_line_exit_2_and_nothing_written(lab_csv, tmp_path, capsys, case, extra, message):
     out = tmp_path / "never"

@@ -123,9 +123,13 @@ class ExactSurrogate:
         return m, np.zeros(len(m))
 
 
-def exact_surrogate_truth(i: int, widen: bool, n_lab: int = 6, seed: int = 0, full: bool = False) -> dict:
+def exact_surrogate_truth(i: int, widen: bool, n_lab: int = 6, seed: int = 0, full: bool = False,
+                          design: Path | None = None) -> dict:
     """The likelihood alone at SBC truth ``i``: the exact mean as the surrogate (no GP), the true correlation, the
-    quick sampler; ``widen`` the lab s.d.'s Student-t widening.  Coverage of the central 90 % interval, z-scores."""
+    quick sampler; ``widen`` the lab s.d.'s Student-t widening.  Coverage of the central 90 % interval, z-scores.
+    ``design``: a fit's ``plan.csv`` of this truth; then the correlation is estimated as the fit estimates it
+    (:func:`inference.fit.likelihood.pile_correlation` of the lab's piles and the design's emulated piles, these
+    about the exact mean: the estimate's own error, without the GP's)."""
     from coverage import load_emulator
     from inference.calibration.posterior import calibrate_likelihood
     from inference.fit import lab_from_values
@@ -141,23 +145,40 @@ def exact_surrogate_truth(i: int, widen: bool, n_lab: int = 6, seed: int = 0, fu
     cols = [em.observables.index(q) for q in lab.observables]
     C = em.cov[np.ix_(cols, cols)]
     R = C / np.sqrt(np.outer(np.diag(C), np.diag(C)))
+    if design is not None:
+        from inference.fit.likelihood import pile_correlation, standardised_residuals
+
+        plan = pd.read_csv(design)
+        X = plan[list(em.names)].to_numpy(float)
+        Y = EmulatedSimulator(em, seed=int(seed) * 100_000 + i).piles(X, plan["run"].to_numpy())[:, cols]
+        R, _ = pile_correlation(standardised_residuals(piles[:, cols]),
+                                standardised_residuals(Y - em.mean(X)[:, cols]))
     lik = CorrelatedGaussianLikelihood([ExactSurrogate(em, j) for j in cols], lab, R, sd_uncertainty=widen)
     sampler = dict(FINAL_SAMPLER) if full else dict(QUICK_SAMPLER, max_steps=3000)
     s = np.asarray(calibrate_likelihood(lik, seed=i, **sampler).samples)
     lo, hi = np.quantile(s, 0.05, 0), np.quantile(s, 0.95, 0)
     return {"truth": i, "lab_sd": "t-widened" if widen else "plug-in", "sampler": "full" if full else "quick",
+            "correlation": "true" if design is None else "estimated",
             **{f"in90_{n}": bool(lo[k] <= truth[k] <= hi[k]) for k, n in enumerate(em.names)},
             **{f"z_{n}": float((np.median(s[:, k]) - truth[k]) / s[:, k].std()) for k, n in enumerate(em.names)}}
 
 
-def exact_surrogate_stage(out: Path, n: int, full: bool = False) -> None:
+def exact_surrogate_stage(out: Path, n: int, full: bool = False, estimated: bool = False) -> None:
     """``exact_surrogate.csv``: :func:`exact_surrogate_truth` for truths 0..n-1, plug-in and widened (quick
-    sampler); with ``full`` ``exact_surrogate_full.csv``, widened, the final sampler."""
-    rows = [exact_surrogate_truth(i, w, full=full) for w in ((True,) if full else (False, True)) for i in range(n)]
+    sampler); with ``full`` ``exact_surrogate_full.csv``, widened, the final sampler; with ``estimated``
+    ``exact_surrogate_estimated_r.csv``, widened, true and estimated correlation (the designs of ``out/work``)."""
+    if estimated:
+        rows = [exact_surrogate_truth(i, True, full=full, design=d) for i in range(n)
+                for d in (None, out / "work" / f"truth_{i:04d}" / "plan.csv")]
+        name, by = "exact_surrogate_estimated_r.csv", "correlation"
+    else:
+        rows = [exact_surrogate_truth(i, w, full=full) for w in ((True,) if full else (False, True))
+                for i in range(n)]
+        name, by = ("exact_surrogate_full.csv" if full else "exact_surrogate.csv"), "lab_sd"
     df = pd.DataFrame(rows)
-    df.to_csv(out / ("exact_surrogate_full.csv" if full else "exact_surrogate.csv"), index=False)
-    print(df.groupby("lab_sd")[[c for c in df if c.startswith("in90_")]].mean().round(2).to_string())
-    print(df.groupby("lab_sd")[[c for c in df if c.startswith("z_")]].std().round(2).to_string())
+    df.to_csv(out / name, index=False)
+    print(df.groupby(by)[[c for c in df if c.startswith("in90_")]].mean().round(2).to_string())
+    print(df.groupby(by)[[c for c in df if c.startswith("z_")]].std().round(2).to_string())
 
 
 def main(argv=None) -> int:
@@ -170,12 +191,14 @@ def main(argv=None) -> int:
                     help="the fit's GP hyper-parameters (inference.fit.FitSettings.length_scales)")
     ap.add_argument("--tag", default="", help="appended to the table's name (diagnosis<tag>.csv), e.g. _after")
     ap.add_argument("--out", type=Path, default=ROOT / "studies" / "results" / "coverage" / "diagnosis")
+    ap.add_argument("--estimated-correlation", action="store_true",
+                    help="with --exact-surrogate: the correlation estimated as the fit does, beside the true one")
     ap.add_argument("--exact-surrogate", action="store_true",
                     help="the likelihood alone: the emulator's exact mean as the surrogate (exact_surrogate.csv)")
     a = ap.parse_args(argv)
     a.out.mkdir(parents=True, exist_ok=True)
     if a.exact_surrogate:
-        exact_surrogate_stage(a.out, a.truths, full=a.full_sampler)
+        exact_surrogate_stage(a.out, a.truths, full=a.full_sampler, estimated=a.estimated_correlation)
         return 0
     tag = ("_full" if a.full_sampler else "") + \
         ("" if a.kernel == "quad+matern52" else "_" + a.kernel.replace("+", "_")) + \

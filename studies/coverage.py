@@ -97,7 +97,7 @@ def method_of(a, cost: float):
         loop = dict(QUICK_SAMPLER) if a.quick else None
         return fit_method(batch=a.batch, loop_sampler=loop, final_sampler=dict(QUICK_SAMPLER, max_steps=3000)
                           if a.quick else None, cpu_seconds_per_pile=cost, kernel=a.kernel,
-                          length_scales=a.gp_hyperparameters)
+                          length_scales=a.gp_hyperparameters, surrogate_errors=a.surrogate_errors)
     if a.method == "grainlearning":
         return grainlearning_method(num_samples=a.gl_samples, num_iter=a.gl_iterations, cpu_seconds_per_pile=cost)
     if a.method == "acces":
@@ -115,7 +115,8 @@ def method_of(a, cost: float):
         return multifidelity_method(small, batch=a.batch, small_batch=2 * a.batch, cost_small=ratio * cost,
                                     cost_high=cost, loop_sampler=quick,
                                     final_sampler=dict(QUICK_SAMPLER, max_steps=3000) if a.quick else None,
-                                    kernel=a.kernel, length_scales=a.gp_hyperparameters)
+                                    kernel=a.kernel, length_scales=a.gp_hyperparameters,
+                                    surrogate_errors=a.surrogate_errors)
     raise SystemExit(f"coverage: --method {a.method!r} is not one of fit, grainlearning, acces, classical, "
                      "multifidelity")
 
@@ -220,6 +221,8 @@ def main(argv=None) -> int:
     ap.add_argument("--kernel", default="quad+matern52", help="fit, multifidelity: the GPs' kernel (surrogate.gp)")
     ap.add_argument("--gp-hyperparameters", default="integrated", choices=("integrated", "sampled", "fitted"),
                     help="fit, multifidelity: the GPs' hyper-parameters (inference.fit.FitSettings.length_scales)")
+    ap.add_argument("--surrogate-errors", default="correlated", choices=("correlated", "independent"),
+                    help="fit, multifidelity: the GPs' errors across observables (inference.fit.FitSettings)")
     ap.add_argument("--gl-samples", type=int, default=16)
     ap.add_argument("--gl-iterations", type=int, default=5)
     ap.add_argument("--acces-solutions", type=int, default=8)

@@ -48,6 +48,24 @@ def budget_to_error(ds: xr.Dataset, target: float = 0.1, grid=None, parameter: i
     return n, n * per
 
 
+#: what each `demcal fit` store of the SBC is (its folder under studies/results/coverage/)
+LABEL_NOTES = {
+    "fit_quick_plugin": "`demcal fit` before the changes the SBC led to (the lab's plug-in s.d., the GPs' fitted "
+                        "length scales, surrogate errors independent across observables; quick sampler).",
+    "fit_quick": "after the first two changes (`studies/coverage_diagnosis.py`, docs/inference.md): the lab s.d. "
+                 "widened to the Student-t's 90 % interval, the GPs' length scales integrated over; Matern 5/2; "
+                 "surrogate errors still independent.",
+    "fit_quick_sampled": "as fit_quick with every GP hyper-parameter sampled for the final posterior and the "
+                         "Matern 3/2 kernel (surrogate errors independent); stopped early for the next change.",
+    "fit_quick_refit_corr": "fit_quick's own piles (its folders copied, each fit resumed: the final posterior "
+                            "redone, no new pile where the fit had spent its budget) with the surrogates' errors "
+                            "correlated as the piles (`inference.fit.likelihood`, the default since 2026-12-25): "
+                            "the likelihood change alone, paired with fit_quick truth by truth.",
+    "fit_quick_refit_sampled": "fit_quick's own piles as fit_quick_refit_corr, with every GP hyper-parameter "
+                               "sampled for the final posterior, Matern 3/2, errors correlated.",
+}
+
+
 def write_report(out: Path) -> Path:
     import matplotlib
 
@@ -124,10 +142,9 @@ def write_report(out: Path) -> Path:
     lines += ["", "median HDI width: blank for stores written before the width was recorded and for methods without "
               "a posterior or HDI. multifidelity: 'piles' counts its 2000-seed piles; its 1000-seed piles are in its "
               "CPU-h and in the notes of each truth (`sbc.nc`); its error trace is against 2000-seed piles' worth of "
-              "CPU. fit_quick_plugin: `demcal fit` before the two changes the SBC led to (the lab's plug-in s.d., "
-              "the GPs' fitted length scales; `studies/coverage_diagnosis.py`, docs/inference.md); fit_quick: after "
-              "them (the lab s.d. widened to the Student-t's 90 % interval, length scales integrated over).",
-              "", "![rank histograms](rank_histograms.png)", "",
+              "CPU.", ""]
+    lines += [f"- {k}: {v}" for k, v in LABEL_NOTES.items() if (out / k / "sbc.nc").exists()]
+    lines += ["", "![rank histograms](rank_histograms.png)", "",
               "![error against budget](error_vs_budget.png)", ""]
     path = out / "report.md"
     path.write_text("\n".join(lines))

@@ -72,6 +72,9 @@ def register(subparsers):
       help="the GPs' hyper-parameters: integrated: the length scales integrated over (default); sampled: that in "
            "the loop, and every hyper-parameter sampled for the final posterior (issue #38); fitted: taken as known "
            "(the fits made before 2026-12-25 resume only with fitted)")
+    a("--surrogate-errors", default="correlated", choices=["correlated", "independent"],
+      help="the GPs' errors across observables: correlated as the piles (default, issue #38) or independent (the "
+           "fit before 2026-12-25)")
     a("--json", action="store_true", help="print the summary as one JSON object")
     a("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
@@ -116,6 +119,7 @@ def _checked(args) -> dict:
         settings = FitSettings(factors, lab.observables, int(args.budget), batch=int(batch), n_initial=args.initial,
                                priors=priors, discrepancy=_discrepancy(args, lab), seed=int(args.seed),
                                cpu_hours=_cpu_hours(args), length_scales=args.length_scales,
+                               surrogate_errors=args.surrogate_errors,
                                **({} if args.kernel is None else {"kernel": args.kernel}), **_samplers(args))
     except ValueError as exc:
         raise CLIError(_option_words(str(exc))) from None

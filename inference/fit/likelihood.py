@@ -1,7 +1,7 @@
 """The likelihood of a lab's observed means given one surrogate per observable, with the observables of one
 pile correlated:
 
-    y_bar ~ N(mu(theta), S / n + diag(s_q(theta)^2) + diag(delta_q^2))
+    y_bar ~ N(mu(theta), S / n + R o s(theta) s(theta)' + diag(delta_q^2))
 
 * ``y_bar`` (m,): the lab's mean of each observable over its ``n`` piles;
 * ``S`` (m, m): the covariance of the observables of ONE pile, ``D R D``: ``D`` the lab's s.d. of one pile
@@ -12,7 +12,13 @@ pile correlated:
   is the t's; a stated s.d. (``--lab-sd``) is taken as known.  Measured (issue #38, SBC on the emulator,
   ``studies/coverage_diagnosis.py``, 40 truths): with the plug-in s.d. of 6 piles the lab residual's squared
   distance at the truth averaged 12.5 (7.1 with the true s.d.) where chi^2_7 gives 7 and t_5 predicts 11.7;
-* ``s_q(theta)``: the surrogate's s.d. of its mean response of observable q (the GP's uncertainty);
+* ``s_q(theta)``: the surrogate's s.d. of its mean response of observable q (the GP's uncertainty); the
+  surrogates' errors correlated as the piles they were fitted to (``R o s s'``, ``o`` elementwise): a GP's error
+  is mostly its training piles' scatter, which is correlated across observables by ``R``.  Measured (issue #38,
+  ``studies/gp_error_at_truth.py``, 40 SBC truths): the GPs' standardised errors at the truth correlate 0.83 -
+  0.91 among the three angles and -0.82 - -0.87 with the base radius (``R``: 0.85 - 0.92 and -0.77 - -0.90);
+  taken as independent (``surrogate_correlation=False``, the fit before 2026-12-25) three angle GPs seemed to
+  average away an error they share;
 * ``delta_q``: an optional model-discrepancy bias of observable q, ``N(0, delta_q^2)``, independent across
   observables, marginalised (adds ``delta_q^2``); 0: none.
 
@@ -91,7 +97,7 @@ class CorrelatedGaussianLikelihood(JointGaussianLikelihood):
     ``discrepancy_sds`` one per observable (0: none)."""
 
     def __init__(self, surrogates, lab, correlation, discrepancy_sds=None, include_surrogate_variance: bool = True,
-                 sd_uncertainty: bool = True):
+                 sd_uncertainty: bool = True, surrogate_correlation: bool = True):
         surs = [as_surrogate(s) for s in surrogates]
         m = len(lab.observables)
         if len(surs) != m:
@@ -110,17 +116,21 @@ class CorrelatedGaussianLikelihood(JointGaussianLikelihood):
         self.mean_covariance = R * np.outer(scale, scale)
         self.correlation = R
         self.discrepancy_sds = disc
+        self.surrogate_correlation = bool(surrogate_correlation)
         self.observed_vector = np.asarray(lab.mean, float)
 
     def loglike(self, x):
         x = np.atleast_2d(np.asarray(x, float))
-        mu, var = [], []
+        mu, sd, disc = [], [], []
         for c in self.components:
             m_, s_ = predict_natural(c.surrogate, x)
             mu.append(m_)
-            var.append((s_**2 if c.include_surrogate_variance else 0.0 * s_) + c.discrepancy_variance)
-        mu, var = np.column_stack(mu), np.column_stack(var)
-        C = self.mean_covariance[None] + var[:, :, None] * np.eye(len(self.components))[None]
+            sd.append(s_ if c.include_surrogate_variance else 0.0 * s_)
+            disc.append(c.discrepancy_variance)
+        mu, sd = np.column_stack(mu), np.column_stack(sd)
+        eye = np.eye(len(self.components))
+        R = self.correlation if self.surrogate_correlation else eye
+        C = self.mean_covariance[None] + R[None] * sd[:, :, None] * sd[:, None, :] + (np.asarray(disc) * eye)[None]
         L = np.linalg.cholesky(C)
         r = (self.observed_vector[None] - mu)[..., None]
         z = np.linalg.solve(L, r)[..., 0]
@@ -132,6 +142,7 @@ class CorrelatedGaussianLikelihood(JointGaussianLikelihood):
         d.update(kind="correlated Gaussian over the observables of one pile",
                  correlation=np.round(self.correlation, 4).tolist(),
                  discrepancy_sds=self.discrepancy_sds.tolist(),
+                 surrogate_errors="correlated as the piles (R)" if self.surrogate_correlation else "independent",
                  lab_sd_widening=np.round(self.sd_widening, 4).tolist(),
                  lab_sd_widening_rule=f"Student-t {MATCHED_LEVEL:.0%} interval of a mean whose s.d. is estimated "
                                       "from its n piles (stated s.d.s: 1)")

@@ -78,6 +78,9 @@ class FitSettings:
     #: the final posterior every hyper-parameter sampled (:func:`surrogate.gp.sample_hyperparameters`);
     #: "fitted": taken as known
     length_scales: str = "integrated"
+    #: the GPs' errors across observables: "correlated" as the piles (the likelihood's ``R o s s'``, issue #38) or
+    #: "independent" (the fit before 2026-12-25); changes the posteriors only, so not part of the identity
+    surrogate_errors: str = "correlated"
 
     def __post_init__(self):
         k = len(self.factors)
@@ -85,6 +88,9 @@ class FitSettings:
 
         if self.kernel not in KERNELS:
             raise ValueError(f"kernel {self.kernel!r} is not known: allowed {', '.join(KERNELS)}")
+        if self.surrogate_errors not in ("correlated", "independent"):
+            raise ValueError(f"surrogate_errors {self.surrogate_errors!r} is not known: allowed correlated, "
+                             f"independent")
         if self.length_scales not in ("integrated", "sampled", "fitted"):
             raise ValueError(f"length_scales {self.length_scales!r} is not known: allowed integrated, sampled, "
                              f"fitted")
@@ -233,7 +239,8 @@ def posterior(X, Y, lab, settings: FitSettings, it: int, sampler: dict, seed: in
     lab_res = standardised_residuals(lab.values) if lab.values is not None and len(lab.values) >= 3 else None
     R, _ = pile_correlation(lab_res, simulated_residuals(gps, X, Y))
     disc = [float(settings.discrepancy.get(q, 0.0)) for q in settings.observables]
-    lik = CorrelatedGaussianLikelihood(gps, lab, R, disc)
+    lik = CorrelatedGaussianLikelihood(gps, lab, R, disc,
+                                       surrogate_correlation=settings.surrogate_errors == "correlated")
     cal = calibrate_likelihood(lik, priors=dict(settings.priors), seed=int(settings.seed) + 1000 + it if seed is None
                                else seed, created_by="inference.fit.run_fit", **sampler)
     return cal, gps, R

@@ -29,9 +29,10 @@ GRAINLEARNING_INSTALL = "pip install --no-deps grainlearning==2.0.5"
 
 
 def fit_method(*, batch: int = 4, loop_sampler: dict | None = None, final_sampler: dict | None = None,
-               cpu_seconds_per_pile: float = 0.0, kernel: str = "quad+matern52", length_scales: str = "integrated"):
+               cpu_seconds_per_pile: float = 0.0, kernel: str = "quad+matern52", length_scales: str = "integrated",
+               surrogate_errors: str = "correlated"):
     """``demcal fit`` (its loop, stopping rule and final posterior) with ``batch`` piles per iteration, its GPs'
-    ``kernel`` and ``length_scales`` (hyper-parameters: :class:`inference.fit.FitSettings`)."""
+    ``kernel``, ``length_scales`` (hyper-parameters) and ``surrogate_errors`` (:class:`inference.fit.FitSettings`)."""
     from inference.fit import FitSettings, run_fit
     from inference.fit.loop import FINAL_SAMPLER, LOOP_SAMPLER
     from surrogate.coding import Factor
@@ -40,7 +41,8 @@ def fit_method(*, batch: int = 4, loop_sampler: dict | None = None, final_sample
         factors = [Factor(n, lo, hi) for n, lo, hi in zip(emulator.names, emulator.lower, emulator.upper)]
         st = FitSettings(factors, tuple(lab.observables), int(budget), batch=batch, seed=int(seed), kernel=kernel,
                          loop_sampler=dict(loop_sampler or LOOP_SAMPLER),
-                         final_sampler=dict(final_sampler or FINAL_SAMPLER), length_scales=length_scales)
+                         final_sampler=dict(final_sampler or FINAL_SAMPLER), length_scales=length_scales,
+                         surrogate_errors=surrogate_errors)
         sim = EmulatedSimulator(emulator, seed=int(seed), cpu_seconds_per_pile=cpu_seconds_per_pile)
         res = run_fit(sim, lab, st, workdir, progress=False)
         draws = np.asarray(res.calibration.samples, float)

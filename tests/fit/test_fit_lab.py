@@ -78,7 +78,8 @@ def test_observables_are_checked_against_the_table_the_lab_and_the_engine():
 
 
 def test_the_correlated_likelihood_is_the_multivariate_normal_of_the_lab_means():
-    """S/n + diag(surrogate var + discrepancy^2): checked point by point against scipy."""
+    """S/n + R o s s' (the surrogates' errors correlated as the piles) + diag(discrepancy^2), and with independent
+    surrogate errors S/n + diag(s^2 + discrepancy^2): checked point by point against scipy."""
     names, lo, hi = ("a", "b"), np.zeros(2), np.ones(2)
     surs = [LinearSurrogate(names, lo, hi, 30.0, np.array([5.0, 2.0]), sd=0.3),
             LinearSurrogate(names, lo, hi, 350.0, np.array([-10.0, 4.0]), sd=1.0)]
@@ -89,10 +90,14 @@ def test_the_correlated_likelihood_is_the_multivariate_normal_of_the_lab_means()
     x = np.array([[0.2, 0.4], [0.7, 0.1], [0.5, 0.9]])
     f = float(estimated_sd_factor(4))  # s.d.s from the lab's 4 piles: widened to the t's 90 % interval
     S = R * np.outer(lab.sd, lab.sd) * f**2 / 4
-    for xi, got in zip(x, lik.loglike(x)):
+    own = CorrelatedGaussianLikelihood(surs, lab, R, discrepancy_sds=[0.5, 0.0], surrogate_correlation=False)
+    s = np.array([0.3, 1.0])
+    for xi, got, got_own in zip(x, lik.loglike(x), own.loglike(x)):
         mu = [30 + 5 * xi[0] + 2 * xi[1], 350 - 10 * xi[0] + 4 * xi[1]]
-        C = S + np.diag([0.3**2 + 0.5**2, 1.0**2])
+        C = S + R * np.outer(s, s) + np.diag([0.5**2, 0.0])
         assert got == pytest.approx(multivariate_normal(mu, C).logpdf(lab.mean), rel=1e-10)
+        C_own = S + np.diag([0.3**2 + 0.5**2, 1.0**2])
+        assert got_own == pytest.approx(multivariate_normal(mu, C_own).logpdf(lab.mean), rel=1e-10)
     # the correlation matters: the same point under independent observables differs
     ind = CorrelatedGaussianLikelihood(surs, lab, np.eye(2), discrepancy_sds=[0.5, 0.0])
     assert not np.allclose(ind.loglike(x), lik.loglike(x))

@@ -12,6 +12,7 @@ covariance Sigma exactly (what no DEM study can), so the lab part is also checke
 
     python studies/coverage_diagnosis.py --truths 30 --workers 2     # -> studies/results/coverage/diagnosis/
     python studies/coverage_diagnosis.py --exact-surrogate --truths 40   # the likelihood alone, no GP
+    python studies/coverage_diagnosis.py --exact-surrogate --grid --truths 200   # ... and no sampler (~3 min)
 
 Writes ``diagnosis.csv`` (one row per truth) and prints the medians and means against chi^2_m.
 ``diagnosis.csv`` was made before the two fixes it led to (the library of commit a2bf6d8: the lab's plug-in
@@ -181,6 +182,43 @@ def exact_surrogate_stage(out: Path, n: int, full: bool = False, estimated: bool
     print(df.groupby(by)[[c for c in df if c.startswith("z_")]].std().round(2).to_string())
 
 
+def exact_grid_stage(out: Path, n: int, points: int = 31) -> pd.DataFrame:
+    """``exact_surrogate_grid.csv``: the likelihood alone (exact surrogate, true correlation, lab s.d. widened) at
+    SBC truths 0..n-1 with its posterior on a ``points``^3 grid over the prior box instead of MCMC (no sampler
+    error): each parameter's posterior CDF at the truth (uniform over truths if the posterior is calibrated)."""
+    from coverage import load_emulator
+    from inference.fit import lab_from_values
+    from inference.fit.likelihood import CorrelatedGaussianLikelihood
+    from inference.sbc.coverage import EmulatedSimulator, _uniform_draw
+
+    em, _ = load_emulator(ROOT / "studies" / "results" / "coverage")
+    C = em.cov
+    R = C / np.sqrt(np.outer(np.diag(C), np.diag(C)))
+    g = [np.linspace(lo, hi, points) for lo, hi in zip(em.lower, em.upper)]
+    P = np.array(np.meshgrid(*g, indexing="ij")).reshape(len(g), -1).T
+    rows = []
+    for i in range(n):
+        truth = _uniform_draw(em.lower, em.upper)(np.random.default_rng([0, i]))
+        piles = EmulatedSimulator(em, seed=10_000_000 + i).piles(np.repeat(truth[None], 6, 0), np.arange(6))
+        lab = lab_from_values(dict(zip(em.observables, piles.T)), f"SBC truth {i}", "emulated")
+        lik = CorrelatedGaussianLikelihood([ExactSurrogate(em, j) for j in range(len(em.observables))], lab, R)
+        ll = np.concatenate([lik.loglike(P[k:k + 5000]) for k in range(0, len(P), 5000)])
+        w = np.exp(ll - ll.max())
+        w /= w.sum()
+        row = {"truth": i}
+        for k, name in enumerate(em.names):
+            m = np.bincount(np.searchsorted(g[k], P[:, k]), weights=w, minlength=points)
+            row[f"cdf_{name}"] = float(np.interp(truth[k], g[k], np.cumsum(m) - m / 2))
+            row[f"coded_{name}"] = float((truth[k] - em.lower[k]) / (em.upper[k] - em.lower[k]))
+        rows.append(row)
+    df = pd.DataFrame(rows)
+    df.to_csv(out / "exact_surrogate_grid.csv", index=False)
+    cdf = df[[f"cdf_{n_}" for n_ in em.names]].to_numpy()
+    print(f"{n} truths, grid posterior: central 90 % covers", ((cdf > 0.05) & (cdf < 0.95)).mean(0).round(2),
+          "50 %", ((cdf > 0.25) & (cdf < 0.75)).mean(0).round(2))
+    return df
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--truths", type=int, default=30)
@@ -191,12 +229,17 @@ def main(argv=None) -> int:
                     help="the fit's GP hyper-parameters (inference.fit.FitSettings.length_scales)")
     ap.add_argument("--tag", default="", help="appended to the table's name (diagnosis<tag>.csv), e.g. _after")
     ap.add_argument("--out", type=Path, default=ROOT / "studies" / "results" / "coverage" / "diagnosis")
+    ap.add_argument("--grid", action="store_true",
+                    help="with --exact-surrogate: the posterior on a grid, no sampler (exact_surrogate_grid.csv)")
     ap.add_argument("--estimated-correlation", action="store_true",
                     help="with --exact-surrogate: the correlation estimated as the fit does, beside the true one")
     ap.add_argument("--exact-surrogate", action="store_true",
                     help="the likelihood alone: the emulator's exact mean as the surrogate (exact_surrogate.csv)")
     a = ap.parse_args(argv)
     a.out.mkdir(parents=True, exist_ok=True)
+    if a.exact_surrogate and a.grid:
+        exact_grid_stage(a.out, a.truths)
+        return 0
     if a.exact_surrogate:
         exact_surrogate_stage(a.out, a.truths, full=a.full_sampler, estimated=a.estimated_correlation)
         return 0

@@ -182,10 +182,12 @@ def exact_surrogate_stage(out: Path, n: int, full: bool = False, estimated: bool
     print(df.groupby(by)[[c for c in df if c.startswith("z_")]].std().round(2).to_string())
 
 
-def exact_grid_stage(out: Path, n: int, points: int = 31) -> pd.DataFrame:
+def exact_grid_stage(out: Path, n: int, points: int = 31, true_sd: bool = False) -> pd.DataFrame:
     """``exact_surrogate_grid.csv``: the likelihood alone (exact surrogate, true correlation, lab s.d. widened) at
     SBC truths 0..n-1 with its posterior on a ``points``^3 grid over the prior box instead of MCMC (no sampler
-    error): each parameter's posterior CDF at the truth (uniform over truths if the posterior is calibrated)."""
+    error): each parameter's posterior CDF at the truth (uniform over truths if the posterior is calibrated), the
+    marginal density at the grid's points integrated by the trapezoid rule.  ``true_sd``: the lab's s.d. stated as
+    the emulator's true one (``exact_surrogate_grid_true_sd.csv``): what the s.d.'s estimation costs."""
     from coverage import load_emulator
     from inference.fit import lab_from_values
     from inference.fit.likelihood import CorrelatedGaussianLikelihood
@@ -201,18 +203,21 @@ def exact_grid_stage(out: Path, n: int, points: int = 31) -> pd.DataFrame:
         truth = _uniform_draw(em.lower, em.upper)(np.random.default_rng([0, i]))
         piles = EmulatedSimulator(em, seed=10_000_000 + i).piles(np.repeat(truth[None], 6, 0), np.arange(6))
         lab = lab_from_values(dict(zip(em.observables, piles.T)), f"SBC truth {i}", "emulated")
+        if true_sd:
+            lab = lab.select(lab.observables, dict(zip(em.observables, np.sqrt(np.diag(C)))))
         lik = CorrelatedGaussianLikelihood([ExactSurrogate(em, j) for j in range(len(em.observables))], lab, R)
         ll = np.concatenate([lik.loglike(P[k:k + 5000]) for k in range(0, len(P), 5000)])
         w = np.exp(ll - ll.max())
         w /= w.sum()
         row = {"truth": i}
         for k, name in enumerate(em.names):
-            m = np.bincount(np.searchsorted(g[k], P[:, k]), weights=w, minlength=points)
-            row[f"cdf_{name}"] = float(np.interp(truth[k], g[k], np.cumsum(m) - m / 2))
+            m = np.bincount(np.searchsorted(g[k], P[:, k]), weights=w, minlength=points)  # marginal density
+            F = np.concatenate([[0.0], np.cumsum((m[:-1] + m[1:]) / 2)])  # trapezoid: F = 0 at the lower bound
+            row[f"cdf_{name}"] = float(np.interp(truth[k], g[k], F / F[-1]))
             row[f"coded_{name}"] = float((truth[k] - em.lower[k]) / (em.upper[k] - em.lower[k]))
         rows.append(row)
     df = pd.DataFrame(rows)
-    df.to_csv(out / "exact_surrogate_grid.csv", index=False)
+    df.to_csv(out / ("exact_surrogate_grid_true_sd.csv" if true_sd else "exact_surrogate_grid.csv"), index=False)
     cdf = df[[f"cdf_{n_}" for n_ in em.names]].to_numpy()
     print(f"{n} truths, grid posterior: central 90 % covers", ((cdf > 0.05) & (cdf < 0.95)).mean(0).round(2),
           "50 %", ((cdf > 0.25) & (cdf < 0.75)).mean(0).round(2))
@@ -231,6 +236,8 @@ def main(argv=None) -> int:
     ap.add_argument("--out", type=Path, default=ROOT / "studies" / "results" / "coverage" / "diagnosis")
     ap.add_argument("--grid", action="store_true",
                     help="with --exact-surrogate: the posterior on a grid, no sampler (exact_surrogate_grid.csv)")
+    ap.add_argument("--true-lab-sd", action="store_true",
+                    help="with --grid: the lab's s.d. stated as the emulator's true one")
     ap.add_argument("--estimated-correlation", action="store_true",
                     help="with --exact-surrogate: the correlation estimated as the fit does, beside the true one")
     ap.add_argument("--exact-surrogate", action="store_true",
@@ -238,7 +245,7 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
     a.out.mkdir(parents=True, exist_ok=True)
     if a.exact_surrogate and a.grid:
-        exact_grid_stage(a.out, a.truths)
+        exact_grid_stage(a.out, a.truths, true_sd=a.true_lab_sd)
         return 0
     if a.exact_surrogate:
         exact_surrogate_stage(a.out, a.truths, full=a.full_sampler, estimated=a.estimated_correlation)

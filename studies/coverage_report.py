@@ -62,8 +62,7 @@ LABEL_NOTES = {
                             "correlated as the piles (`inference.fit.likelihood`, the default since 2026-12-25): "
                             "the likelihood change alone, paired with fit_quick truth by truth.",
     "fit_quick_refit_sampled": "fit_quick's own piles as fit_quick_refit_corr, with every GP hyper-parameter "
-                               "sampled for the final posterior, Matern 3/2, errors correlated (stopped at 157 truths "
-                               "for the session's end; resumes).",
+                               "sampled for the final posterior, Matern 3/2, errors correlated.",
 }
 
 

@@ -49,7 +49,6 @@ __all__ = [
 
 #: the kernels :func:`fit_gp` knows (``quad+``: with a Bayesian quadratic trend)
 KERNELS = ("quad+matern52", "quad+matern32", "matern52", "matern32", "rbf")
-_KERNELS = KERNELS
 
 
 def _check_box(names, lower, upper):
@@ -66,8 +65,8 @@ def _check_box(names, lower, upper):
 def _make_kernel(kind: str, k: int):
     """``C * stationary + White``; ``quad+...`` adds a Bayesian quadratic trend ``C * DotProduct^2``
     (a GP whose mean may be any quadratic polynomial, with its coefficient uncertainty)."""
-    if kind not in _KERNELS:
-        raise ValueError(f"kernel {kind!r} not known; allowed: {', '.join(_KERNELS)}")
+    if kind not in KERNELS:
+        raise ValueError(f"kernel {kind!r} not known; allowed: {', '.join(KERNELS)}")
     ls = np.ones(k)
     # coded units: a three-level design cannot resolve length scales much below its level spacing
     bounds = (0.5, 100.0)
@@ -245,10 +244,15 @@ def integrate_length_scales(gp: "GPRegression", factors=LENGTH_SCALE_FACTORS) ->
     w = np.exp(np.array(lml) - max(lml))
     keep = w >= MIN_PART_WEIGHT * w.sum()  # parts that cannot move a prediction cost time only
     parts, w, factors = [r for r, k in zip(parts, keep) if k], w[keep], tuple(np.asarray(factors, float)[keep])
+    return _with_mixture(gp, list(zip((w / w.sum()).tolist(), parts)), tuple(float(f) for f in factors))
+
+
+def _with_mixture(gp: "GPRegression", parts: list, factors: tuple = ()) -> "GPRegression":
+    """A copy of ``gp`` (the fitted GP kept as ``gpr``) predicting from the mixture ``parts`` (``[(w, GPR)]``;
+    ``factors``: the length-scale factors when the parts differ only in those)."""
     gp2 = GPRegression(gp.names, gp.lower, gp.upper, gp.x_coded, gp.y, gp.kernel, gp.seed, gp.n_restarts,
                        gp.response, gp.units, gp.gpr)
-    gp2.mixture = list(zip((w / w.sum()).tolist(), parts))
-    gp2.mixture_factors = tuple(float(f) for f in factors)
+    gp2.mixture, gp2.mixture_factors = parts, factors
     return gp2
 
 
@@ -262,7 +266,7 @@ def sample_hyperparameters(gp: "GPRegression", n_parts: int = 16, steps: int = 4
 
     Why (issue #38, ``studies/gp_error_at_truth.py``): at 40 SBC truths, on the fits' own designs, the GP's error
     of the mean response ran at a squared distance of 16.7 over 7 observables with the fitted hyper-parameters,
-    13.9 with the length scales integrated (:func:`integrate_length_scales`) and less with every hyper-parameter
+    13.8 with the length scales integrated (:func:`integrate_length_scales`) and less with every hyper-parameter
     sampled (chi^2_7 gives 7): the fitted amplitudes and noise are uncertain too on ~60 noisy piles."""
     import emcee
 
@@ -289,11 +293,7 @@ def sample_hyperparameters(gp: "GPRegression", n_parts: int = 16, steps: int = 4
     for t in chain[rng.choice(len(chain), int(n_parts), replace=False)]:
         r = GaussianProcessRegressor(kernel=g.kernel_.clone_with_theta(t), optimizer=None, normalize_y=True)
         parts.append((1.0 / n_parts, r.fit(g.X_train_, gp.y)))
-    gp2 = GPRegression(gp.names, gp.lower, gp.upper, gp.x_coded, gp.y, gp.kernel, gp.seed, gp.n_restarts,
-                       gp.response, gp.units, gp.gpr)
-    gp2.mixture = parts
-    gp2.mixture_factors = ()
-    return gp2
+    return _with_mixture(gp, parts)
 
 
 #: how a GP's hyper-parameters enter its predictions (:func:`with_hyperparameters`)

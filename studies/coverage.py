@@ -97,7 +97,8 @@ def method_of(a, cost: float):
         loop = dict(QUICK_SAMPLER) if a.quick else None
         return fit_method(batch=a.batch, loop_sampler=loop, final_sampler=dict(QUICK_SAMPLER, max_steps=3000)
                           if a.quick else None, cpu_seconds_per_pile=cost, kernel=a.kernel,
-                          length_scales=a.gp_hyperparameters, surrogate_errors=a.surrogate_errors)
+                          length_scales=a.gp_hyperparameters, surrogate_errors=a.surrogate_errors,
+                          likelihood=a.likelihood)
     if a.method == "grainlearning":
         return grainlearning_method(num_samples=a.gl_samples, num_iter=a.gl_iterations, cpu_seconds_per_pile=cost)
     if a.method == "acces":
@@ -116,7 +117,7 @@ def method_of(a, cost: float):
                                     cost_high=cost, loop_sampler=quick,
                                     final_sampler=dict(QUICK_SAMPLER, max_steps=3000) if a.quick else None,
                                     kernel=a.kernel, length_scales=a.gp_hyperparameters,
-                                    surrogate_errors=a.surrogate_errors)
+                                    surrogate_errors=a.surrogate_errors, likelihood=a.likelihood)
     raise SystemExit(f"coverage: --method {a.method!r} is not one of fit, grainlearning, acces, classical, "
                      "multifidelity")
 
@@ -219,10 +220,15 @@ def main(argv=None) -> int:
     ap.add_argument("--lab-piles", type=int, default=6)
     ap.add_argument("--quick", action="store_true", help="fit: the quick sampler (said in the report)")
     ap.add_argument("--kernel", default="quad+matern52", help="fit, multifidelity: the GPs' kernel (surrogate.gp)")
-    ap.add_argument("--gp-hyperparameters", default="integrated", choices=("integrated", "sampled", "fitted"),
+    from inference.fit.likelihood import FORMS
+    from surrogate.gp import HYPERPARAMETERS
+
+    ap.add_argument("--gp-hyperparameters", default="integrated", choices=HYPERPARAMETERS,
                     help="fit, multifidelity: the GPs' hyper-parameters (inference.fit.FitSettings.length_scales)")
     ap.add_argument("--surrogate-errors", default="correlated", choices=("correlated", "independent"),
                     help="fit, multifidelity: the GPs' errors across observables (inference.fit.FitSettings)")
+    ap.add_argument("--likelihood", default="gaussian", choices=FORMS,
+                    help="fit, multifidelity: the likelihood's form (inference.fit.likelihood.FORMS)")
     ap.add_argument("--gl-samples", type=int, default=16)
     ap.add_argument("--gl-iterations", type=int, default=5)
     ap.add_argument("--acces-solutions", type=int, default=8)

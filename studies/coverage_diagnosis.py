@@ -230,7 +230,9 @@ def main(argv=None) -> int:
     ap.add_argument("--workers", type=int, default=1)
     ap.add_argument("--full-sampler", action="store_true", help="the fit's own samplers, not the quick ones")
     ap.add_argument("--kernel", default="quad+matern52", help="the fit's GP kernel (surrogate.gp)")
-    ap.add_argument("--gp-hyperparameters", default="integrated", choices=("integrated", "sampled", "fitted"),
+    from surrogate.gp import HYPERPARAMETERS
+
+    ap.add_argument("--gp-hyperparameters", default="integrated", choices=HYPERPARAMETERS,
                     help="the fit's GP hyper-parameters (inference.fit.FitSettings.length_scales)")
     ap.add_argument("--tag", default="", help="appended to the table's name (diagnosis<tag>.csv), e.g. _after")
     ap.add_argument("--out", type=Path, default=ROOT / "studies" / "results" / "coverage" / "diagnosis")

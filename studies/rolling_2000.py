@@ -22,8 +22,9 @@ s.e. over the shared packings), the difference of the codes' effects with its s.
 (issue #35's target: each within 2 s.e.) and the pooled level difference (target: within 1 deg).
 
 Every store is a resumable campaign store (``<out>/<part>/<variant>.nc``, :func:`jaxdem.campaigns.run.run_campaign`):
-a rerun simulates only the missing piles. Cost (``--stage plan``): ~370 core-s per jaxdem pile and ~255 per
-LIGGGHTS pile at 2000 seeds (``studies/pile_scale.py``), so ``choices`` ~5 core-h and ``effects`` ~15 core-h.
+a rerun simulates only the missing piles. Cost (``--stage plan``): ~125 core-s per jaxdem pile (measured on the
+base variant) and ~255 per LIGGGHTS pile at 2000 seeds (``studies/pile_scale.py``), so ``choices`` ~2.6 core-h
+(its full-stiffness variant ~6x the steps of the others) and ``effects`` ~7.6 core-h.
 """
 from __future__ import annotations
 
@@ -44,20 +45,26 @@ from studies._common import sample_stats  # noqa: E402
 
 BASE = "medium"
 #: item 2: variant name -> the preset fields it changes (the base: the medium preset with ``edem``)
+#: (run in this order: the costly full-stiffness variant, ~6x the steps of the others, last)
 CHOICES = {
     "base": {},
-    "stiffness_full": {"stiffness_scale": 1.0, "dt_fraction": 0.2},
     "sizes_uniform": {"size_sd": 0.0},
     "edem_sphere": {"rolling_model": "edem_sphere"},
     "lift_slow": {"lift_speed": 0.05},
     "rest_long": {"rest_time": 1.2},
-    "cylinder_25mm": {"cylinder_diameter": 0.025},
+    # the paper's 100 mm cylinder holds its 2000 seeds as a ~1 mm layer (no pile: docs/repose.md); the unstated
+    # choice is the fill: the 1.5-diameter fill at the packing 0.55 of loose seeds (19.2 mm) against medium's
+    # 24.7 mm (1.28 D at the packing jaxdem's seeds settle to)
+    "cylinder_19mm": {"cylinder_diameter": 0.0192},
+    "stiffness_full": {"stiffness_scale": 1.0, "dt_fraction": 0.2},
 }
 #: item 3: pair name -> (jaxdem rolling model, LIGGGHTS-engine rolling model: written as LIGGGHTS' ``ROLLING``)
 PAIRS = {"cdt": ("cdt_notorsion", "cdt_notorsion"), "epsd2": ("epsd2", "epsd2")}
 FACTORS = ("friction_pw", "friction_pp", "rolling_friction_pp")
 ANGLE = "repose_angle"
-CORE_S = {"jaxdem": 370.0, "liggghts": 255.0}
+#: CPU per 2000-seed pile: jaxdem measured on choices/base.nc (2026-12-25, 121 s; pile_scale said ~370 before the
+#: native kernel's later speed-ups), LIGGGHTS from studies/pile_scale.py
+CORE_S = {"jaxdem": 125.0, "liggghts": 255.0}
 
 
 @dataclass(frozen=True)
@@ -95,12 +102,23 @@ def jobs(part: str, out: Path) -> list[Job]:
             for pair, models in PAIRS.items() for k, engine in enumerate(("jaxdem", "liggghts"))]
 
 
+def step_factor(changes: dict) -> float:
+    """Time steps of a variant per step of the base (dt ~ dt_fraction / sqrt(stiffness)), the cost's main factor;
+    the slower lift's longer lift phase is not counted."""
+    from jaxdem.scenarios.lifted_cylinder.config import get_preset
+
+    base = get_preset(BASE)
+    var = get_preset(BASE, **{k: v for k, v in changes.items() if hasattr(base, k)})
+    return (base.dt_fraction / var.dt_fraction) * np.sqrt(var.stiffness_scale / base.stiffness_scale)
+
+
 def print_plan(js, packings: int) -> None:
     total = 0.0
     for j in js:
         piles = len(j.design) * packings
-        total += piles * CORE_S[j.engine]
-        print(f"  {j.name:22s} {j.engine:8s} {piles:3d} piles  {j.changes}  -> {j.store}")
+        factor = step_factor(j.changes)
+        total += piles * CORE_S[j.engine] * factor
+        print(f"  {j.name:22s} {j.engine:8s} {piles:3d} piles x{factor:.1f} steps  {j.changes}  -> {j.store}")
     print(f"  total ~{total / 3600:.1f} core-hours (jaxdem ~{CORE_S['jaxdem']:.0f}, LIGGGHTS ~{CORE_S['liggghts']:.0f} "
           "core-s per 2000-seed pile)")
 

@@ -297,7 +297,7 @@ def sample_hyperparameters(gp: "GPRegression", n_parts: int = 16, steps: int = 4
 
 
 #: how a GP's hyper-parameters enter its predictions (:func:`with_hyperparameters`)
-HYPERPARAMETERS = ("fitted", "integrated", "sampled")
+HYPERPARAMETERS = ("integrated", "sampled", "fitted")
 
 
 def with_hyperparameters(gp: "GPRegression", how: str, seed: int | None = None) -> "GPRegression":

@@ -75,6 +75,9 @@ def register(subparsers):
     a("--surrogate-errors", default="correlated", choices=["correlated", "independent"],
       help="the GPs' errors across observables: correlated as the piles (default, issue #38) or independent (the "
            "fit before 2026-12-25)")
+    a("--likelihood", default="gaussian", choices=["gaussian", "implausibility"],
+      help="the likelihood's form: gaussian (the density, default) or implausibility (history matching's: the GPs' "
+           "variance widens the posterior but does not penalise where they are unsure; issue #38)")
     a("--json", action="store_true", help="print the summary as one JSON object")
     a("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
@@ -119,7 +122,7 @@ def _checked(args) -> dict:
         settings = FitSettings(factors, lab.observables, int(args.budget), batch=int(batch), n_initial=args.initial,
                                priors=priors, discrepancy=_discrepancy(args, lab), seed=int(args.seed),
                                cpu_hours=_cpu_hours(args), length_scales=args.length_scales,
-                               surrogate_errors=args.surrogate_errors,
+                               surrogate_errors=args.surrogate_errors, likelihood=args.likelihood,
                                **({} if args.kernel is None else {"kernel": args.kernel}), **_samplers(args))
     except ValueError as exc:
         raise CLIError(_option_words(str(exc))) from None

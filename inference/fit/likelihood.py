@@ -22,6 +22,15 @@ pile correlated:
 * ``delta_q``: an optional model-discrepancy bias of observable q, ``N(0, delta_q^2)``, independent across
   observables, marginalised (adds ``delta_q^2``); 0: none.
 
+Two forms (``form``): ``"gaussian"``, the density above, ``-(r' C^-1 r + log det C) / 2``; and
+``"implausibility"``, history matching's (Craig et al. 1997, Vernon et al. 2010): the same squared distance
+``r' C(theta)^-1 r`` with the log-determinant of the lab's and the discrepancy's covariance only, so that the
+surrogates' variance widens the posterior where they are unsure but does not penalise those regions through
+``log det C(theta)``.  That penalty is a property of where the piles were put, not of the physics: the loop puts
+its piles where the posterior is, the surrogates grow sure there, and a truth where they are less sure loses mass.
+Measured (issue #38, ``studies/fit_grid_posterior.py``: the fits' own final GPs, posterior on a grid, 200 SBC
+truths): see ``docs/inference.md``.
+
 The simulated piles' own scatter is not added again: the lab's piles are piles, their s.d. is that scatter.
 The object has the interface of :class:`inference.virtual.joint.JointGaussianLikelihood` (its components give
 each observable's marginal predictive), so :func:`inference.calibration.calibrate_likelihood` samples it.
@@ -38,6 +47,8 @@ from .observables import OBSERVABLES
 
 __all__ = ["CorrelatedGaussianLikelihood", "pile_correlation", "standardised_residuals", "estimated_sd_factor"]
 
+#: the likelihood's forms (module docstring)
+FORMS = ("gaussian", "implausibility")
 #: the interval whose Student-t width the widened Gaussian matches (:func:`estimated_sd_factor`)
 MATCHED_LEVEL = 0.90
 
@@ -97,7 +108,9 @@ class CorrelatedGaussianLikelihood(JointGaussianLikelihood):
     ``discrepancy_sds`` one per observable (0: none)."""
 
     def __init__(self, surrogates, lab, correlation, discrepancy_sds=None, include_surrogate_variance: bool = True,
-                 sd_uncertainty: bool = True, surrogate_correlation: bool = True):
+                 sd_uncertainty: bool = True, surrogate_correlation: bool = True, form: str = "gaussian"):
+        if form not in FORMS:
+            raise ValueError(f"likelihood form {form!r} is not known: allowed {', '.join(FORMS)}")
         surs = [as_surrogate(s) for s in surrogates]
         m = len(lab.observables)
         if len(surs) != m:
@@ -118,8 +131,18 @@ class CorrelatedGaussianLikelihood(JointGaussianLikelihood):
         self.discrepancy_sds = disc
         self.surrogate_correlation = bool(surrogate_correlation)
         self.observed_vector = np.asarray(lab.mean, float)
+        self.form = form
+        self.fixed_logdet = float(np.linalg.slogdet(self.mean_covariance + np.diag(disc**2))[1])
 
     def loglike(self, x):
+        quad, logdet = self.loglike_terms(x)
+        if self.form == "implausibility":
+            logdet = np.full_like(logdet, self.fixed_logdet)
+        return -0.5 * (quad + logdet + len(self.components) * _LOG2PI)
+
+    def loglike_terms(self, x) -> tuple[np.ndarray, np.ndarray]:
+        """``(r' C^-1 r, log det C)`` at each row of ``x``: the log-likelihood's two parts (the second is where a
+        surrogate's uncertainty penalises a region)."""
         x = np.atleast_2d(np.asarray(x, float))
         mu, sd, disc = [], [], []
         for c in self.components:
@@ -135,7 +158,7 @@ class CorrelatedGaussianLikelihood(JointGaussianLikelihood):
         r = (self.observed_vector[None] - mu)[..., None]
         z = np.linalg.solve(L, r)[..., 0]
         logdet = 2 * np.log(np.diagonal(L, axis1=1, axis2=2)).sum(1)
-        return -0.5 * ((z**2).sum(1) + logdet + len(self.components) * _LOG2PI)
+        return (z**2).sum(1), logdet
 
     def describe(self) -> dict:
         d = super().describe()
@@ -143,6 +166,8 @@ class CorrelatedGaussianLikelihood(JointGaussianLikelihood):
                  correlation=np.round(self.correlation, 4).tolist(),
                  discrepancy_sds=self.discrepancy_sds.tolist(),
                  surrogate_errors="correlated as the piles (R)" if self.surrogate_correlation else "independent",
+                 form=self.form if self.form == "gaussian" else
+                 "implausibility (history matching: log det of the lab's and discrepancy's covariance only)",
                  lab_sd_widening=np.round(self.sd_widening, 4).tolist(),
                  lab_sd_widening_rule=f"Student-t {MATCHED_LEVEL:.0%} interval of a mean whose s.d. is estimated "
                                       "from its n piles (stated s.d.s: 1)")

@@ -81,19 +81,26 @@ class FitSettings:
     #: the GPs' errors across observables: "correlated" as the piles (the likelihood's ``R o s s'``, issue #38) or
     #: "independent" (the fit before 2026-12-25); changes the posteriors only, so not part of the identity
     surrogate_errors: str = "correlated"
+    #: the likelihood's form (:data:`inference.fit.likelihood.FORMS`): "gaussian" (the density) or
+    #: "implausibility" (history matching's: the surrogates' variance does not penalise a region through the
+    #: log-determinant, issue #38); changes the posteriors only, so not part of the identity
+    likelihood: str = "gaussian"
 
     def __post_init__(self):
         k = len(self.factors)
-        from surrogate.gp import KERNELS
+        from surrogate.gp import HYPERPARAMETERS, KERNELS
 
         if self.kernel not in KERNELS:
             raise ValueError(f"kernel {self.kernel!r} is not known: allowed {', '.join(KERNELS)}")
+        from .likelihood import FORMS
+
+        if self.likelihood not in FORMS:
+            raise ValueError(f"likelihood {self.likelihood!r} is not known: allowed {', '.join(FORMS)}")
         if self.surrogate_errors not in ("correlated", "independent"):
             raise ValueError(f"surrogate_errors {self.surrogate_errors!r} is not known: allowed correlated, "
                              f"independent")
-        if self.length_scales not in ("integrated", "sampled", "fitted"):
-            raise ValueError(f"length_scales {self.length_scales!r} is not known: allowed integrated, sampled, "
-                             f"fitted")
+        if self.length_scales not in HYPERPARAMETERS:
+            raise ValueError(f"length_scales {self.length_scales!r} is not known: allowed {', '.join(HYPERPARAMETERS)}")
         if k < 1:
             raise ValueError("at least one factor to calibrate is needed")
         if int(self.batch) < 1:
@@ -230,17 +237,23 @@ def simulated_residuals(gps, X, Y) -> np.ndarray:
     return standardised_residuals(R)
 
 
+def fit_likelihood(X, Y, lab, settings: FitSettings, it: int, final: bool = False):
+    """``(likelihood, gps, correlation)`` of the piles so far: iteration ``it``'s GPs (``final``: the fit's last)."""
+    gps = fit_surrogates(X, Y, settings, it, final)
+    lab_res = standardised_residuals(lab.values) if lab.values is not None and len(lab.values) >= 3 else None
+    R, _ = pile_correlation(lab_res, simulated_residuals(gps, X, Y))
+    disc = [float(settings.discrepancy.get(q, 0.0)) for q in settings.observables]
+    lik = CorrelatedGaussianLikelihood(gps, lab, R, disc, form=settings.likelihood,
+                                       surrogate_correlation=settings.surrogate_errors == "correlated")
+    return lik, gps, R
+
+
 def posterior(X, Y, lab, settings: FitSettings, it: int, sampler: dict, seed: int | None = None,
               final: bool = False):
     """``(Calibration, gps, correlation)`` of the piles so far (``final``: the fit's last posterior)."""
     from inference.calibration.posterior import calibrate_likelihood
 
-    gps = fit_surrogates(X, Y, settings, it, final)
-    lab_res = standardised_residuals(lab.values) if lab.values is not None and len(lab.values) >= 3 else None
-    R, _ = pile_correlation(lab_res, simulated_residuals(gps, X, Y))
-    disc = [float(settings.discrepancy.get(q, 0.0)) for q in settings.observables]
-    lik = CorrelatedGaussianLikelihood(gps, lab, R, disc,
-                                       surrogate_correlation=settings.surrogate_errors == "correlated")
+    lik, gps, R = fit_likelihood(X, Y, lab, settings, it, final)
     cal = calibrate_likelihood(lik, priors=dict(settings.priors), seed=int(settings.seed) + 1000 + it if seed is None
                                else seed, created_by="inference.fit.run_fit", **sampler)
     return cal, gps, R

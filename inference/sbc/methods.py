@@ -30,9 +30,10 @@ GRAINLEARNING_INSTALL = "pip install --no-deps grainlearning==2.0.5"
 
 def fit_method(*, batch: int = 4, loop_sampler: dict | None = None, final_sampler: dict | None = None,
                cpu_seconds_per_pile: float = 0.0, kernel: str = "quad+matern52", length_scales: str = "integrated",
-               surrogate_errors: str = "correlated"):
+               surrogate_errors: str = "correlated", likelihood: str = "gaussian"):
     """``demcal fit`` (its loop, stopping rule and final posterior) with ``batch`` piles per iteration, its GPs'
-    ``kernel``, ``length_scales`` (hyper-parameters) and ``surrogate_errors`` (:class:`inference.fit.FitSettings`)."""
+    ``kernel``, ``length_scales`` (hyper-parameters), ``surrogate_errors`` and ``likelihood`` (its form)
+    (:class:`inference.fit.FitSettings`)."""
     from inference.fit import FitSettings, run_fit
     from inference.fit.loop import FINAL_SAMPLER, LOOP_SAMPLER
     from surrogate.coding import Factor
@@ -42,7 +43,7 @@ def fit_method(*, batch: int = 4, loop_sampler: dict | None = None, final_sample
         st = FitSettings(factors, tuple(lab.observables), int(budget), batch=batch, seed=int(seed), kernel=kernel,
                          loop_sampler=dict(loop_sampler or LOOP_SAMPLER),
                          final_sampler=dict(final_sampler or FINAL_SAMPLER), length_scales=length_scales,
-                         surrogate_errors=surrogate_errors)
+                         surrogate_errors=surrogate_errors, likelihood=likelihood)
         sim = EmulatedSimulator(emulator, seed=int(seed), cpu_seconds_per_pile=cpu_seconds_per_pile)
         res = run_fit(sim, lab, st, workdir, progress=False)
         draws = np.asarray(res.calibration.samples, float)

@@ -88,7 +88,8 @@ def _posterior(run, lab, settings, it: int, sampler: dict, seed: int, final: boo
                                                        for j, ck in enumerate(cks)]))
     lab_res = standardised_residuals(lab.values) if lab.values is not None and len(lab.values) >= 3 else None
     R, _ = pile_correlation(lab_res, res_high)
-    lik = CorrelatedGaussianLikelihood(cks, lab, R, surrogate_correlation=settings.surrogate_errors == "correlated")
+    lik = CorrelatedGaussianLikelihood(cks, lab, R, surrogate_correlation=settings.surrogate_errors == "correlated",
+                                       form=settings.likelihood)
     cal = calibrate_likelihood(lik, priors=dict(settings.priors), seed=seed, created_by="inference.sbc.multifidelity",
                                **sampler)
     return cal, cks
@@ -97,7 +98,8 @@ def _posterior(run, lab, settings, it: int, sampler: dict, seed: int, final: boo
 def multifidelity_method(small, *, batch: int = 4, small_batch: int = 8, n_small: int = 12, n_high: int = 6,
                          cost_small: float, cost_high: float, loop_sampler: dict | None = None,
                          final_sampler: dict | None = None, kernel: str = "quad+matern52", max_iterations: int = 40,
-                         length_scales: str = "integrated", surrogate_errors: str = "correlated"):
+                         length_scales: str = "integrated", surrogate_errors: str = "correlated",
+                         likelihood: str = "gaussian"):
     """The method of the module docstring as an SBC method ``method(emulator, lab, budget, seed, workdir)``:
     ``small`` the small-pile emulator (:class:`~inference.sbc.two_fidelity.SmallPileEmulator`), the costs in CPU
     seconds per pile; ``budget`` counts 2000-seed piles' CPU (``budget * cost_high`` seconds)."""
@@ -117,7 +119,7 @@ def multifidelity_method(small, *, batch: int = 4, small_batch: int = 8, n_small
         st = FitSettings(factors, tuple(lab.observables), int(budget), batch=int(batch), n_initial=int(n_small),
                          seed=int(seed), kernel=kernel, loop_sampler=dict(loop_sampler or LOOP_SAMPLER),
                          final_sampler=dict(final_sampler or FINAL_SAMPLER), length_scales=length_scales,
-                         surrogate_errors=surrogate_errors)
+                         surrogate_errors=surrogate_errors, likelihood=likelihood)
         cols = [emulator.observables.index(q) for q in lab.observables]
         spent = {"small": 0, "high": 0}
 

@@ -111,3 +111,16 @@ def test_an_out_of_other_settings_is_refused_naming_the_field(lab_csv, tmp_path,
     err = capsys.readouterr().err
     assert rc == 2 and "holds a fit of other settings" in err and sorted(p.name for p in out.iterdir()) == [
         "settings.json"]
+
+
+def test_the_gp_hyperparameter_and_likelihood_choices_are_the_librarys():
+    """The CLI spells its choices out (no sklearn import to build the parser); they must be the library's."""
+    from inference.cli import build_parser
+    from inference.fit.likelihood import FORMS
+    from surrogate.gp import HYPERPARAMETERS
+
+    parser = build_parser()
+    fit = next(a for a in parser._subparsers._group_actions[0].choices.values() if a.prog.endswith(" fit"))
+    action = next(a for a in fit._actions if a.dest == "length_scales")
+    assert tuple(action.choices) == HYPERPARAMETERS
+    assert tuple(next(a for a in fit._actions if a.dest == "likelihood").choices) == FORMS

@@ -103,6 +103,47 @@ def test_the_correlated_likelihood_is_the_multivariate_normal_of_the_lab_means()
     assert not np.allclose(ind.loglike(x), lik.loglike(x))
 
 
+class _GrowingSd:
+    """A surrogate whose s.d. grows along ``a`` (as a GP's away from its piles)."""
+
+    input_units = "natural"
+    names, lower, upper = ("a", "b"), np.zeros(2), np.ones(2)
+
+    def __init__(self, base):
+        self.base = base
+
+    def mean_sd(self, x):
+        x = np.atleast_2d(x)
+        return self.base + 3.0 * x[:, 0], 0.1 + 2.0 * x[:, 0]
+
+
+def test_the_implausibility_form_keeps_the_distance_and_drops_the_surrogates_log_determinant():
+    """History matching's form: r' C(x)^-1 r with C(x) as the density's, the log-determinant of the lab's and the
+    discrepancy's covariance only; so where the surrogates are unsure the density is penalised, this form is not."""
+    lab = lab_from_values({"repose_angle": [30.5, 32.0, 31.0, 33.0], "bulk_density": [352.0, 349.0, 351.0, 347.0]},
+                          "lab", "csv")
+    R = np.array([[1.0, -0.6], [-0.6, 1.0]])
+    surs = [_GrowingSd(30.0), _GrowingSd(349.0)]
+    dens = CorrelatedGaussianLikelihood(surs, lab, R, discrepancy_sds=[0.5, 0.0])
+    imp = CorrelatedGaussianLikelihood(surs, lab, R, discrepancy_sds=[0.5, 0.0], form="implausibility")
+    x = np.array([[0.1, 0.4], [0.5, 0.1], [0.9, 0.9]])
+    f = float(estimated_sd_factor(4))
+    S = R * np.outer(lab.sd, lab.sd) * f**2 / 4 + np.diag([0.5**2, 0.0])
+    for xi, got_d, got_i in zip(x, dens.loglike(x), imp.loglike(x)):
+        mu = np.array([30.0, 349.0]) + 3.0 * xi[0]
+        s = np.full(2, 0.1 + 2.0 * xi[0])
+        C = S + R * np.outer(s, s)
+        r = lab.mean - mu
+        assert got_d == pytest.approx(multivariate_normal(mu, C).logpdf(lab.mean), rel=1e-10)
+        want = -0.5 * (r @ np.linalg.solve(C, r) + np.linalg.slogdet(S)[1] + 2 * np.log(2 * np.pi))
+        assert got_i == pytest.approx(want, rel=1e-10)
+    # the density falls where the surrogates' s.d. grows faster than the implausibility form does
+    assert np.all(np.diff(dens.loglike(x) - imp.loglike(x)) < 0)
+    assert "implausibility" in imp.describe()["form"]
+    with pytest.raises(ValueError, match="likelihood form 'student' is not known: allowed gaussian, implausibility"):
+        CorrelatedGaussianLikelihood(surs, lab, R, form="student")
+
+
 def test_a_lab_mean_whose_sd_comes_from_its_own_piles_gets_a_90_percent_interval_that_covers_90_percent():
     """Issue #38: with the plug-in s.d. of 6 piles the fit under-covered.  Over 20000 labs of n piles from N(0, 1),
     mean +- 1.645 x (widened s.e.) covers the truth 90 % of the time for every n; unwidened it does not; a stated

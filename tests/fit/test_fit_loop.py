@@ -159,3 +159,9 @@ def test_a_failed_pile_is_recorded_once_and_the_fit_goes_on_without_it(registere
     s = write_outputs(again, lab, tmp_path, engine="jaxdem", preset="standin", config={})  # beside failed_runs.json
     assert sorted(map(int, s["failed_piles"])) == sorted(bad) and "failed and were left out" in \
         (tmp_path / "report.md").read_text()
+
+
+def test_an_unknown_likelihood_form_is_refused_naming_the_allowed():
+    with pytest.raises(ValueError, match="likelihood 'student' is not known: allowed gaussian, implausibility"):
+        FitSettings(FACTORS, OBS, budget=24, likelihood="student")
+    assert "likelihood" not in FitSettings(FACTORS, OBS, budget=24, likelihood="implausibility").identity()

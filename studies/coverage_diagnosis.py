@@ -210,11 +210,15 @@ def exact_grid_stage(out: Path, n: int, points: int = 31, true_sd: bool = False)
         w = np.exp(ll - ll.max())
         w /= w.sum()
         row = {"truth": i}
+        mean = w @ P
+        sd = np.sqrt(w @ (P - mean) ** 2)
         for k, name in enumerate(em.names):
             m = np.bincount(np.searchsorted(g[k], P[:, k]), weights=w, minlength=points)  # marginal density
             F = np.concatenate([[0.0], np.cumsum((m[:-1] + m[1:]) / 2)])  # trapezoid: F = 0 at the lower bound
             row[f"cdf_{name}"] = float(np.interp(truth[k], g[k], F / F[-1]))
             row[f"coded_{name}"] = float((truth[k] - em.lower[k]) / (em.upper[k] - em.lower[k]))
+            row[f"sd_{name}"] = float(sd[k] / (em.upper[k] - em.lower[k]))  # the posterior's s.d. / range
+            row[f"error_{name}"] = float(abs(mean[k] - truth[k]) / (em.upper[k] - em.lower[k]))  # its mean's
         rows.append(row)
     df = pd.DataFrame(rows)
     df.to_csv(out / ("exact_surrogate_grid_true_sd.csv" if true_sd else "exact_surrogate_grid.csv"), index=False)

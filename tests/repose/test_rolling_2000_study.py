@@ -24,7 +24,7 @@ def test_plan_and_choices_report(tmp_path, capsys):
     assert "edem_sphere" in capsys.readouterr().out
     js = S.jobs("choices", tmp_path)
     _store(js[0].store, [30.0, 31.0, 29.0])
-    _store(js[3].store, [28.0, 29.5, 26.5])  # edem_sphere: -2, -1.5, -2.5
+    _store(next(j for j in js if j.name == "edem_sphere").store, [28.0, 29.5, 26.5])  # -2, -1.5, -2.5
     s = S.summarise_choices(js)
     assert set(s) == {"base", "edem_sphere"}
     assert s["edem_sphere"]["minus_base"]["value"] == pytest.approx(-2.0)

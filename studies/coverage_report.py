@@ -63,6 +63,13 @@ LABEL_NOTES = {
                             "the likelihood change alone, paired with fit_quick truth by truth.",
     "fit_quick_refit_sampled": "fit_quick's own piles as fit_quick_refit_corr, with every GP hyper-parameter "
                                "sampled for the final posterior, Matern 3/2, errors correlated.",
+    "fit_quick_implaus": "a fresh SBC (new loops) with the likelihood in history matching's implausibility form "
+                         "in the loop and for the final posterior (`--likelihood implausibility`: the GPs' variance "
+                         "in the distance, not in the log-determinant; `studies/fit_grid_posterior.py` found that "
+                         "term moving friction_pw's posterior to where the GPs are sure); defaults otherwise.",
+    "fit_quick_implaus_gauss": "fit_quick_implaus's own piles (the loop's designs made under the implausibility "
+                               "form), the final posterior in the default Gaussian form: history matching's design, "
+                               "then the calibration.",
 }
 
 

@@ -1,4 +1,4 @@
-"""Issue #35 at 2000 seeds (items 2 and 3), resumable; written and checked on synthetic stores, NOT run yet.
+"""Issue #35 at 2000 seeds (items 2 and 3), resumable; ``choices`` run 2026-12-25 (docs/repose.md), ``effects`` not yet.
 
     python studies/rolling_2000.py --part choices --stage plan      # item 2: the paper's unstated choices
     nice python studies/rolling_2000.py --part choices --stage run --workers 2

@@ -93,8 +93,16 @@ def register() -> Scenario:
 
 
 def lab_piles(truth: dict, n: int = 6, seed: int = 12345) -> dict:
-    """``n`` lab piles of the stand-in at ``truth`` (packing seeds of their own)."""
+    """``n`` lab piles of the stand-in at ``truth`` (packing seeds of their own); the registry is left as it was
+    (a test that registered nothing must not leave the stand-in to the next test in its process)."""
+    had = REGISTRY.get(NAME)
     register()
-    ds = simulate({k: np.array([v]) for k, v in truth.items()}, preset=StandinConfig(), replicates=n, seed=seed,
-                  dt=None, run_ids=None, progress=False)
+    try:
+        ds = simulate({k: np.array([v]) for k, v in truth.items()}, preset=StandinConfig(), replicates=n, seed=seed,
+                      dt=None, run_ids=None, progress=False)
+    finally:
+        if had is None:
+            del REGISTRY[NAME]
+        else:
+            REGISTRY[NAME] = had
     return {q: ds[q].values[0] for q in NOISE_SD}

@@ -21,7 +21,10 @@ def error_against_piles(ds: xr.Dataset, grid, parameter: int | None = None) -> n
     span = np.asarray(json.loads(ds.attrs["upper"])) - np.asarray(json.loads(ds.attrs["lower"]))
     out = np.full((len(T), len(grid)), np.nan)
     for i, tr in enumerate(ds["trace"].values):
-        steps = json.loads(str(tr))
+        try:
+            steps = json.loads(str(tr))
+        except json.JSONDecodeError:  # cut by the fixed-width store of run_sbc before 2026-12-25: left out (NaN)
+            continue
         for g, n in enumerate(grid):
             seen = [e for p, e in steps if p <= n]
             if seen:

@@ -166,6 +166,7 @@ def _upgrade(done: xr.Dataset) -> xr.Dataset:
     """A store written before ``hdi_width`` and ``notes`` were recorded gets them empty (NaN, "")."""
     if "hdi_width" not in done:
         done["hdi_width"] = (("truth", "parameter"), np.full((done.sizes["truth"], done.sizes["parameter"]), np.nan))
+    done["trace"] = done["trace"].astype(object)  # stored traces as variable-length strings (see _dataset)
     if "notes" not in done:
         done["notes"] = ("truth", np.array([""] * done.sizes["truth"], dtype=object))
     return done
@@ -181,7 +182,9 @@ def _dataset(ids, truths, rows, names, seconds) -> xr.Dataset:
                        {"long_name": "94 % HDI width / prior range"}),
          "notes": ("truth", [str(r.get("notes", "")) for r in rows]),
          "piles": ("truth", [r["piles"] for r in rows]), "cpu_hours": ("truth", [r["cpu_hours"] for r in rows]),
-         "trace": ("truth", [r["trace"] for r in rows]), "seconds": ("truth", [seconds] * len(rows))}
+         # variable-length strings: a fixed width (numpy's "<U...", set by the first truth) cut later, longer traces
+         "trace": ("truth", np.array([r["trace"] for r in rows], dtype=object)),
+         "seconds": ("truth", [seconds] * len(rows))}
     for k in [k for k in rows[0] if k.startswith("in_")]:
         d[k] = (("truth", "parameter"), np.array([r[k] for r in rows]).astype(np.int8))
     return xr.Dataset(d, coords={"truth": ids, "parameter": names})

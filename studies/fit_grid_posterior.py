@@ -28,7 +28,6 @@ import pandas as pd
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "studies"))
 COVERAGE = ROOT / "studies" / "results" / "coverage"
-VARIANTS = ("fit", "flat_logdet", "means_only")
 
 
 def grid(em, points: int):
@@ -78,13 +77,12 @@ def one_truth(i: int, store: str, points: int = 21) -> list[dict]:
     em, truth, lik, X = refit(i, store)
     g, P = grid(em, points)
     quad, logdet = map(np.concatenate, zip(*[lik.loglike_terms(P[k:k + 4000]) for k in range(0, len(P), 4000)]))
-    lab_logdet = float(np.linalg.slogdet(lik.mean_covariance)[1])
     for c in lik.components:  # the same likelihood without the surrogates' variance
         c.include_surrogate_variance = False
     quad0 = np.concatenate([lik.loglike_terms(P[k:k + 4000])[0] for k in range(0, len(P), 4000)])
     for c in lik.components:
         c.include_surrogate_variance = True
-    lls = {"fit": -0.5 * (quad + logdet), "flat_logdet": -0.5 * (quad + lab_logdet), "means_only": -0.5 * quad0}
+    lls = {"fit": -0.5 * (quad + logdet), "flat_logdet": -0.5 * (quad + lik.fixed_logdet), "means_only": -0.5 * quad0}
     t_quad, t_logdet = (float(v[0]) for v in lik.loglike_terms(truth[None]))
     rows = []
     for name, ll in lls.items():
